@@ -1,0 +1,59 @@
+# zsnav: thin front end over CMake and the staged world pipeline.
+# Every real rule lives in CMake (build) or in `zsnav` (stages).
+BUILD ?= build
+JOBS  ?= 2
+ZSNAV := $(BUILD)/bin/zsnav
+PROFILE ?= default
+FAMILY  ?= thor
+SEED    ?= 1
+WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
+
+.PHONY: deps build test test-unit smoke demo world world-plan bench clean golden-update asan lint format
+
+deps:
+	@bash scripts/deps.sh
+
+build: deps
+	@cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release $(CMAKE_ARGS) >/dev/null
+	@cmake --build $(BUILD) -j$(JOBS)
+
+test: build
+	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
+
+test-unit: build
+	cd $(BUILD) && ctest --output-on-failure -j$(JOBS) -L unit
+
+smoke: build
+	cd $(BUILD) && ctest --output-on-failure -L e2e
+
+# The staged world: `zsnav plan` writes one make target per scene and stage,
+# so `make -j2 world` builds independent scenes in parallel and resumes.
+world-plan: build
+	@$(ZSNAV) plan --family $(FAMILY) --profile $(PROFILE) --seed $(SEED) --out $(WORLD)
+
+world: world-plan
+	@$(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) all
+
+demo: world
+	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $(WORLD)/eval_random_test.json
+	@$(ZSNAV) evaluate --world $(WORLD) --agent oracle --split test --seeds 1 --out $(WORLD)/eval_oracle_test.json
+
+bench: build
+	$(ZSNAV) bench render --family thor --size 300
+	$(ZSNAV) bench env
+
+golden-update: build
+	ZSNAV_GOLDEN_UPDATE=1 $(BUILD)/bin/zsnav_tests --gtest_filter='*Golden*'
+
+asan: deps
+	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Debug -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
+	cmake --build build-asan -j$(JOBS) && cd build-asan && ctest --output-on-failure -L unit
+
+lint:
+	clang-format --dry-run --Werror $$(git ls-files '*.h' '*.cc')
+
+format:
+	clang-format -i $$(git ls-files '*.h' '*.cc')
+
+clean:
+	rm -rf $(BUILD) build-asan

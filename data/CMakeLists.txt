@@ -1,0 +1,26 @@
+# The shipped catalog is compiled into the binary.
+set(ZSNAV_CATALOG_JSON ${CMAKE_CURRENT_SOURCE_DIR}/catalog/catalog.json)
+set(ZSNAV_CATALOG_CC ${CMAKE_CURRENT_BINARY_DIR}/catalog_embedded.cc)
+add_custom_command(
+  OUTPUT ${ZSNAV_CATALOG_CC}
+  COMMAND ${CMAKE_COMMAND} -DIN=${ZSNAV_CATALOG_JSON} -DOUT=${ZSNAV_CATALOG_CC}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/catalog/embed.cmake
+  DEPENDS ${ZSNAV_CATALOG_JSON} ${CMAKE_CURRENT_SOURCE_DIR}/catalog/embed.cmake
+  COMMENT "Embedding catalog.json")
+
+add_library(zsnav_data STATIC
+  catalog/appearance.cc
+  catalog/catalog.cc
+  ${ZSNAV_CATALOG_CC}
+  env/offline_env.cc
+  render/mesh.cc
+  render/renderer.cc
+  store/frames.cc
+  store/nav_data.cc
+  world/scene_gen.cc
+  world/scene_io.cc
+  world/world_config.cc
+)
+target_include_directories(zsnav_data PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(zsnav_data SYSTEM PRIVATE ${OSMESA_INCLUDE_DIR})
+target_link_libraries(zsnav_data PUBLIC zsnav_pipeline Eigen3::Eigen PRIVATE Ceres::ceres ${OSMESA_LIBRARY})

@@ -1,0 +1,44 @@
+#include "data/env/offline_env.h"
+
+#include "pipeline/check.h"
+
+namespace zsnav::data {
+
+void OfflineEnv::Reset(const Episode& ep) {
+  ZSNAV_CHECK(ep.scene >= 0 && ep.scene < static_cast<int>(scenes_->size())) << "OfflineEnv::Reset(): scene";
+  ep_ = ep;
+  const NavData& d = scene();
+  int row = d.TargetRow(ep.target_class);
+  ZSNAV_CHECK_GE(row, 0) << "OfflineEnv::Reset(): target class not in scene " << d.scene;
+  ZSNAV_CHECK(ep.start >= 0 && ep.start < d.num_states()) << "OfflineEnv::Reset(): start state";
+  const size_t S = static_cast<size_t>(d.num_states());
+  next_ = d.next.data();
+  dist_ = d.dist.data() + size_t(row) * S;
+  opt_ = d.optimal_action.data() + size_t(row) * S;
+  state_ = ep.start;
+  steps_ = 0;
+  done_ = false;
+}
+
+StepResult OfflineEnv::Step(int action) {
+  ZSNAV_DCHECK(!done_);
+  ZSNAV_DCHECK(action >= 0 && action <= 5);
+  StepResult r;
+  ++steps_;
+  r.reward = kStepPenalty;
+  if (action == 5) {
+    r.success = dist_[state_] == 0;
+    if (r.success) r.reward += kSuccessReward;
+    r.done = true;
+  } else {
+    int n = next_[state_ * 5 + action];
+    r.moved = n >= 0;
+    if (r.moved) state_ = n;
+  }
+  if (steps_ >= ep_.max_steps) r.done = true;
+  r.state = state_;
+  done_ = r.done;
+  return r;
+}
+
+}  // namespace zsnav::data

@@ -1,0 +1,15 @@
+add_library(zsnav_stages STATIC
+  bench/bench.cc
+  eval/evaluate.cc
+  world/episodes_stage.cc
+  world/graph_stage.cc
+  world/render_stage.cc
+  world/scenes_stage.cc
+  world/world_io.cc
+  world/world_runner.cc
+)
+target_include_directories(zsnav_stages PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(zsnav_stages PUBLIC zsnav_data zsnav_graph zsnav_models zsnav_pipeline)
+
+add_executable(zsnav cli/main.cc)
+target_link_libraries(zsnav PRIVATE zsnav_stages Boost::program_options)

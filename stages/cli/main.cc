@@ -1,0 +1,236 @@
+// zsnav: one binary, a subcommand per stage. Exit codes: 0 ok, 1 usage,
+// 2 bad input or environment (a one-line message on stderr).
+#include <boost/program_options.hpp>
+#include <cstdio>
+#include <cstdlib>
+#include <iostream>
+#include <string>
+
+#include "data/catalog/catalog.h"
+#include "data/world/world_config.h"
+#include "pipeline/json_config.h"
+#include "pipeline/progress.h"
+#include "stages/bench/bench.h"
+#include "stages/eval/evaluate.h"
+#include "stages/world/world_stages.h"
+
+namespace po = boost::program_options;
+using namespace zsnav;
+using pipeline::Status;
+
+namespace {
+
+const char* kUsage =
+    "usage: zsnav <command> [options]   (zsnav <command> --help)\n"
+    "  world     build a world: scenes, render, graph, episodes (resumable)\n"
+    "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
+    "  stage     run one stage: scenes|render|graph --scene NAME, or episodes\n"
+    "  evaluate  SR/SPL of an agent (random|oracle) on a world's val or test episodes\n"
+    "  catalog   print the class splits and attributes of the embedded catalog\n"
+    "  bench     render | env throughput figures\n";
+
+int Fail(const Status& s) {
+  std::fprintf(stderr, "zsnav: %s\n", s.ToString().c_str());
+  return 2;
+}
+
+// Parses argv after the subcommand; returns false (and prints) on --help or error.
+bool Parse(int argc, char** argv, const po::options_description& desc, po::variables_map* vm, int* code,
+           const po::positional_options_description* pos = nullptr) {
+  try {
+    auto parser = po::command_line_parser(argc, argv).options(desc);
+    if (pos) parser.positional(*pos);
+    po::store(parser.run(), *vm);
+    po::notify(*vm);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "zsnav: %s\n%s", e.what(), kUsage);
+    *code = 1;
+    return false;
+  }
+  if (vm->count("help")) {
+    std::cout << desc;
+    *code = 0;
+    return false;
+  }
+  return true;
+}
+
+// The world config from --family/--profile/--seed and an optional --config.
+pipeline::StatusOr<data::WorldConfig> WorldFromFlags(const po::variables_map& vm) {
+  auto c = data::WorldConfig::ForProfile(vm["family"].as<std::string>(), vm["profile"].as<std::string>());
+  if (!c.ok()) return c.status();
+  data::WorldConfig cfg = c.value();
+  cfg.seed = vm["seed"].as<uint64_t>();
+  if (vm.count("config")) {
+    const std::string path = vm["config"].as<std::string>();
+    auto j = pipeline::ReadJsonFile(path);
+    if (!j.ok()) return j.status();
+    ZSNAV_RETURN_IF_ERROR(cfg.MergeJson(j.value(), path));
+  }
+  std::string err;
+  if (!cfg.Validate(&err)) return Status::InvalidArgument("world config: " + err);
+  return cfg;
+}
+
+void AddWorldFlags(po::options_description* d) {
+  d->add_options()("help,h", "show this help")("family", po::value<std::string>()->default_value("thor"),
+                                               "world family: thor (single rooms) | robothor (apartments)")(
+      "profile", po::value<std::string>()->default_value("default"), "tiny | default | paper")(
+      "seed", po::value<uint64_t>()->default_value(1), "root seed of the world")(
+      "config", po::value<std::string>(), "JSON file of WorldConfig overrides (unknown keys are errors)")(
+      "out", po::value<std::string>(), "world folder")("force", "rebuild even what is up to date")(
+      "print-config", "print the resolved world config as JSON and exit");
+}
+
+int CmdWorld(int argc, char** argv, bool plan_only) {
+  po::options_description d(plan_only ? "zsnav plan" : "zsnav world");
+  AddWorldFlags(&d);
+  d.add_options()("threads", po::value<int>()->default_value(2), "scenes rendered at once");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  auto cfg = WorldFromFlags(vm);
+  if (!cfg.ok()) return Fail(cfg.status());
+  if (vm.count("print-config")) {
+    std::cout << cfg.value().ToJson().dump(2) << "\n";
+    return 0;
+  }
+  if (!vm.count("out")) return Fail(Status::InvalidArgument("--out DIR is required"));
+  const std::string dir = vm["out"].as<std::string>();
+  if (plan_only) {
+    Status s = stages::InitWorld(dir, cfg.value(), vm.count("force"));
+    if (s.ok()) {
+      std::string self = argv[-1];  // the zsnav path as invoked
+      char* real = realpath(self.c_str(), nullptr);
+      if (real) self = real, free(real);
+      s = stages::WriteWorldMakefile(dir, cfg.value(), self);
+    }
+    if (!s.ok()) return Fail(s);
+    std::fprintf(stderr, "[plan] %s/world.mk: %zu scenes\n", dir.c_str(), data::ListScenes(cfg.value()).size());
+    return 0;
+  }
+  Status s = stages::RunWorld(dir, cfg.value(), vm.count("force"), vm["threads"].as<int>());
+  return s.ok() ? 0 : Fail(s);
+}
+
+int CmdStage(int argc, char** argv) {
+  po::options_description d("zsnav stage <scenes|render|graph|episodes>");
+  d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
+      "world", po::value<std::string>(), "world folder (holds world.json)")("scene", po::value<std::string>(),
+                                                                            "scene name, e.g. FloorPlan1")(
+      "force", "rerun even if up to date");
+  po::positional_options_description pos;
+  pos.add("stage", 1);
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code, &pos)) return code;
+  if (!vm.count("stage") || !vm.count("world"))
+    return Fail(Status::InvalidArgument("zsnav stage: expected a stage name and --world DIR"));
+  const std::string stage = vm["stage"].as<std::string>(), dir = vm["world"].as<std::string>();
+  auto cfg = stages::LoadWorld(dir);
+  if (!cfg.ok()) return Fail(cfg.status());
+  pipeline::StderrProgress progress(stage, stage == "render" ? "frames" : "items");
+  stages::StageOptions opt;
+  opt.force = vm.count("force");
+  opt.progress = &progress;
+  bool skipped = false;
+  Status s;
+  std::string what = stage;
+  if (stage == "episodes") {
+    s = stages::RunEpisodesStage(dir, cfg.value(), opt, &skipped);
+  } else {
+    if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
+    auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
+    if (!spec.ok()) return Fail(spec.status());
+    what += " " + spec.value().name;
+    if (stage == "scenes") s = stages::RunScenesStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else if (stage == "render") s = stages::RunRenderStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else if (stage == "graph") s = stages::RunGraphStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else return Fail(Status::InvalidArgument("zsnav stage: expected scenes|render|graph|episodes, got '" + stage + "'"));
+  }
+  if (!s.ok()) return Fail(s);
+  if (skipped) std::fprintf(stderr, "[%s] up to date\n", what.c_str());
+  else progress.Finish(what);
+  return 0;
+}
+
+int CmdEvaluate(int argc, char** argv) {
+  po::options_description d("zsnav evaluate");
+  stages::EvalOptions o;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
+      "agent", po::value<std::string>(&o.agent)->default_value("random"), "random | oracle")(
+      "split", po::value<std::string>(&o.split)->default_value("test"), "val | test")(
+      "seeds", po::value<int>(&o.seeds)->default_value(3), "evaluation seeds (mean ± std over them)")(
+      "out", po::value<std::string>(&o.out), "write the result JSON here");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  std::string md;
+  auto r = stages::Evaluate(o, &md);
+  if (!r.ok()) return Fail(r.status());
+  std::printf("%s", md.c_str());
+  return 0;
+}
+
+int CmdCatalog(int argc, char** argv) {
+  const data::Catalog& c = data::Catalog::Embedded();
+  std::printf("catalog %s: %zu classes, %d attributes\n", c.hash().c_str(), c.classes().size(), c.num_attributes());
+  for (const char* fam : {"thor", "robothor"}) {
+    for (int k = 0; k < 3; ++k) {
+      const auto& t = c.Targets(fam, data::TargetKind(k));
+      std::printf("%-9s %-8s %2zu:", fam, data::TargetKindName(data::TargetKind(k)), t.size());
+      for (int id : t) std::printf(" %s", c.cls(id).name.c_str());
+      std::printf("\n");
+    }
+  }
+  return 0;
+}
+
+int CmdBench(int argc, char** argv) {
+  po::options_description d("zsnav bench <render|env>");
+  std::string what, family;
+  int size = 300, threads = 2, max_frames = 4000;
+  int64_t steps = 20000000;
+  d.add_options()("help,h", "show this help")("what", po::value<std::string>(&what), "render | env")(
+      "family", po::value<std::string>(&family)->default_value("thor"), "thor | robothor")(
+      "size", po::value<int>(&size)->default_value(300), "frame width and height")(
+      "threads", po::value<int>(&threads)->default_value(2), "renderers (one OSMesa context each)")(
+      "max-frames", po::value<int>(&max_frames)->default_value(4000), "frames to render at most")(
+      "steps", po::value<int64_t>(&steps)->default_value(20000000), "environment steps");
+  po::positional_options_description pos;
+  pos.add("what", 1);
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code, &pos)) return code;
+  Status s;
+  if (what == "render") s = stages::BenchRender(family, size, threads, max_frames);
+  else if (what == "env") s = stages::BenchEnv(steps);
+  else s = Status::InvalidArgument("zsnav bench: expected render|env, got '" + what + "'");
+  return s.ok() ? 0 : Fail(s);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // llvmpipe rasterises in the calling thread: zsnav parallelises over
+  // scenes (one context per thread), which beats llvmpipe's own threads at
+  // small frames. An explicit LP_NUM_THREADS wins.
+  setenv("LP_NUM_THREADS", "0", 0);
+  if (argc < 2) {
+    std::fprintf(stderr, "%s", kUsage);
+    return 1;
+  }
+  const std::string cmd = argv[1];
+  if (cmd == "world") return CmdWorld(argc - 1, argv + 1, false);
+  if (cmd == "plan") return CmdWorld(argc - 1, argv + 1, true);
+  if (cmd == "stage") return CmdStage(argc - 1, argv + 1);
+  if (cmd == "evaluate") return CmdEvaluate(argc - 1, argv + 1);
+  if (cmd == "catalog") return CmdCatalog(argc - 1, argv + 1);
+  if (cmd == "bench") return CmdBench(argc - 1, argv + 1);
+  if (cmd == "--help" || cmd == "-h" || cmd == "help") {
+    std::printf("%s", kUsage);
+    return 0;
+  }
+  std::fprintf(stderr, "zsnav: unknown command '%s'\n%s", cmd.c_str(), kUsage);
+  return 1;
+}

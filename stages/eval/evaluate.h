@@ -1,0 +1,54 @@
+// Evaluation: SR and SPL (Anderson et al.; the SAVN line's compute_spl) per
+// target kind (known / unknown / unseen / all) and bucket (L>=1, L>=5 where
+// L is the shortest path in nodes, the final Done counted), mean and
+// standard deviation over seeds.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "data/store/nav_data.h"
+#include "models/baselines/simple_agents.h"
+#include "pipeline/json_config.h"
+#include "pipeline/status.h"
+
+namespace zsnav::stages {
+
+struct EpisodeResult {
+  int kind = 0;
+  int lstar = 0;
+  int length = 0;  // actions taken, Done included
+  bool success = false;
+};
+
+// One row of the table.
+struct MetricRow {
+  std::string kind, bucket;
+  double sr = 0, spl = 0, sr_std = 0, spl_std = 0;  // percent
+  int episodes = 0;
+};
+
+// SPL of one episode: success * L* / max(L, L*).
+double EpisodeSpl(const EpisodeResult& r);
+// Rows for kinds {known, unknown, unseen, all} x buckets {L>=1, L>=5} from
+// per-seed results (results[seed][episode]); std is the sample std over
+// seeds (0 for one seed).
+std::vector<MetricRow> Aggregate(const std::vector<std::vector<EpisodeResult>>& results);
+
+// Runs `agent` on the episodes: seed k draws from SplitSeed(k, "eval", i).
+std::vector<EpisodeResult> RunEpisodes(const std::vector<data::NavData>& scenes,
+                                       const std::vector<data::Episode>& episodes, models::Agent* agent,
+                                       uint64_t seed);
+
+struct EvalOptions {
+  std::string world, agent = "random", split = "test", out;
+  int seeds = 3;
+};
+
+// Loads the world's episodes and graphs, evaluates, writes the JSON
+// (atomically) and returns it; `markdown` receives the printed table.
+pipeline::StatusOr<pipeline::Json> Evaluate(const EvalOptions& opt, std::string* markdown);
+
+std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>& rows);
+
+}  // namespace zsnav::stages
