@@ -9,6 +9,8 @@
 #include <cmath>
 #include <cstring>
 
+#include "pipeline/check.h"
+
 namespace zsnav::data {
 
 using pipeline::Status;
@@ -96,6 +98,10 @@ struct Renderer::Impl {
   GLuint program = 0, vao = 0, vbo = 0, fbo = 0, rb[4] = {0, 0, 0, 0};
   GLint u_view = -1, u_proj = -1, u_eye = -1, u_light = -1;
   GLsizei vertex_count = 0;
+  int cols = 1, rows = 1;  // atlas of tiles
+  std::vector<uint8_t> rgb;
+  std::vector<uint16_t> ids;
+  std::vector<float> depth;
   Eigen::Vector3f light{0, 2.4f, 0};
   std::vector<std::vector<Eigen::Vector3f>> room_lights;
   std::vector<Box2> room_rects;
@@ -144,6 +150,12 @@ pipeline::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const RenderOptio
   m.u_proj = glGetUniformLocation(m.program, "u_proj");
   m.u_eye = glGetUniformLocation(m.program, "u_eye");
   m.u_light = glGetUniformLocation(m.program, "u_light");
+  if (opt.max_batch < 1 || opt.max_batch > 64)
+    return Status::InvalidArgument("Renderer::Create(): max_batch: expected 1..64, got " + std::to_string(opt.max_batch));
+  m.cols = 1;
+  while (m.cols * m.cols < opt.max_batch) ++m.cols;
+  m.rows = (opt.max_batch + m.cols - 1) / m.cols;
+  const int AW = m.cols * opt.width, AH = m.rows * opt.height;
   // Render targets: colour RGBA8, instance R16UI, depth R32F, z-buffer.
   glGenFramebuffers(1, &m.fbo);
   glBindFramebuffer(GL_FRAMEBUFFER, m.fbo);
@@ -152,15 +164,15 @@ pipeline::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const RenderOptio
   const GLenum points[4] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2, GL_DEPTH_ATTACHMENT};
   for (int i = 0; i < 4; ++i) {
     glBindRenderbuffer(GL_RENDERBUFFER, m.rb[i]);
-    glRenderbufferStorage(GL_RENDERBUFFER, formats[i], opt.width, opt.height);
+    glRenderbufferStorage(GL_RENDERBUFFER, formats[i], AW, AH);
     glFramebufferRenderbuffer(GL_FRAMEBUFFER, points[i], GL_RENDERBUFFER, m.rb[i]);
   }
   if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
     return Status::Environment("Renderer::Create(): framebuffer with RGBA8 + R16UI + R32F targets is incomplete");
   const GLenum bufs[3] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2};
   glDrawBuffers(3, bufs);
-  glViewport(0, 0, opt.width, opt.height);
   glEnable(GL_DEPTH_TEST);
+  glEnable(GL_SCISSOR_TEST);
   glDisable(GL_CULL_FACE);
   glGenVertexArrays(1, &m.vao);
   glGenBuffers(1, &m.vbo);
@@ -194,58 +206,88 @@ Status Renderer::LoadScene(const Scene& scene, const Catalog& catalog) {
   return Status::Ok();
 }
 
-void Renderer::Render(const CameraPose& pose, Frame* out) {
+void Renderer::Render(const CameraPose& pose, Frame* out) { RenderBatch(&pose, 1, out); }
+
+void Renderer::RenderBatch(const CameraPose* poses, int n, Frame* out) {
   Impl& m = *impl_;
+  ZSNAV_CHECK(n >= 1 && n <= opt_.max_batch) << "Renderer::RenderBatch(): n";
   const int W = opt_.width, H = opt_.height;
-  const float yaw = static_cast<float>(pose.rotation) * 3.14159265f / 180.f;
-  const float pitch = static_cast<float>(pose.horizon) * 3.14159265f / 180.f;
-  Eigen::Vector3f eye(pose.x, static_cast<float>(opt_.camera_height), pose.z);
-  Eigen::Vector3f f(std::sin(yaw) * std::cos(pitch), -std::sin(pitch), std::cos(yaw) * std::cos(pitch));
-  Eigen::Vector3f up0(0, 1, 0);
-  Eigen::Vector3f s = f.cross(up0).normalized();
-  Eigen::Vector3f u = s.cross(f);
-  Eigen::Matrix4f view = Eigen::Matrix4f::Identity();
-  view.block<1, 3>(0, 0) = s.transpose();
-  view.block<1, 3>(1, 0) = u.transpose();
-  view.block<1, 3>(2, 0) = -f.transpose();
-  view(0, 3) = -s.dot(eye), view(1, 3) = -u.dot(eye), view(2, 3) = f.dot(eye);
-  const float n = 0.05f, fa = 30.f, t = std::tan(static_cast<float>(opt_.fov_deg) * 3.14159265f / 360.f);
+  const float near = 0.05f, far = 30.f, t = std::tan(static_cast<float>(opt_.fov_deg) * 3.14159265f / 360.f);
   const float aspect = static_cast<float>(W) / static_cast<float>(H);
   Eigen::Matrix4f proj = Eigen::Matrix4f::Zero();
   proj(0, 0) = 1.f / (aspect * t);
   proj(1, 1) = -1.f / t;  // flipped: row 0 of the read-back is the top row
-  proj(2, 2) = -(fa + n) / (fa - n);
-  proj(2, 3) = -2.f * fa * n / (fa - n);
+  proj(2, 2) = -(far + near) / (far - near);
+  proj(2, 3) = -2.f * far * near / (far - near);
   proj(3, 2) = -1.f;
-  // The key light hangs from the ceiling of the room the camera is in.
-  Eigen::Vector3f light(pose.x, 2.4f, pose.z);
-  for (const auto& r : m.room_rects)
-    if (r.Contains(pose.x, pose.z)) light = {0.5f * (r.x0 + r.x1), 2.4f, 0.5f * (r.z0 + r.z1)};
   glUseProgram(m.program);
-  glUniformMatrix4fv(m.u_view, 1, GL_FALSE, view.data());
   glUniformMatrix4fv(m.u_proj, 1, GL_FALSE, proj.data());
-  glUniform3fv(m.u_eye, 1, eye.data());
-  glUniform3fv(m.u_light, 1, light.data());
   glBindFramebuffer(GL_FRAMEBUFFER, m.fbo);
+  glBindVertexArray(m.vao);
+  const int used_rows = (n + m.cols - 1) / m.cols, used_cols = n < m.cols ? n : m.cols;
+  const int AW = used_cols * W, AH = used_rows * H;
+  glScissor(0, 0, AW, AH);
   const float black[4] = {0, 0, 0, 1}, zero[4] = {0, 0, 0, 0};
   const GLuint zero_id[4] = {0, 0, 0, 0};
   glClearBufferfv(GL_COLOR, 0, black);
   glClearBufferuiv(GL_COLOR, 1, zero_id);
   glClearBufferfv(GL_COLOR, 2, zero);
   glClear(GL_DEPTH_BUFFER_BIT);
-  glBindVertexArray(m.vao);
-  glDrawArrays(GL_TRIANGLES, 0, m.vertex_count);
-  out->width = W, out->height = H;
-  out->rgb.resize(static_cast<size_t>(W * H * 3));
-  out->instance.resize(static_cast<size_t>(W * H));
-  out->depth.resize(static_cast<size_t>(W * H));
+  for (int k = 0; k < n; ++k) {
+    const CameraPose& pose = poses[k];
+    const float yaw = static_cast<float>(pose.rotation) * 3.14159265f / 180.f;
+    const float pitch = static_cast<float>(pose.horizon) * 3.14159265f / 180.f;
+    Eigen::Vector3f eye(pose.x, static_cast<float>(opt_.camera_height), pose.z);
+    Eigen::Vector3f f(std::sin(yaw) * std::cos(pitch), -std::sin(pitch), std::cos(yaw) * std::cos(pitch));
+    Eigen::Vector3f s = f.cross(Eigen::Vector3f(0, 1, 0)).normalized();
+    Eigen::Vector3f u = s.cross(f);
+    Eigen::Matrix4f view = Eigen::Matrix4f::Identity();
+    view.block<1, 3>(0, 0) = s.transpose();
+    view.block<1, 3>(1, 0) = u.transpose();
+    view.block<1, 3>(2, 0) = -f.transpose();
+    view(0, 3) = -s.dot(eye), view(1, 3) = -u.dot(eye), view(2, 3) = f.dot(eye);
+    // The key light hangs from the ceiling of the room the camera is in.
+    Eigen::Vector3f light(pose.x, 2.4f, pose.z);
+    for (const auto& r : m.room_rects)
+      if (r.Contains(pose.x, pose.z)) light = {0.5f * (r.x0 + r.x1), 2.4f, 0.5f * (r.z0 + r.z1)};
+    // Tile k: column k % cols, row k / cols from the top of the read-back.
+    const int tx = (k % m.cols) * W, ty = (k / m.cols) * H;
+    glViewport(tx, ty, W, H);
+    glScissor(tx, ty, W, H);
+    glUniformMatrix4fv(m.u_view, 1, GL_FALSE, view.data());
+    glUniform3fv(m.u_eye, 1, eye.data());
+    glUniform3fv(m.u_light, 1, light.data());
+    glDrawArrays(GL_TRIANGLES, 0, m.vertex_count);
+  }
+  m.rgb.resize(size_t(AW) * AH * 4);
+  m.ids.resize(size_t(AW) * AH);
+  m.depth.resize(size_t(AW) * AH);
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
   glReadBuffer(GL_COLOR_ATTACHMENT0);
-  glReadPixels(0, 0, W, H, GL_RGB, GL_UNSIGNED_BYTE, out->rgb.data());
+  glReadPixels(0, 0, AW, AH, GL_RGBA, GL_UNSIGNED_BYTE, m.rgb.data());  // RGBA: the buffer's own layout (fast path)
   glReadBuffer(GL_COLOR_ATTACHMENT1);
-  glReadPixels(0, 0, W, H, GL_RED_INTEGER, GL_UNSIGNED_SHORT, out->instance.data());
+  glReadPixels(0, 0, AW, AH, GL_RED_INTEGER, GL_UNSIGNED_SHORT, m.ids.data());
   glReadBuffer(GL_COLOR_ATTACHMENT2);
-  glReadPixels(0, 0, W, H, GL_RED, GL_FLOAT, out->depth.data());
+  glReadPixels(0, 0, AW, AH, GL_RED, GL_FLOAT, m.depth.data());
+  // With the flipped projection, a tile's image row y sits at atlas row
+  // ty + y counted from the bottom of the framebuffer = row ty + y of the
+  // read-back: tiles are contiguous row blocks.
+  for (int k = 0; k < n; ++k) {
+    Frame& fr = out[k];
+    fr.width = W, fr.height = H;
+    fr.rgb.resize(size_t(W) * H * 3);
+    fr.instance.resize(size_t(W) * H);
+    fr.depth.resize(size_t(W) * H);
+    const int tx = (k % m.cols) * W, ty = (k / m.cols) * H;
+    for (int y = 0; y < H; ++y) {
+      const size_t src = size_t(ty + y) * AW + tx, dst = size_t(y) * W;
+      const uint8_t* in = &m.rgb[src * 4];
+      uint8_t* o = &fr.rgb[dst * 3];
+      for (int x = 0; x < W; ++x) o[3 * x] = in[4 * x], o[3 * x + 1] = in[4 * x + 1], o[3 * x + 2] = in[4 * x + 2];
+      std::memcpy(&fr.instance[dst], &m.ids[src], size_t(W) * sizeof(uint16_t));
+      std::memcpy(&fr.depth[dst], &m.depth[src], size_t(W) * sizeof(float));
+    }
+  }
 }
 
 }  // namespace zsnav::data

@@ -35,6 +35,9 @@ struct RenderOptions {
   int width = 96, height = 96;
   double fov_deg = 100.0;  // vertical
   double camera_height = 1.5;
+  // Views drawn in one pass into a tile atlas (one flush and one read-back
+  // per batch, so llvmpipe's rasteriser threads share a large frame).
+  int max_batch = 16;
 };
 
 class Renderer {
@@ -46,6 +49,9 @@ class Renderer {
   // Uploads a scene's geometry (replaces the previous one).
   pipeline::Status LoadScene(const Scene& scene, const Catalog& catalog);
   void Render(const CameraPose& pose, Frame* out);
+  // Renders up to options().max_batch views in one pass; out[i] is pose[i].
+  // Gives the same pixels as Render() per view (tested).
+  void RenderBatch(const CameraPose* poses, int n, Frame* out);
   int triangles() const { return triangles_; }
   const RenderOptions& options() const { return opt_; }
   // The renderer string of the GL driver ("llvmpipe (LLVM 15.0.6, 256 bits)").

@@ -1,6 +1,7 @@
 #include "stages/bench/bench.h"
 
 #include <chrono>
+#include <cstdlib>
 #include <cstdio>
 #include <thread>
 
@@ -17,15 +18,20 @@ double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-// One paper-profile scene of the family (its first test scene).
+// One paper-profile scene of the family: thor's first test kitchen
+// (FloorPlan26), robothor's first test apartment.
 data::Scene BenchScene(const data::WorldConfig& cfg) {
-  auto specs = data::ListScenes(cfg);
-  data::SceneSpec spec = specs.back();
+  data::SceneSpec spec;
+  for (const auto& s : data::ListScenes(cfg))
+    if (s.split == 2 && s.room_type <= 0) {
+      spec = s;
+      break;
+    }
   return data::GenerateScene(cfg, data::Catalog::Embedded(), spec, nullptr);
 }
 }  // namespace
 
-pipeline::Status BenchRender(const std::string& family, int size, int threads, int max_frames) {
+pipeline::Status BenchRender(const std::string& family, int size, int threads, int max_frames, int batch) {
   auto c = data::WorldConfig::ForProfile(family, "paper");
   if (!c.ok()) return c.status();
   data::WorldConfig cfg = c.value();
@@ -42,6 +48,7 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
     ro.width = ro.height = size;
     ro.fov_deg = cfg.fov_deg;
     ro.camera_height = cfg.camera_height;
+    ro.max_batch = batch;
     auto r = data::Renderer::Create(ro);
     if (!r.ok()) {
       status[size_t(t)] = r.status();
@@ -53,10 +60,16 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
     data::Frame fr;
     r.value()->Render({0, 0, 0, 0}, &fr);  // warm-up (shader JIT)
     t_start[size_t(t)] = Now();
+    // This thread's share of the states, rendered in batches.
+    std::vector<data::CameraPose> poses;
     for (int s = t; s < S; s += threads) {
       const graph::State& st = g.states()[size_t(s)];
-      r.value()->Render({float(g.X(st)), float(g.Z(st)), st.rotation * 45, graph::kHorizonDeg[st.horizon]}, &fr);
+      poses.push_back({float(g.X(st)), float(g.Z(st)), st.rotation * 45, graph::kHorizonDeg[st.horizon]});
     }
+    const int b = r.value()->options().max_batch;
+    std::vector<data::Frame> frames(static_cast<size_t>(b));
+    for (size_t k = 0; k < poses.size(); k += size_t(b))
+      r.value()->RenderBatch(&poses[k], static_cast<int>(std::min(poses.size() - k, size_t(b))), frames.data());
     t_end[size_t(t)] = Now();
   };
   std::vector<std::thread> pool;
@@ -68,7 +81,8 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
   std::printf("scene: %s (%s, %zu instances, %d triangles)\n", scene.name.c_str(), family.c_str(),
               scene.instances.size(), tris[0]);
   std::printf("gl_renderer: %s\n", gl[0].c_str());
-  std::printf("frames: %d at %dx%d, threads: %d, seconds: %.3f\n", S, size, size, threads, t1 - t0);
+  std::printf("frames: %d at %dx%d, contexts: %d, batch: %d, LP_NUM_THREADS=%s, seconds: %.3f\n", S, size, size, threads, batch,
+              std::getenv("LP_NUM_THREADS") ? std::getenv("LP_NUM_THREADS") : "unset", t1 - t0);
   std::printf("render_fps: %.1f\n", S / (t1 - t0));
   return pipeline::Status::Ok();
 }

@@ -10,7 +10,7 @@ namespace zsnav::stages {
 // Renders every state of one generated scene at size x size with `threads`
 // renderers (one OSMesa context each); prints `render_fps: X` (frame sets of
 // RGB + depth + instance ids, read back to host memory, per second).
-pipeline::Status BenchRender(const std::string& family, int size, int threads, int max_frames);
+pipeline::Status BenchRender(const std::string& family, int size, int threads, int max_frames, int batch);
 // Random actions in the offline environment; prints `env_steps_per_s: X`.
 pipeline::Status BenchEnv(int64_t steps);
 

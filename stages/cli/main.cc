@@ -189,12 +189,13 @@ int CmdCatalog(int argc, char** argv) {
 int CmdBench(int argc, char** argv) {
   po::options_description d("zsnav bench <render|env>");
   std::string what, family;
-  int size = 300, threads = 2, max_frames = 4000;
+  int size = 300, threads = 1, max_frames = 4000, batch = 16;
   int64_t steps = 20000000;
   d.add_options()("help,h", "show this help")("what", po::value<std::string>(&what), "render | env")(
       "family", po::value<std::string>(&family)->default_value("thor"), "thor | robothor")(
       "size", po::value<int>(&size)->default_value(300), "frame width and height")(
-      "threads", po::value<int>(&threads)->default_value(2), "renderers (one OSMesa context each)")(
+      "threads", po::value<int>(&threads)->default_value(1), "renderers (one OSMesa context each)")(
+      "batch", po::value<int>(&batch)->default_value(16), "views per pass (tile atlas)")(
       "max-frames", po::value<int>(&max_frames)->default_value(4000), "frames to render at most")(
       "steps", po::value<int64_t>(&steps)->default_value(20000000), "environment steps");
   po::positional_options_description pos;
@@ -203,7 +204,7 @@ int CmdBench(int argc, char** argv) {
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code, &pos)) return code;
   Status s;
-  if (what == "render") s = stages::BenchRender(family, size, threads, max_frames);
+  if (what == "render") s = stages::BenchRender(family, size, threads, max_frames, batch);
   else if (what == "env") s = stages::BenchEnv(steps);
   else s = Status::InvalidArgument("zsnav bench: expected render|env, got '" + what + "'");
   return s.ok() ? 0 : Fail(s);
@@ -212,10 +213,11 @@ int CmdBench(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  // llvmpipe rasterises in the calling thread: zsnav parallelises over
-  // scenes (one context per thread), which beats llvmpipe's own threads at
-  // small frames. An explicit LP_NUM_THREADS wins.
-  setenv("LP_NUM_THREADS", "0", 0);
+  // llvmpipe serialises rasterisation across the contexts of one process
+  // (measured: two contexts on two threads render no faster than one), so
+  // its own rasteriser threads are what use both cores. An explicit
+  // LP_NUM_THREADS wins.
+  setenv("LP_NUM_THREADS", "2", 0);
   if (argc < 2) {
     std::fprintf(stderr, "%s", kUsage);
     return 1;

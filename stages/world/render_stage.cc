@@ -118,26 +118,31 @@ Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, cons
   const std::vector<float> ray = RayFactors(cfg);
   // Frames go out in blocks to bound memory (the paper profile's scenes
   // hold several thousand 300x300 frames).
-  const int kBlock = 32;
+  const int batch = r->options().max_batch, kBlock = 2 * batch;
   std::vector<uint8_t> rgb;
   std::vector<uint16_t> depth, inst;
-  data::Frame fr;
+  std::vector<data::Frame> frames(static_cast<size_t>(kBlock));
+  std::vector<data::CameraPose> poses;
   for (int s0 = 0; s0 < S; s0 += kBlock) {
     const int n = std::min(kBlock, S - s0);
     rgb.resize(size_t(n) * H * W * 3);
     depth.resize(size_t(n) * H * W);
     inst.resize(size_t(n) * H * W);
+    poses.clear();
     for (int k = 0; k < n; ++k) {
       const graph::State& sv = g.states()[size_t(s0 + k)];
-      data::CameraPose pose{static_cast<float>(g.X(sv)), static_cast<float>(g.Z(sv)), sv.rotation * 45,
-                            graph::kHorizonDeg[sv.horizon]};
-      r->Render(pose, &fr);
+      poses.push_back({static_cast<float>(g.X(sv)), static_cast<float>(g.Z(sv)), sv.rotation * 45,
+                       graph::kHorizonDeg[sv.horizon]});
+      stats.states.insert(stats.states.end(), {sv.i, sv.j, sv.rotation, sv.horizon});
+    }
+    for (int k0 = 0; k0 < n; k0 += batch) r->RenderBatch(&poses[size_t(k0)], std::min(batch, n - k0), &frames[size_t(k0)]);
+    for (int k = 0; k < n; ++k) {
+      const data::Frame& fr = frames[size_t(k)];
       std::copy(fr.rgb.begin(), fr.rgb.end(), rgb.begin() + long(k) * H * W * 3);
       std::copy(fr.instance.begin(), fr.instance.end(), inst.begin() + long(k) * H * W);
       for (size_t q = 0; q < fr.depth.size(); ++q)
         depth[size_t(k) * H * W + q] = static_cast<uint16_t>(std::min(65535.f, std::round(fr.depth[q] * 1000.f)));
       AccumulateInstanceStats(fr, ray, &stats);
-      stats.states.insert(stats.states.end(), {sv.i, sv.j, sv.rotation, sv.horizon});
     }
     const hsize_t hn = static_cast<hsize_t>(n), h0 = static_cast<hsize_t>(s0);
     ZSNAV_RETURN_IF_ERROR(f.WriteBlock("/rgb", h0, Dims{hn, hh, hw, 3}, rgb.data()));
