@@ -43,7 +43,8 @@ bench: build
 	$(ZSNAV) bench env
 
 golden-update: build
-	ZSNAV_GOLDEN_UPDATE=1 $(BUILD)/bin/zsnav_tests --gtest_filter='*Golden*'
+	ZSNAV_GOLDEN_UPDATE=1 $(BUILD)/bin/render_renderer_test --gtest_filter='*Golden*'
+	git status --short tests/golden
 
 asan: deps
 	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Debug -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null

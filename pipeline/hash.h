@@ -8,7 +8,7 @@
 
 namespace zsnav::pipeline {
 
-constexpr uint64_t kFnvOffset = 1469598103934665603ULL;
+constexpr uint64_t kFnvOffset = 14695981039346656037ULL;
 
 uint64_t Fnv1a(const void* data, size_t n, uint64_t h = kFnvOffset);
 inline uint64_t Fnv1a(std::string_view s, uint64_t h = kFnvOffset) { return Fnv1a(s.data(), s.size(), h); }

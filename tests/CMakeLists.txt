@@ -1,1 +1,29 @@
 find_package(GTest REQUIRED)
+include(GoogleTest)
+
+set(ZSNAV_TEST_TMP ${CMAKE_BINARY_DIR}/test_tmp)
+configure_file(support/test_paths.h.in ${CMAKE_CURRENT_BINARY_DIR}/test_paths.h @ONLY)
+
+add_library(zsnav_test_support STATIC
+  support/tiny_world.cc
+)
+target_include_directories(zsnav_test_support PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(zsnav_test_support PUBLIC zsnav_stages GTest::gtest zsnav_opencv)
+
+# zsnav_add_test(dir/name LABEL): tests/dir/name_test.cc, one executable each,
+# every TEST a ctest entry with the label.
+function(zsnav_add_test name label)
+  string(REPLACE "/" "_" target ${name}_test)
+  add_executable(${target} ${name}_test.cc)
+  target_link_libraries(${target} PRIVATE zsnav_test_support GTest::gtest_main)
+  gtest_discover_tests(${target} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+zsnav_add_test(pipeline/spine unit)
+zsnav_add_test(data/catalog unit)
+zsnav_add_test(data/world_config unit)
+zsnav_add_test(data/scene_gen unit)
+zsnav_add_test(graph/state_graph unit)
+zsnav_add_test(stages/evaluate unit)
+zsnav_add_test(render/renderer render)
+zsnav_add_test(stages/world e2e)

@@ -97,7 +97,8 @@ class MeshBuilder {
 
 void AddInstance(MeshBuilder* mb, const Instance& in) {
   const float x0 = in.cx - in.ex / 2, x1 = in.cx + in.ex / 2, z0 = in.cz - in.ez / 2, z1 = in.cz + in.ez / 2;
-  const float y0 = in.y, y1 = in.y + in.ey;
+  // Floor objects start 1 mm up so their bottoms do not z-fight the floor.
+  const float y0 = in.y > 0 ? in.y : 0.001f, y1 = in.y + in.ey;
   mb->SetMaterial(in.look, static_cast<float>(in.id), in.cx, in.y, in.cz);
   const Appearance& a = in.look;
   // The back of an object is opposite its front (facing).

@@ -50,7 +50,8 @@ class Renderer {
   pipeline::Status LoadScene(const Scene& scene, const Catalog& catalog);
   void Render(const CameraPose& pose, Frame* out);
   // Renders up to options().max_batch views in one pass; out[i] is pose[i].
-  // Gives the same pixels as Render() per view (tested).
+  // Matches Render() per view but for rare edge pixels (a view's tile
+  // offset changes the rasteriser's sub-pixel snapping; tested).
   void RenderBatch(const CameraPose* poses, int n, Frame* out);
   int triangles() const { return triangles_; }
   const RenderOptions& options() const { return opt_; }

@@ -19,6 +19,9 @@ namespace {
 
 constexpr float kWallHalf = 0.05f;  // walls are 0.1 m thick, centred on the room edge
 constexpr float kDoorWidth = 1.0f;
+// Objects rest 2 mm above surfaces and off walls: coplanar faces would
+// z-fight, and their pixels would depend on rounding.
+constexpr float kRestGap = 0.002f;
 
 float Snap(double v, double step) { return static_cast<float>(std::round(v / step) * step); }
 
@@ -307,10 +310,10 @@ class Generator {
       SetExtents(&in, c);
       if (side == 0 || side == 2) {
         in.cx = static_cast<float>(rng_.Uniform(inner.x0 + 0.2, inner.x1 - 0.2));
-        in.cz = side == 0 ? inner.z0 + in.ez / 2 : inner.z1 - in.ez / 2;
+        in.cz = side == 0 ? inner.z0 + in.ez / 2 + kRestGap : inner.z1 - in.ez / 2 - kRestGap;
       } else {
         in.cz = static_cast<float>(rng_.Uniform(inner.z0 + 0.2, inner.z1 - 0.2));
-        in.cx = side == 1 ? inner.x0 + in.ex / 2 : inner.x1 - in.ex / 2;
+        in.cx = side == 1 ? inner.x0 + in.ex / 2 + kRestGap : inner.x1 - in.ex / 2 - kRestGap;
       }
       in.y = 1.15f;
       Box2 fp = in.footprint();
@@ -371,7 +374,7 @@ class Generator {
       if (in.ex > sp.area.x1 - sp.area.x0 || in.ez > sp.area.z1 - sp.area.z0) continue;
       in.cx = static_cast<float>(rng_.Uniform(sp.area.x0 + in.ex / 2, sp.area.x1 - in.ex / 2));
       in.cz = static_cast<float>(rng_.Uniform(sp.area.z0 + in.ez / 2, sp.area.z1 - in.ez / 2));
-      in.y = sp.y;
+      in.y = sp.y + kRestGap;  // resting on, not coplanar with, the surface
       in.parent = sp.instance;
       if (!Fits(in, sp.area, SameSupport(sp.instance, room), 0.02f)) continue;
       in.id = static_cast<int>(s_.instances.size()) + 1;

@@ -109,6 +109,9 @@ int CmdWorld(int argc, char** argv, bool plan_only) {
     std::fprintf(stderr, "[plan] %s/world.mk: %zu scenes\n", dir.c_str(), data::ListScenes(cfg.value()).size());
     return 0;
   }
+  // Several scenes at once: llvmpipe's rasteriser runs in each calling
+  // thread (measured faster at small frames than its own threads).
+  if (vm["threads"].as<int>() > 1) setenv("LP_NUM_THREADS", "0", 0);
   Status s = stages::RunWorld(dir, cfg.value(), vm.count("force"), vm["threads"].as<int>());
   return s.ok() ? 0 : Fail(s);
 }
@@ -212,12 +215,15 @@ int CmdBench(int argc, char** argv) {
 
 }  // namespace
 
+bool cmd_is_world(int argc, char** argv) { return argc > 1 && std::string(argv[1]) == "world"; }
+
 int main(int argc, char** argv) {
   // llvmpipe serialises rasterisation across the contexts of one process
   // (measured: two contexts on two threads render no faster than one), so
-  // its own rasteriser threads are what use both cores. An explicit
-  // LP_NUM_THREADS wins.
-  setenv("LP_NUM_THREADS", "2", 0);
+  // for one scene its own rasteriser threads are what use both cores; see
+  // CmdWorld for many scenes. An explicit LP_NUM_THREADS always wins.
+  const bool many_scenes = cmd_is_world(argc, argv);
+  if (!many_scenes) setenv("LP_NUM_THREADS", "2", 0);
   if (argc < 2) {
     std::fprintf(stderr, "%s", kUsage);
     return 1;

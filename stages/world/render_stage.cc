@@ -29,6 +29,7 @@ data::Renderer* ThreadRenderer(const data::WorldConfig& cfg, Status* status) {
   data::RenderOptions ro;
   ro.width = cfg.image_width, ro.height = cfg.image_height, ro.fov_deg = cfg.fov_deg;
   ro.camera_height = cfg.camera_height;
+  ro.max_batch = kRenderBatch;
   std::string k = RenderConfigJson(cfg);
   if (!renderer || key != k) {
     renderer.reset();

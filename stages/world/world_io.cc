@@ -54,7 +54,8 @@ std::string ScenesConfigJson(const WorldConfig& c) {
 std::string RenderConfigJson(const WorldConfig& c) {
   return Json{{"image_width", c.image_width}, {"image_height", c.image_height}, {"fov_deg", c.fov_deg},
               {"camera_height", c.camera_height}, {"grid", c.grid}, {"agent_radius", c.agent_radius},
-              {"gzip_level", c.gzip_level}}
+              {"gzip_level", c.gzip_level},
+              {"render_batch", kRenderBatch}}
       .dump();
 }
 std::string GraphConfigJson(const WorldConfig& c) {

@@ -28,6 +28,9 @@ namespace zsnav::stages {
 using pipeline::Status;
 using pipeline::StatusOr;
 
+// Views per rendering pass: part of the render fingerprint, since edge
+// pixels depend on the tile a view is drawn in.
+constexpr int kRenderBatch = 16;
 constexpr int64_t kScenesSchema = 1, kFramesSchema = 1, kGraphSchema = 1, kEpisodesSchema = 1;
 
 struct WorldPaths {

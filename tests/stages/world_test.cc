@@ -1,0 +1,251 @@
+// End to end on the tiny worlds: the world stages, their contracts
+// (idempotent, resumable, byte-identical, atomic on bad input), strict
+// zero-shot, visibility = success, and the Oracle's SR/SPL = 100.
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <set>
+
+#include "data/store/frames.h"
+#include "data/store/nav_data.h"
+#include "data/world/scene.h"
+#include "pipeline/artifact.h"
+#include "stages/eval/evaluate.h"
+#include "stages/world/world_stages.h"
+#include "tests/support/tiny_world.h"
+
+namespace zsnav::stages {
+namespace {
+
+class WorldTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string why;
+    if (!testing::OsmesaAvailable(&why)) GTEST_SKIP() << "OSMesa context unavailable: " << why;
+  }
+};
+
+std::vector<std::string> ArtifactPaths(const std::string& dir, const data::WorldConfig& cfg) {
+  WorldPaths p{dir};
+  std::vector<std::string> out{p.config(), p.episodes()};
+  for (const auto& s : data::ListScenes(cfg)) {
+    out.push_back(p.scene(s.name));
+    out.push_back(p.frames(s.name));
+    out.push_back(p.graph(s.name));
+  }
+  return out;
+}
+
+void Copy(const std::string& from, const std::string& to) {
+  std::string cmd = "rm -rf '" + to + "' && cp -r '" + from + "' '" + to + "'";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+}
+
+double MTime(const std::string& path) {
+  struct stat st;
+  if (stat(path.c_str(), &st) != 0) return -1;
+  return double(st.st_mtim.tv_sec) + 1e-9 * double(st.st_mtim.tv_nsec);
+}
+
+TEST_F(WorldTest, OracleScoresFullSrAndSplRandomIsLow) {
+  for (const char* fam : {"thor", "robothor"}) {
+    std::string dir = testing::TinyWorld(fam);
+    for (const char* split : {"val", "test"}) {
+      EvalOptions o;
+      o.world = dir, o.agent = "oracle", o.split = split, o.seeds = 1;
+      auto r = Evaluate(o, nullptr);
+      ASSERT_TRUE(r.ok()) << r.status().ToString();
+      int kinds_seen = 0;
+      for (const auto& row : r.value()["rows"]) {
+        if (row["episodes"].get<int>() == 0) continue;
+        EXPECT_DOUBLE_EQ(row["sr"].get<double>(), 100.0) << fam << " " << split << " " << row.dump();
+        EXPECT_DOUBLE_EQ(row["spl"].get<double>(), 100.0) << fam << " " << split << " " << row.dump();
+        kinds_seen += row["bucket"] == "L>=1" && row["kind"] != "all";
+      }
+      EXPECT_EQ(kinds_seen, 3) << fam << " " << split << ": every kind must have episodes";
+      o.agent = "random", o.seeds = 3;
+      auto rr = Evaluate(o, nullptr);
+      ASSERT_TRUE(rr.ok());
+      for (const auto& row : rr.value()["rows"])
+        if (row["kind"] == "all" && row["bucket"] == "L>=1") {
+          EXPECT_LT(row["sr"].get<double>(), 20.0) << fam;
+        }
+    }
+  }
+}
+
+TEST_F(WorldTest, StrictZeroShotNoUnseenInstanceInTrainingScenes) {
+  for (const char* fam : {"thor", "robothor"}) {
+    std::string dir = testing::TinyWorld(fam);
+    auto cfg = LoadWorld(dir).value();
+    const auto& cat = data::Catalog::Embedded();
+    for (const auto& spec : data::ListScenes(cfg)) {
+      auto f = pipeline::H5File::Open(WorldPaths{dir}.scene(spec.name));
+      ASSERT_TRUE(f.ok());
+      auto s = data::ReadScene(f.value(), "/scene", cat);
+      ASSERT_TRUE(s.ok());
+      for (const auto& in : s.value().instances)
+        if (spec.split == 0) {
+          EXPECT_NE(cat.Kind(fam, in.class_id), data::TargetKind::kUnseen) << spec.name;
+        }
+      // ... and no unseen pixel in any training frame.
+      if (spec.split != 0) continue;
+      auto g = pipeline::H5File::Open(WorldPaths{dir}.graph(spec.name));
+      auto d = data::ReadNavData(g.value());
+      for (int t = 0; t < d.value().num_targets(); ++t) EXPECT_NE(d.value().targets[size_t(2 * t + 1)], 2);
+    }
+  }
+}
+
+TEST_F(WorldTest, SuccessStatesAreExactlyTheStatesWhereTheTargetIsVisible) {
+  std::string dir = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(dir).value();
+  for (const auto& spec : data::ListScenes(cfg)) {
+    auto g = pipeline::H5File::Open(WorldPaths{dir}.graph(spec.name));
+    auto fr = pipeline::H5File::Open(WorldPaths{dir}.frames(spec.name));
+    auto d = data::ReadNavData(g.value()).take();
+    auto st = data::ReadFrameStats(fr.value()).take();
+    const int S = d.num_states();
+    for (int t = 0; t < d.num_targets(); ++t) {
+      const int cls = d.targets[size_t(2 * t)];
+      for (int s = 0; s < S; ++s) {
+        bool visible = false;  // recomputed from the frames' pixel statistics
+        for (int k = st.inst_offsets[size_t(s)]; k < st.inst_offsets[size_t(s) + 1]; ++k)
+          visible |= d.instance_class[size_t(st.inst_ids[size_t(k)])] == cls &&
+                     st.inst_pixels[size_t(k)] >= cfg.min_visible_pixels &&
+                     st.inst_min_dist[size_t(k)] <= cfg.visibility_distance;
+        EXPECT_EQ(d.dist[size_t(t) * S + s] == 0, visible) << spec.name << " state " << s;
+        EXPECT_EQ(d.optimal_action[size_t(t) * S + s] == 5, visible);
+      }
+    }
+  }
+  // Episodes: start not already a success state, L* counts the Done.
+  auto ef = pipeline::H5File::Open(WorldPaths{dir}.episodes());
+  auto eps = data::ReadEpisodes(ef.value()).take();
+  EXPECT_EQ(eps.val.size(), size_t(4 * cfg.episodes_per_room_type));
+  for (const auto& e : eps.test) {
+    EXPECT_GE(e.lstar, 2);
+    EXPECT_EQ(e.max_steps, e.room_type == 1 ? cfg.max_steps_eval_large : cfg.max_steps_eval);
+  }
+}
+
+TEST_F(WorldTest, RunningAgainIsUpToDateAndChangesNothing) {
+  std::string dir = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(dir).value();
+  std::vector<double> before;
+  for (const auto& p : ArtifactPaths(dir, cfg)) before.push_back(MTime(p));
+  ASSERT_TRUE(RunWorld(dir, cfg, false, 2).ok());
+  std::vector<double> after;
+  for (const auto& p : ArtifactPaths(dir, cfg)) after.push_back(MTime(p));
+  EXPECT_EQ(before, after);
+  bool skipped = false;
+  ASSERT_TRUE(RunRenderStage(dir, cfg, data::ListScenes(cfg)[0], {}, &skipped).ok());
+  EXPECT_TRUE(skipped);
+}
+
+TEST_F(WorldTest, SameSeedSameBytesOtherSeedOtherScenes) {
+  std::string a = testing::TinyWorld("thor", 1);
+  std::string b = testing::FreshDir("world_same_seed");
+  auto cfg = testing::TinyConfig("thor", 1);
+  ASSERT_TRUE(RunWorld(b, cfg, false, 1).ok());  // one thread this time
+  auto pa = ArtifactPaths(a, cfg), pb = ArtifactPaths(b, cfg);
+  for (size_t i = 0; i < pa.size(); ++i)
+    EXPECT_TRUE(testing::ReadBytes(pa[i]) == testing::ReadBytes(pb[i])) << pa[i] << " differs from " << pb[i];
+  std::string c = testing::TinyWorld("thor", 2);
+  auto pc = ArtifactPaths(c, testing::TinyConfig("thor", 2));
+  int differ = 0;
+  for (size_t i = 0; i < pa.size(); ++i) differ += testing::ReadBytes(pa[i]) != testing::ReadBytes(pc[i]);
+  EXPECT_GT(differ, int(pa.size()) / 2);
+}
+
+TEST_F(WorldTest, ResumeAfterKillEqualsAFullRun) {
+  std::string full = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(full).value();
+  std::string dir = testing::FreshDir("world_resume");
+  Copy(full, dir);
+  WorldPaths p{dir};
+  auto specs = data::ListScenes(cfg);
+  // A run killed mid-way: later scenes missing, one render half-written.
+  for (size_t i = specs.size() / 2; i < specs.size(); ++i) {
+    std::remove(p.frames(specs[i].name).c_str());
+    std::remove(p.graph(specs[i].name).c_str());
+    if (i % 2) std::remove(p.scene(specs[i].name).c_str());
+  }
+  std::remove(p.episodes().c_str());
+  std::string half = testing::ReadBytes(WorldPaths{full}.frames(specs.back().name));
+  { std::ofstream(p.frames(specs.back().name) + ".partial", std::ios::binary) << half.substr(0, half.size() / 2); }
+  ASSERT_TRUE(RunWorld(dir, cfg, false, 2).ok());
+  auto pa = ArtifactPaths(full, cfg), pb = ArtifactPaths(dir, cfg);
+  for (size_t i = 0; i < pa.size(); ++i)
+    EXPECT_TRUE(testing::ReadBytes(pa[i]) == testing::ReadBytes(pb[i])) << pb[i];
+  EXPECT_FALSE(pipeline::FileExists(p.frames(specs.back().name) + ".partial"));
+}
+
+TEST_F(WorldTest, CorruptOrMissingInputsGiveDataErrorsAndNoOutput) {
+  std::string full = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(full).value();
+  std::string dir = testing::FreshDir("world_corrupt");
+  Copy(full, dir);
+  WorldPaths p{dir};
+  auto spec = data::ListScenes(cfg)[0];
+  // A scene artifact of another schema version.
+  {
+    auto f = pipeline::H5File::Open(p.scene(spec.name), true);
+    ASSERT_TRUE(f.ok());
+    ASSERT_TRUE(f.value().SetAttr("/", "zsnav_schema_version", int64_t{99}).ok());
+  }
+  std::remove(p.frames(spec.name).c_str());
+  bool skipped = false;
+  Status s = RunRenderStage(dir, cfg, spec, {}, &skipped);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.code(), Status::Code::kDataError);
+  EXPECT_NE(s.message().find(p.scene(spec.name) + ": zsnav_schema_version: expected 1, got 99"), std::string::npos)
+      << s.message();
+  EXPECT_FALSE(pipeline::FileExists(p.frames(spec.name)));
+  EXPECT_FALSE(pipeline::FileExists(p.frames(spec.name) + ".partial"));
+  // A truncated graph artifact: evaluation names it.
+  auto eps_scene = data::ListScenes(cfg).back();
+  std::string bytes = testing::ReadBytes(p.graph(eps_scene.name));
+  { std::ofstream(p.graph(eps_scene.name), std::ios::binary) << bytes.substr(0, 200); }
+  EvalOptions o;
+  o.world = dir, o.agent = "oracle";
+  auto r = Evaluate(o, nullptr);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find(p.graph(eps_scene.name)), std::string::npos) << r.status().message();
+  // A missing artifact.
+  std::remove(p.graph(eps_scene.name).c_str());
+  r = Evaluate(o, nullptr);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), Status::Code::kNotFound);
+  // Not a world at all.
+  o.world = testing::FreshDir("world_not_a_world");
+  r = Evaluate(o, nullptr);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("world.json: missing"), std::string::npos);
+}
+
+TEST_F(WorldTest, WorldJsonIsCheckedStrictly) {
+  std::string dir = testing::FreshDir("world_json");
+  auto cfg = testing::TinyConfig();
+  ASSERT_TRUE(InitWorld(dir, cfg, false).ok());
+  ASSERT_TRUE(InitWorld(dir, cfg, false).ok());  // same settings: fine
+  auto other = cfg;
+  other.seed = 77;
+  Status s = InitWorld(dir, other, false);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("--force"), std::string::npos);
+  ASSERT_TRUE(InitWorld(dir, other, true).ok());
+  { std::ofstream(dir + "/world.json") << R"({"family": "thor", "profile": "tiny", "seeds": 3})"; }
+  auto c = LoadWorld(dir);
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().message().find("world.json: unknown key 'seeds'"), std::string::npos) << c.status().message();
+  { std::ofstream(dir + "/world.json") << R"({"family": "thor", "profile": "tiny", "grid": "0.25"})"; }
+  c = LoadWorld(dir);
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().message().find("field 'grid': expected a number, got string"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace zsnav::stages

@@ -1,0 +1,65 @@
+#include "tests/support/tiny_world.h"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include "data/render/renderer.h"
+#include "pipeline/artifact.h"
+#include "pipeline/check.h"
+#include "stages/world/world_stages.h"
+#include "test_paths.h"
+
+namespace zsnav::testing {
+
+std::string FreshDir(const std::string& name) {
+  std::string dir = std::string(ZSNAV_TEST_TMP) + "/" + name;
+  std::string cmd = "rm -rf '" + dir + "'";
+  ZSNAV_CHECK_EQ(std::system(cmd.c_str()), 0);
+  ZSNAV_CHECK(pipeline::MakeDirs(dir));
+  return dir;
+}
+
+data::WorldConfig TinyConfig(const std::string& family, uint64_t seed) {
+  auto c = data::WorldConfig::ForProfile(family, "tiny");
+  ZSNAV_CHECK(c.ok());
+  data::WorldConfig cfg = c.value();
+  cfg.seed = seed;
+  return cfg;
+}
+
+std::string TinyWorld(const std::string& family, uint64_t seed) {
+  ZSNAV_CHECK(pipeline::MakeDirs(ZSNAV_TEST_TMP));
+  std::string dir = std::string(ZSNAV_TEST_TMP) + "/shared_tiny_" + family + "_s" + std::to_string(seed);
+  std::string lock = dir + ".lock";
+  int fd = open(lock.c_str(), O_CREAT | O_RDWR, 0644);
+  ZSNAV_CHECK_GE(fd, 0);
+  flock(fd, LOCK_EX);
+  setenv("LP_NUM_THREADS", "0", 0);
+  pipeline::Status s = stages::RunWorld(dir, TinyConfig(family, seed), false, 2);
+  flock(fd, LOCK_UN);
+  close(fd);
+  ZSNAV_CHECK(s.ok()) << s.ToString();
+  return dir;
+}
+
+std::string ReadBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+bool OsmesaAvailable(std::string* why) {
+  data::RenderOptions o;
+  o.width = o.height = 16;
+  auto r = data::Renderer::Create(o);
+  if (!r.ok()) *why = r.status().ToString();
+  return r.ok();
+}
+
+}  // namespace zsnav::testing
