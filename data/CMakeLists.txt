@@ -12,6 +12,7 @@ add_library(zsnav_data STATIC
   catalog/appearance.cc
   catalog/catalog.cc
   ${ZSNAV_CATALOG_CC}
+  env/episode_sampler.cc
   env/offline_env.cc
   render/mesh.cc
   render/renderer.cc

@@ -27,3 +27,4 @@ zsnav_add_test(graph/state_graph unit)
 zsnav_add_test(stages/evaluate unit)
 zsnav_add_test(render/renderer render)
 zsnav_add_test(stages/world e2e)
+add_dependencies(stages_world_test zsnav)  # the CLI tests run the binary

@@ -2,18 +2,24 @@
 // (idempotent, resumable, byte-identical, atomic on bad input), strict
 // zero-shot, visibility = success, and the Oracle's SR/SPL = 100.
 #include <gtest/gtest.h>
+#include <signal.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <set>
 
+#include "data/env/episode_sampler.h"
 #include "data/store/frames.h"
 #include "data/store/nav_data.h"
 #include "data/world/scene.h"
 #include "pipeline/artifact.h"
 #include "stages/eval/evaluate.h"
 #include "stages/world/world_stages.h"
+#include "test_paths.h"
 #include "tests/support/tiny_world.h"
 
 namespace zsnav::stages {
@@ -245,6 +251,85 @@ TEST_F(WorldTest, WorldJsonIsCheckedStrictly) {
   c = LoadWorld(dir);
   ASSERT_FALSE(c.ok());
   EXPECT_NE(c.status().message().find("field 'grid': expected a number, got string"), std::string::npos);
+}
+
+TEST_F(WorldTest, TrainingEpisodesComeFromAllowedKindsAndAreSeeded) {
+  std::string dir = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(dir).value();
+  std::vector<data::NavData> train;
+  for (const auto& spec : data::ListScenes(cfg)) {
+    if (spec.split != 0) continue;
+    auto f = pipeline::H5File::Open(WorldPaths{dir}.graph(spec.name));
+    train.push_back(data::ReadNavData(f.value()).take());
+  }
+  data::TrainingEpisodeSampler known(&train, {0}, cfg.max_steps_train, 5), both(&train, {0, 1}, 30, 5),
+      again(&train, {0, 1}, 30, 5);
+  ASSERT_TRUE(known.ok());
+  std::set<int> kinds, types;
+  for (int i = 0; i < 200; ++i) {
+    data::Episode e = known.Next();
+    EXPECT_EQ(e.kind, 0);
+    EXPECT_EQ(e.max_steps, 30);
+    EXPECT_EQ(train[size_t(e.scene)].Horizon(e.start), 0);
+    EXPECT_GE(e.lstar, 1);
+    types.insert(e.room_type);
+    data::Episode b = both.Next(), c = again.Next();
+    EXPECT_EQ(b.start, c.start);
+    EXPECT_EQ(b.target_class, c.target_class);
+    kinds.insert(b.kind);
+  }
+  EXPECT_EQ(types.size(), 4u);  // the room types take turns
+  EXPECT_EQ(kinds, (std::set<int>{0, 1}));
+}
+
+// Runs the zsnav binary; returns its exit code, stderr in *err.
+int RunZsnav(const std::string& args, std::string* err) {
+  std::string cmd = std::string(ZSNAV_BINARY) + " " + args + " 2>" + ZSNAV_TEST_TMP + "/stderr.txt >/dev/null";
+  int rc = std::system(cmd.c_str());
+  *err = testing::ReadBytes(std::string(ZSNAV_TEST_TMP) + "/stderr.txt");
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+TEST_F(WorldTest, CliBadInputIsOneLineAndExitCodeTwo) {
+  std::string dir = testing::FreshDir("cli_bad");
+  std::string err;
+  EXPECT_EQ(RunZsnav("evaluate --world " + dir + " --agent oracle", &err), 2);
+  EXPECT_NE(err.find("world.json: missing"), std::string::npos) << err;
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  { std::ofstream(dir + "/over.json") << R"({"image_width": 64, "colour": 1})"; }
+  EXPECT_EQ(RunZsnav("world --profile tiny --out " + dir + "/w --config " + dir + "/over.json", &err), 2);
+  EXPECT_NE(err.find("over.json: unknown key 'colour'"), std::string::npos) << err;
+  EXPECT_FALSE(pipeline::FileExists(dir + "/w/world.json"));
+  EXPECT_EQ(RunZsnav("world --profile huge --out " + dir + "/w", &err), 2);
+  EXPECT_NE(err.find("profile: expected tiny|default|paper, got 'huge'"), std::string::npos) << err;
+  EXPECT_EQ(RunZsnav("frobnicate", &err), 1);
+}
+
+// A real kill: SIGKILL a `zsnav world` run part-way, run it again, and get
+// the bytes of an uninterrupted run.
+TEST_F(WorldTest, KilledWorldRunResumesToTheSameBytes) {
+  std::string full = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(full).value();
+  std::string dir = testing::FreshDir("world_killed");
+  const std::string args = "world --family thor --profile tiny --seed 1 --threads 2 --out " + dir + "/w";
+  for (int delay_ms : {150, 400}) {
+    pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      std::string cmd = std::string(ZSNAV_BINARY) + " " + args + " 2>/dev/null";
+      execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    usleep(static_cast<useconds_t>(delay_ms * 1000));
+    kill(pid, SIGKILL);
+    int status = 0;
+    waitpid(pid, &status, 0);
+  }
+  std::string err;
+  ASSERT_EQ(RunZsnav(args, &err), 0) << err;
+  auto pa = ArtifactPaths(full, cfg), pb = ArtifactPaths(dir + "/w", cfg);
+  for (size_t i = 0; i < pa.size(); ++i)
+    EXPECT_TRUE(testing::ReadBytes(pa[i]) == testing::ReadBytes(pb[i])) << pb[i];
 }
 
 }  // namespace

@@ -1,0 +1,52 @@
+#include "data/env/episode_sampler.h"
+
+#include <algorithm>
+#include <map>
+
+#include "pipeline/check.h"
+
+namespace zsnav::data {
+
+TrainingEpisodeSampler::TrainingEpisodeSampler(const std::vector<NavData>* scenes, std::vector<int> kinds,
+                                               int max_steps, uint64_t seed)
+    : scenes_(scenes), max_steps_(max_steps), rng_(seed) {
+  std::map<int, std::vector<Option>> by_type;
+  for (size_t s = 0; s < scenes->size(); ++s) {
+    const NavData& d = (*scenes)[s];
+    for (int t = 0; t < d.num_targets(); ++t) {
+      if (std::find(kinds.begin(), kinds.end(), d.targets[size_t(2 * t + 1)]) == kinds.end()) continue;
+      const int32_t* dist = &d.dist[size_t(t) * size_t(d.num_states())];
+      bool reachable = false;
+      for (int i = 0; i < d.num_states() && !reachable; ++i) reachable = dist[i] >= 0 && d.Horizon(i) == 0;
+      if (reachable) by_type[d.room_type].push_back({static_cast<int>(s), t});
+    }
+  }
+  for (auto& [type, opts] : by_type) groups_.push_back(std::move(opts));
+  // Each worker starts the room-type cycle at its own place.
+  if (!groups_.empty()) turn_ = rng_.Below(groups_.size());
+}
+
+Episode TrainingEpisodeSampler::Next() {
+  ZSNAV_CHECK(ok()) << "TrainingEpisodeSampler::Next(): no training target";
+  const auto& group = groups_[turn_++ % groups_.size()];
+  const Option& o = group[rng_.Below(group.size())];
+  const NavData& d = (*scenes_)[size_t(o.scene)];
+  const int32_t* dist = &d.dist[size_t(o.row) * size_t(d.num_states())];
+  // A uniformly drawn horizon-0 state from which the target is reachable
+  // (rejection: such states are most of the graph).
+  int start = 0;
+  do {
+    start = static_cast<int>(rng_.Below(static_cast<uint64_t>(d.num_states())));
+  } while (dist[start] < 0 || d.Horizon(start) != 0);
+  Episode ep;
+  ep.scene = o.scene;
+  ep.start = start;
+  ep.target_class = d.targets[size_t(2 * o.row)];
+  ep.kind = d.targets[size_t(2 * o.row + 1)];
+  ep.lstar = dist[start] + 1;
+  ep.room_type = d.room_type;
+  ep.max_steps = max_steps_;
+  return ep;
+}
+
+}  // namespace zsnav::data

@@ -1,0 +1,38 @@
+// Training episodes, drawn while training runs (the SAVN line's protocol):
+// a worker cycles the room types, picks a training scene of that type, a
+// target present in it of an allowed kind (known only for the paper's
+// Baseline; known and unknown for the "UOT" rows), and a start state with
+// horizon 0 and any heading from which the target is reachable. Every draw
+// comes from the sampler's own Rng, seeded per worker.
+#pragma once
+
+#include <vector>
+
+#include "data/store/nav_data.h"
+#include "pipeline/rng.h"
+
+namespace zsnav::data {
+
+class TrainingEpisodeSampler {
+ public:
+  // `scenes` (borrowed, must outlive the sampler): the training scenes.
+  // `kinds`: allowed target kinds (TargetKind values). Robothor scenes
+  // (room_type -1) form one group.
+  TrainingEpisodeSampler(const std::vector<NavData>* scenes, std::vector<int> kinds, int max_steps, uint64_t seed);
+
+  // False when no scene has a reachable target of an allowed kind.
+  bool ok() const { return !groups_.empty(); }
+  Episode Next();
+
+ private:
+  struct Option {
+    int scene, row;
+  };
+  const std::vector<NavData>* scenes_;
+  std::vector<std::vector<Option>> groups_;  // per room type: (scene, target row)
+  int max_steps_;
+  size_t turn_ = 0;
+  pipeline::Rng rng_;
+};
+
+}  // namespace zsnav::data
