@@ -1,6 +1,8 @@
 add_library(zsnav_stages STATIC
   bench/bench.cc
   eval/evaluate.cc
+  formats/ai2thor_export.cc
+  formats/ai2thor_import.cc
   world/episodes_stage.cc
   world/graph_stage.cc
   world/render_stage.cc

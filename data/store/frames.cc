@@ -12,6 +12,7 @@ Status WriteFrameStats(pipeline::H5File* f, const FrameStats& s) {
   ZSNAV_RETURN_IF_ERROR(f->Write("/inst_ids", s.inst_ids));
   ZSNAV_RETURN_IF_ERROR(f->Write("/inst_pixels", s.inst_pixels));
   ZSNAV_RETURN_IF_ERROR(f->Write("/inst_min_dist", s.inst_min_dist));
+  ZSNAV_RETURN_IF_ERROR(f->Write("/inst_bbox", Dims{s.inst_ids.size(), 4}, s.inst_bbox.data()));
   return Status::Ok();
 }
 
@@ -28,6 +29,7 @@ pipeline::StatusOr<FrameStats> ReadFrameStats(const pipeline::H5File& f) {
   ZSNAV_RETURN_IF_ERROR(f.Read("/inst_ids", &s.inst_ids, &d, {K}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/inst_pixels", &s.inst_pixels, &d, {K}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/inst_min_dist", &s.inst_min_dist, &d, {K}));
+  ZSNAV_RETURN_IF_ERROR(f.Read("/inst_bbox", &s.inst_bbox, &d, {K, 4}));
   return s;
 }
 

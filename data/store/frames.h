@@ -8,6 +8,7 @@
 //   inst_ids        int32 (K)          instance id
 //   inst_pixels     int32 (K)          pixels of it in the frame
 //   inst_min_dist   float32 (K)        nearest visible point, metres (ray)
+//   inst_bbox       int32 (K,4)        x1, y1, x2, y2 of its pixels (inclusive)
 // Chunks are one frame; gzip when the world's gzip_level > 0.
 #pragma once
 
@@ -22,6 +23,7 @@ struct FrameStats {
   std::vector<int32_t> states;  // S*4
   std::vector<int32_t> inst_offsets{0}, inst_ids, inst_pixels;
   std::vector<float> inst_min_dist;
+  std::vector<int32_t> inst_bbox;  // K*4
   int num_states() const { return static_cast<int>(states.size() / 4); }
 };
 

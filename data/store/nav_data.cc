@@ -21,13 +21,22 @@ Status WriteNavData(H5File* f, const NavData& d) {
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "large", int64_t{d.large}));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "visibility_distance", d.visibility_distance));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "min_visible_pixels", d.min_visible_pixels));
+  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "agent_y", d.agent_y));
+  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "image_width", d.image_width));
+  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "image_height", d.image_height));
+  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "object_ids", pipeline::Json(d.object_ids).dump()));
   const hsize_t S = static_cast<hsize_t>(d.num_states()), T = static_cast<hsize_t>(d.num_targets());
   ZSNAV_RETURN_IF_ERROR(f->Write("/grid", Dims{5}, d.grid));
   ZSNAV_RETURN_IF_ERROR(f->Write("/states", Dims{S, 4}, d.states.data()));
   ZSNAV_RETURN_IF_ERROR(f->Write("/next", Dims{S, 5}, d.next.data()));
   ZSNAV_RETURN_IF_ERROR(f->Write("/visible_offsets", d.visible_offsets));
   ZSNAV_RETURN_IF_ERROR(f->Write("/visible_instances", d.visible_instances));
+  ZSNAV_RETURN_IF_ERROR(f->Write("/visible_distance", d.visible_distance));
+  ZSNAV_RETURN_IF_ERROR(f->Write("/visible_bbox", Dims{d.visible_instances.size(), 4}, d.visible_bbox.data()));
+  ZSNAV_RETURN_IF_ERROR(f->Write("/visible15_offsets", d.visible15_offsets));
+  ZSNAV_RETURN_IF_ERROR(f->Write("/visible15_instances", d.visible15_instances));
   ZSNAV_RETURN_IF_ERROR(f->Write("/instance_class", d.instance_class));
+  ZSNAV_RETURN_IF_ERROR(f->Write("/instance_position", Dims{d.instance_class.size(), 3}, d.instance_position.data()));
   ZSNAV_RETURN_IF_ERROR(f->Write("/targets", Dims{T, 2}, d.targets.data()));
   ZSNAV_RETURN_IF_ERROR(f->Write("/dist", Dims{T, S}, d.dist.data()));
   ZSNAV_RETURN_IF_ERROR(f->Write("/optimal_action", Dims{T, S}, d.optimal_action.data()));
@@ -57,7 +66,30 @@ pipeline::StatusOr<NavData> ReadNavData(const H5File& f) {
   ZSNAV_RETURN_IF_ERROR(f.Read("/next", &d.next, &dims, {S, 5}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/visible_offsets", &d.visible_offsets, &dims, {S + 1}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/visible_instances", &d.visible_instances, &dims, {-1}));
+  const long long V = static_cast<long long>(d.visible_instances.size());
+  ZSNAV_RETURN_IF_ERROR(f.Read("/visible_distance", &d.visible_distance, &dims, {V}));
+  ZSNAV_RETURN_IF_ERROR(f.Read("/visible_bbox", &d.visible_bbox, &dims, {V, 4}));
+  ZSNAV_RETURN_IF_ERROR(f.Read("/visible15_offsets", &d.visible15_offsets, &dims, {S + 1}));
+  ZSNAV_RETURN_IF_ERROR(f.Read("/visible15_instances", &d.visible15_instances, &dims, {-1}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/instance_class", &d.instance_class, &dims, {-1}));
+  const long long N1 = static_cast<long long>(d.instance_class.size());
+  ZSNAV_RETURN_IF_ERROR(f.Read("/instance_position", &d.instance_position, &dims, {N1, 3}));
+  auto ay = f.GetAttrDouble("/", "agent_y");
+  auto iw = f.GetAttrInt("/", "image_width");
+  auto ih = f.GetAttrInt("/", "image_height");
+  auto ids = f.GetAttrString("/", "object_ids");
+  for (const Status* st : {&ay.status(), &iw.status(), &ih.status(), &ids.status()})
+    if (!st->ok()) return *st;
+  d.agent_y = ay.value(), d.image_width = iw.value(), d.image_height = ih.value();
+  auto idj = pipeline::Json::parse(ids.value(), nullptr, false);
+  if (!idj.is_array() || static_cast<long long>(idj.size()) != N1)
+    return Status::DataError(f.path() + ":/ attribute 'object_ids': expected a JSON list of " + std::to_string(N1) +
+                             " strings");
+  for (const auto& x : idj) d.object_ids.push_back(x.is_string() ? x.get<std::string>() : "");
+  for (int32_t v : d.visible_instances)
+    if (v <= 0 || v >= N1)
+      return Status::DataError(f.path() + ":/visible_instances: instance id out of range 1.." + std::to_string(N1 - 1) +
+                               ", got " + std::to_string(v));
   ZSNAV_RETURN_IF_ERROR(f.Read("/targets", &d.targets, &dims, {-1, 2}));
   const long long T = static_cast<long long>(dims[0]);
   ZSNAV_RETURN_IF_ERROR(f.Read("/dist", &d.dist, &dims, {T, S}));

@@ -6,12 +6,17 @@
 //   states        int32 (S,4)     cell i, cell j, rotation 0..7, horizon 0..1
 //   next          int32 (S,5)     successor per move action, -1 = fails
 //   visible_offsets int32 (S+1), visible_instances int32 (V)  CSR per state
+//   visible_distance float32 (V)  nearest visible point of that instance, metres
+//   visible_bbox  int32 (V,4)     its pixels' box x1, y1, x2, y2 (inclusive); -1 unknown
+//   visible15_offsets int32 (S+1), visible15_instances int32 (V15)  the same at 1.5 m
 //   instance_class int32 (N+1)    class of instance id (index 0: structure, -1)
+//   instance_position float32 (N+1,3)  centre x, y, z (metres)
 //   targets       int32 (T,2)     target class present in the scene, kind 0..2
 //   dist          int32 (T,S)     moves to the nearest success state, -1 none
 //   optimal_action int8 (T,S)     0..4, 5 (Done) at success states, -1 none
 // attributes: scene, split, large, room_type, visibility_distance,
-//   min_visible_pixels.
+//   min_visible_pixels, agent_y, image_width, image_height, object_ids
+//   (JSON list: AI2-THOR objectId per instance id, "" for 0).
 #pragma once
 
 #include <string>
@@ -28,7 +33,14 @@ struct NavData {
   double visibility_distance = 1.5;
   int64_t min_visible_pixels = 1;
   double grid[5] = {0, 0, 0, 0, 0.25};
+  double agent_y = 0.0;
+  int64_t image_width = 0, image_height = 0;
   std::vector<int32_t> states, next, visible_offsets, visible_instances, instance_class, targets, dist;
+  std::vector<float> visible_distance;
+  std::vector<int32_t> visible_bbox;
+  std::vector<int32_t> visible15_offsets, visible15_instances;
+  std::vector<float> instance_position;
+  std::vector<std::string> object_ids;
   std::vector<int8_t> optimal_action;
 
   int num_states() const { return static_cast<int>(states.size() / 4); }

@@ -41,6 +41,8 @@ pipeline::StatusOr<WorldConfig> WorldConfig::ForProfile(const std::string& famil
     c.min_visible_pixels = 40;
     c.gzip_level = 1;
     c.episodes_per_room_type = 250;
+  } else if (profile == "imported") {
+    // Settings of a world read from AI2-THOR offline data (zsnav import).
   } else {
     return Status::InvalidArgument("WorldConfig::ForProfile(): profile: expected tiny|default|paper, got '" + profile +
                                    "'");
@@ -73,6 +75,8 @@ Status WorldConfig::MergeJson(const Json& j, const std::string& where) {
   f.Get("max_steps_train", &max_steps_train);
   f.Get("max_steps_eval", &max_steps_eval);
   f.Get("max_steps_eval_large", &max_steps_eval_large);
+  f.Get("source", &source);
+  f.Get("scene_names", &scene_names);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -102,7 +106,9 @@ Json WorldConfig::ToJson() const {
               {"episodes_per_room_type", episodes_per_room_type},
               {"max_steps_train", max_steps_train},
               {"max_steps_eval", max_steps_eval},
-              {"max_steps_eval_large", max_steps_eval_large}};
+              {"max_steps_eval_large", max_steps_eval_large},
+              {"source", source},
+              {"scene_names", scene_names}};
 }
 
 bool WorldConfig::Validate(std::string* e) const {
@@ -113,7 +119,12 @@ bool WorldConfig::Validate(std::string* e) const {
   if (family != "thor" && family != "robothor") return fail("family: expected thor|robothor, got '" + family + "'");
   bool robo = family == "robothor";
   int max_train = robo ? 60 : 20, max_val = 5, max_test = robo ? 10 : 5;
-  if (train_scenes < 1 || train_scenes > max_train)
+  if (!scene_names.empty()) {
+    for (const auto& n : scene_names) {
+      SceneSpec sp;
+      if (!SceneSpecFromName(n, &sp)) return fail("scene_names: '" + n + "' is not an AI2-THOR scene name");
+    }
+  } else if (train_scenes < 1 || train_scenes > max_train)
     return fail("train_scenes: expected 1.." + std::to_string(max_train) + ", got " + std::to_string(train_scenes));
   if (val_scenes < 1 || val_scenes > max_val)
     return fail("val_scenes: expected 1.." + std::to_string(max_val) + ", got " + std::to_string(val_scenes));
@@ -140,8 +151,39 @@ bool WorldConfig::Validate(std::string* e) const {
   return true;
 }
 
+bool SceneSpecFromName(const std::string& name, SceneSpec* sp) {
+  sp->name = name;
+  if (name.rfind("FloorPlan_", 0) == 0) {
+    sp->room_type = -1;
+    if (name.rfind("FloorPlan_Train", 0) == 0) sp->split = 0;
+    else if (name.rfind("FloorPlan_Val1_", 0) == 0) sp->split = 1;
+    else if (name.rfind("FloorPlan_Val", 0) == 0) sp->split = 2;
+    else return false;
+    return true;
+  }
+  if (name.rfind("FloorPlan", 0) != 0 || name.size() <= 9) return false;
+  for (size_t i = 9; i < name.size(); ++i)
+    if (name[i] < '0' || name[i] > '9') return false;
+  int n = std::stoi(name.substr(9));
+  int type = n / 100, k = n % 100;
+  if (type == 1 || type > 4 || k < 1 || k > 30) return false;
+  sp->room_type = type == 0 ? 0 : type - 1;
+  sp->split = k <= 20 ? 0 : k <= 25 ? 1 : 2;
+  return true;
+}
+
 std::vector<SceneSpec> ListScenes(const WorldConfig& cfg) {
   std::vector<SceneSpec> out;
+  if (!cfg.scene_names.empty()) {
+    for (const auto& n : cfg.scene_names) {
+      SceneSpec sp;
+      if (SceneSpecFromName(n, &sp)) {
+        sp.seed = pipeline::SplitSeed(cfg.seed, "scene", pipeline::Fnv1a(n));
+        out.push_back(sp);
+      }
+    }
+    return out;
+  }
   const int counts[3] = {cfg.train_scenes, cfg.val_scenes, cfg.test_scenes};
   if (cfg.family == "thor") {
     // SAVN's protocol: scenes 1-20 train, 21-25 val, 26-30 test per type.

@@ -34,6 +34,10 @@ struct WorldConfig {
   // Episodes.
   int episodes_per_room_type = 40;  // val and test lists; 250 in paper
   int max_steps_train = 30, max_steps_eval = 100, max_steps_eval_large = 200;
+  // Imported worlds (zsnav import ai2thor): where they came from, and their
+  // scenes by name. Empty for generated worlds.
+  std::string source;
+  std::vector<std::string> scene_names;
 
   static pipeline::StatusOr<WorldConfig> ForProfile(const std::string& family, const std::string& profile);
   // Applies JSON overrides on top of *this; unknown keys are errors.
@@ -56,7 +60,12 @@ struct SceneSpec {
   uint64_t seed = 0;  // SplitSeed(world seed, "scene", index)
 };
 
-// The scenes of a world, in a fixed order.
+// The scenes of a world, in a fixed order (scene_names when imported).
 std::vector<SceneSpec> ListScenes(const WorldConfig& cfg);
+// Split and room type from an AI2-THOR scene name: FloorPlan<N> (thor: N%100
+// in 1-20 train, 21-25 val, 26-30 test; N/100 the room type), or
+// FloorPlan_Train*/Val1_* (val)/Val2_*, Val3_* (test) for robothor. False
+// for other names.
+bool SceneSpecFromName(const std::string& name, SceneSpec* spec);
 
 }  // namespace zsnav::data

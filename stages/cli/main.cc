@@ -12,6 +12,7 @@
 #include "pipeline/progress.h"
 #include "stages/bench/bench.h"
 #include "stages/eval/evaluate.h"
+#include "stages/formats/ai2thor.h"
 #include "stages/world/world_stages.h"
 
 namespace po = boost::program_options;
@@ -26,6 +27,8 @@ const char* kUsage =
     "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
     "  stage     run one stage: scenes|render|graph --scene NAME, or episodes\n"
     "  evaluate  SR/SPL of an agent (random|oracle) on a world's val or test episodes\n"
+    "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
+    "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
     "  bench     render | env throughput figures\n";
 
@@ -175,6 +178,36 @@ int CmdEvaluate(int argc, char** argv) {
   return 0;
 }
 
+// zsnav export ai2thor --world DIR --out OUT | zsnav import ai2thor --in OUT --out DIR
+int CmdFormat(int argc, char** argv, bool do_export) {
+  po::options_description d(do_export ? "zsnav export ai2thor" : "zsnav import ai2thor");
+  std::string format, world, in, out;
+  d.add_options()("help,h", "show this help")("format", po::value<std::string>(&format), "ai2thor");
+  if (do_export) d.add_options()("world", po::value<std::string>(&world)->required(), "zsnav world folder");
+  else d.add_options()("in", po::value<std::string>(&in)->required(), "folder of AI2-THOR offline scene folders");
+  d.add_options()("out", po::value<std::string>(&out)->required(),
+                  do_export ? "output folder (one folder per scene)" : "zsnav world folder to create");
+  po::positional_options_description pos;
+  pos.add("format", 1);
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code, &pos)) return code;
+  if (format != "ai2thor") return Fail(Status::InvalidArgument("expected the format 'ai2thor', got '" + format + "'"));
+  if (do_export) {
+    pipeline::StderrProgress progress("export", "scenes");
+    Status s = stages::ExportAi2thor(world, out, &progress);
+    if (!s.ok()) return Fail(s);
+    progress.Finish(out);
+    return 0;
+  }
+  std::string lost;
+  Status s = stages::ImportAi2thor(in, out, &lost);
+  if (!s.ok()) return Fail(s);
+  std::fprintf(stderr, "[import] %s\n[import] %s: a %s world of %zu scenes\n", lost.c_str(), out.c_str(),
+               stages::LoadWorld(out).value().family.c_str(), stages::LoadWorld(out).value().scene_names.size());
+  return 0;
+}
+
 int CmdCatalog(int argc, char** argv) {
   const data::Catalog& c = data::Catalog::Embedded();
   std::printf("catalog %s: %zu classes, %d attributes\n", c.hash().c_str(), c.classes().size(), c.num_attributes());
@@ -234,6 +267,8 @@ int main(int argc, char** argv) {
   if (cmd == "stage") return CmdStage(argc - 1, argv + 1);
   if (cmd == "evaluate") return CmdEvaluate(argc - 1, argv + 1);
   if (cmd == "catalog") return CmdCatalog(argc - 1, argv + 1);
+  if (cmd == "export") return CmdFormat(argc - 1, argv + 1, true);
+  if (cmd == "import") return CmdFormat(argc - 1, argv + 1, false);
   if (cmd == "bench") return CmdBench(argc - 1, argv + 1);
   if (cmd == "--help" || cmd == "-h" || cmd == "help") {
     std::printf("%s", kUsage);

@@ -1,3 +1,5 @@
+#include <cmath>
+#include <cstdio>
 #include <set>
 
 #include "data/store/frames.h"
@@ -9,8 +11,21 @@
 
 namespace zsnav::stages {
 
+std::string ObjectId(const std::string& type, double x, double y, double z) {
+  // AI2-THOR's objectId: Type|+xx.xx|+yy.yy|+zz.zz (signed, zero-padded).
+  auto c = [](double v) {
+    double r = std::round(v * 100.0) / 100.0;
+    if (r == 0) r = 0.0;  // no "-00.00"
+    char b[16];
+    std::snprintf(b, sizeof(b), "%+06.2f", r);
+    return std::string(b);
+  };
+  return type + "|" + c(x) + "|" + c(y) + "|" + c(z);
+}
+
 Status RunGraphStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                      const StageOptions& opt, bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "graph"));
   WorldPaths paths{dir};
   const data::Catalog& cat = data::Catalog::Embedded();
   std::string scene_fp;
@@ -57,16 +72,35 @@ Status RunGraphStage(const std::string& dir, const data::WorldConfig& cfg, const
   d.grid[0] = grid.nx, d.grid[1] = grid.nz, d.grid[2] = grid.x0, d.grid[3] = grid.z0, d.grid[4] = grid.step;
   for (const auto& st : g.states()) d.states.insert(d.states.end(), {st.i, st.j, st.rotation, st.horizon});
   for (const auto& n : g.next_table()) d.next.insert(d.next.end(), n.begin(), n.end());
+  d.agent_y = 0.0;  // the agent stands on the floor; keys ignore y
+  d.image_width = cfg.image_width, d.image_height = cfg.image_height;
   d.instance_class.assign(sc.instances.size() + 1, -1);
-  for (const auto& in : sc.instances) d.instance_class[size_t(in.id)] = in.class_id;
+  d.instance_position.assign(3 * (sc.instances.size() + 1), 0.f);
+  d.object_ids.assign(sc.instances.size() + 1, "");
+  for (const auto& in : sc.instances) {
+    d.instance_class[size_t(in.id)] = in.class_id;
+    float* p = &d.instance_position[3 * size_t(in.id)];
+    p[0] = in.cx, p[1] = in.y + in.ey / 2, p[2] = in.cz;
+    d.object_ids[size_t(in.id)] = ObjectId(cat.cls(in.class_id).name, p[0], p[1], p[2]);
+  }
   // Visibility: enough pixels, and some visible part near enough.
   const data::FrameStats& fs = stats.value();
+  // The ECCV-VN line's visible_object_map_1.5.json is kept too.
   d.visible_offsets.push_back(0);
+  d.visible15_offsets.push_back(0);
   for (int s = 0; s < S; ++s) {
-    for (int k = fs.inst_offsets[size_t(s)]; k < fs.inst_offsets[size_t(s) + 1]; ++k)
-      if (fs.inst_pixels[size_t(k)] >= cfg.min_visible_pixels && fs.inst_min_dist[size_t(k)] <= cfg.visibility_distance)
+    for (int k = fs.inst_offsets[size_t(s)]; k < fs.inst_offsets[size_t(s) + 1]; ++k) {
+      if (fs.inst_pixels[size_t(k)] < cfg.min_visible_pixels) continue;
+      if (fs.inst_min_dist[size_t(k)] <= cfg.visibility_distance) {
         d.visible_instances.push_back(fs.inst_ids[size_t(k)]);
+        // Rounded to 0.1 mm: what the exported JSON holds, exactly.
+        d.visible_distance.push_back(std::round(fs.inst_min_dist[size_t(k)] * 1e4f) / 1e4f);
+        d.visible_bbox.insert(d.visible_bbox.end(), &fs.inst_bbox[size_t(4 * k)], &fs.inst_bbox[size_t(4 * k) + 4]);
+      }
+      if (fs.inst_min_dist[size_t(k)] <= 1.5f) d.visible15_instances.push_back(fs.inst_ids[size_t(k)]);
+    }
     d.visible_offsets.push_back(static_cast<int32_t>(d.visible_instances.size()));
+    d.visible15_offsets.push_back(static_cast<int32_t>(d.visible15_instances.size()));
   }
   // Targets present in the scene, in class order; success states and BFS.
   std::set<int> present;

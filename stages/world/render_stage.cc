@@ -45,19 +45,27 @@ data::Renderer* ThreadRenderer(const data::WorldConfig& cfg, Status* status) {
 }
 
 void AccumulateInstanceStats(const data::Frame& fr, const std::vector<float>& ray_factor, data::FrameStats* st) {
-  std::map<int, std::pair<int, float>> seen;  // id -> pixels, min ray distance
-  for (size_t p = 0; p < fr.instance.size(); ++p) {
-    int id = fr.instance[p];
-    if (id == 0) continue;
-    float d = fr.depth[p] * ray_factor[p];
-    auto it = seen.find(id);
-    if (it == seen.end()) seen[id] = {1, d};
-    else ++it->second.first, it->second.second = std::min(it->second.second, d);
-  }
-  for (const auto& [id, v] : seen) {
+  struct Acc {
+    int pixels = 0;
+    float min_dist = 1e30f;
+    int x1 = 1 << 30, y1 = 1 << 30, x2 = -1, y2 = -1;
+  };
+  std::map<int, Acc> seen;  // by instance id, ascending
+  for (int y = 0; y < fr.height; ++y)
+    for (int x = 0; x < fr.width; ++x) {
+      const size_t p = size_t(y * fr.width + x);
+      int id = fr.instance[p];
+      if (id == 0) continue;
+      Acc& a = seen[id];
+      ++a.pixels;
+      a.min_dist = std::min(a.min_dist, fr.depth[p] * ray_factor[p]);
+      a.x1 = std::min(a.x1, x), a.y1 = std::min(a.y1, y), a.x2 = std::max(a.x2, x), a.y2 = std::max(a.y2, y);
+    }
+  for (const auto& [id, a] : seen) {
     st->inst_ids.push_back(id);
-    st->inst_pixels.push_back(v.first);
-    st->inst_min_dist.push_back(v.second);
+    st->inst_pixels.push_back(a.pixels);
+    st->inst_min_dist.push_back(a.min_dist);
+    st->inst_bbox.insert(st->inst_bbox.end(), {a.x1, a.y1, a.x2, a.y2});
   }
   st->inst_offsets.push_back(static_cast<int32_t>(st->inst_ids.size()));
 }
@@ -76,6 +84,7 @@ std::vector<float> RayFactors(const data::WorldConfig& cfg) {
 
 Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                       const StageOptions& opt, bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "render"));
   WorldPaths paths{dir};
   std::string scene_fp;
   auto scene = LoadSceneArtifact(dir, spec.name, &scene_fp);

@@ -6,6 +6,7 @@ namespace zsnav::stages {
 
 Status RunScenesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                       const StageOptions& opt, bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "scenes"));
   const data::Catalog& cat = data::Catalog::Embedded();
   WorldPaths paths{dir};
   pipeline::Provenance p;

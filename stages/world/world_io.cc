@@ -46,6 +46,13 @@ StatusOr<data::SceneSpec> FindScene(const WorldConfig& cfg, const std::string& n
                                  " world");
 }
 
+Status RefuseImported(const WorldConfig& cfg, const std::string& stage) {
+  if (cfg.source.empty()) return Status::Ok();
+  return Status::InvalidArgument("stage '" + stage + "': this world was imported from AI2-THOR offline data (" +
+                                 cfg.source + "), which holds no scene geometry and no instance masks; expected a "
+                                 "generated world. Hint: evaluate and export run on imported worlds.");
+}
+
 std::string ScenesConfigJson(const WorldConfig& c) {
   return Json{{"family", c.family}, {"seed", c.seed},          {"room_min", c.room_min},
               {"room_max", c.room_max}, {"rooms_min", c.rooms_min}, {"rooms_max", c.rooms_max}}

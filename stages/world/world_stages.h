@@ -31,7 +31,7 @@ using pipeline::StatusOr;
 // Views per rendering pass: part of the render fingerprint, since edge
 // pixels depend on the tile a view is drawn in.
 constexpr int kRenderBatch = 16;
-constexpr int64_t kScenesSchema = 1, kFramesSchema = 1, kGraphSchema = 1, kEpisodesSchema = 1;
+constexpr int64_t kScenesSchema = 1, kFramesSchema = 2, kGraphSchema = 2, kEpisodesSchema = 1;
 
 struct WorldPaths {
   std::string dir;
@@ -77,6 +77,12 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
 // Free space of a scene on the 0.25 m grid for an agent of the world's
 // radius: inside the walls, clear of walls, door frames and floor objects.
 graph::GridMap OccupancyGrid(const data::Scene& scene, const data::WorldConfig& cfg);
+
+// An error for the stages that need scene geometry, on an imported world.
+Status RefuseImported(const data::WorldConfig& cfg, const std::string& stage);
+
+// AI2-THOR's objectId of an instance: "Type|+xx.xx|+yy.yy|+zz.zz" of its centre.
+std::string ObjectId(const std::string& type, double x, double y, double z);
 
 // Config subsets that each stage's fingerprint hashes.
 std::string ScenesConfigJson(const data::WorldConfig& cfg);
