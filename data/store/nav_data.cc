@@ -25,6 +25,7 @@ Status WriteNavData(H5File* f, const NavData& d) {
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "image_width", d.image_width));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "image_height", d.image_height));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "object_ids", pipeline::Json(d.object_ids).dump()));
+  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "source_provenance", d.source_provenance));
   const hsize_t S = static_cast<hsize_t>(d.num_states()), T = static_cast<hsize_t>(d.num_targets());
   ZSNAV_RETURN_IF_ERROR(f->Write("/grid", Dims{5}, d.grid));
   ZSNAV_RETURN_IF_ERROR(f->Write("/states", Dims{S, 4}, d.states.data()));
@@ -81,6 +82,9 @@ pipeline::StatusOr<NavData> ReadNavData(const H5File& f) {
   for (const Status* st : {&ay.status(), &iw.status(), &ih.status(), &ids.status()})
     if (!st->ok()) return *st;
   d.agent_y = ay.value(), d.image_width = iw.value(), d.image_height = ih.value();
+  auto sp = f.GetAttrString("/", "source_provenance");
+  if (!sp.ok()) return sp.status();
+  d.source_provenance = sp.value();
   auto idj = pipeline::Json::parse(ids.value(), nullptr, false);
   if (!idj.is_array() || static_cast<long long>(idj.size()) != N1)
     return Status::DataError(f.path() + ":/ attribute 'object_ids': expected a JSON list of " + std::to_string(N1) +

@@ -16,7 +16,7 @@
 //   optimal_action int8 (T,S)     0..4, 5 (Done) at success states, -1 none
 // attributes: scene, split, large, room_type, visibility_distance,
 //   min_visible_pixels, agent_y, image_width, image_height, object_ids
-//   (JSON list: AI2-THOR objectId per instance id, "" for 0).
+//   (JSON list: AI2-THOR objectId per instance id, "" for 0), source_provenance.
 #pragma once
 
 #include <string>
@@ -41,6 +41,8 @@ struct NavData {
   std::vector<int32_t> visible15_offsets, visible15_instances;
   std::vector<float> instance_position;
   std::vector<std::string> object_ids;
+  // Imported worlds: the source's zsnav_provenance.json, kept verbatim ("" if none).
+  std::string source_provenance;
   std::vector<int8_t> optimal_action;
 
   int num_states() const { return static_cast<int>(states.size() / 4); }

@@ -200,6 +200,9 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
                {"min_visible_pixels", d.min_visible_pixels},
                {"graph_fingerprint", info.value().fingerprint},
                {"files", made_j}};
+  // An imported world re-exports its source's provenance: the files were
+  // made by that process, not by the import.
+  if (!d.source_provenance.empty()) return WriteText(dir + "/zsnav_provenance.json", d.source_provenance);
   return WriteText(dir + "/zsnav_provenance.json", prov.dump(2) + "\n");
 }
 

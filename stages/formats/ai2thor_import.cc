@@ -2,6 +2,8 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <set>
 
@@ -129,6 +131,10 @@ class SceneImport {
       d.targets.insert(d.targets.end(), {c, static_cast<int32_t>(cat.Kind(family_, c))});
       d.dist.insert(d.dist.end(), dist.begin(), dist.end());
       d.optimal_action.insert(d.optimal_action.end(), act.begin(), act.end());
+    }
+    if (fs::exists(dir_ + "/zsnav_provenance.json")) {
+      std::ifstream in(dir_ + "/zsnav_provenance.json", std::ios::binary);
+      d.source_provenance.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
     }
     *has_images = fs::exists(dir_ + "/images.hdf5");
     *has_depth = fs::exists(dir_ + "/depth.hdf5");

@@ -45,12 +45,11 @@ void ExpectOracleFull(const std::string& world, const std::string& split) {
   EXPECT_GT(episodes, 0);
 }
 
-// Files of an export, relative path -> bytes (provenance left out: it names
-// the world each export came from).
+// Files of an export, relative path -> bytes.
 std::map<std::string, std::string> ExportFiles(const std::string& dir) {
   std::map<std::string, std::string> out;
   for (const auto& e : fs::recursive_directory_iterator(dir))
-    if (e.is_regular_file() && e.path().filename() != "zsnav_provenance.json")
+    if (e.is_regular_file())
       out[fs::relative(e.path(), dir).string()] = testing::ReadBytes(e.path().string());
   return out;
 }
