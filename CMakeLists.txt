@@ -7,6 +7,7 @@ option(ZSNAV_WERROR "Treat warnings as errors" OFF)
 option(ZSNAV_SANITIZE_ADDRESS "Build with AddressSanitizer" OFF)
 option(ZSNAV_SANITIZE_UNDEFINED "Build with UndefinedBehaviorSanitizer" OFF)
 option(ZSNAV_NATIVE "Build with -march=native" OFF)
+option(ZSNAV_AVX2 "x86-64: build with AVX2 + FMA (Eigen's GEMM kernels), fp contraction off" ON)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -23,6 +24,10 @@ if(ZSNAV_WERROR)
 endif()
 if(ZSNAV_NATIVE)
   add_compile_options(-march=native)
+elseif(ZSNAV_AVX2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  # Eigen's kernels use FMA explicitly; -ffp-contract=off keeps our scalar
+  # code IEEE-identical to an SSE2 build (same seeds, same bytes).
+  add_compile_options(-mavx2 -mfma -ffp-contract=off)
 endif()
 if(ZSNAV_SANITIZE_ADDRESS)
   add_compile_options(-fsanitize=address -fno-omit-frame-pointer)

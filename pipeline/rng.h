@@ -54,6 +54,12 @@ class Rng {
     return std::sqrt(-2.0 * std::log(u)) * std::cos(6.283185307179586 * Uniform());
   }
   const uint64_t* state() const { return s_; }
+  // Restores a state saved from state() (checkpoints).
+  static Rng FromState(const uint64_t w[4]) {
+    Rng r(0);
+    for (int i = 0; i < 4; ++i) r.s_[i] = w[i];
+    return r;
+  }
 
  private:
   static uint64_t Rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }

@@ -1,0 +1,30 @@
+// Checkpoints in HDF5 (schema 1): the only place in models/ that touches
+// files. Layout:
+//   /params/<name>          float32 (rows, cols)   every parameter by name
+//   /adam/<name>/{m,v,vmax} float32                optimizer moments (optional)
+//   attributes: zsnav_checkpoint_schema = 1, adam_step, counters (JSON
+//   object of int64), rng (JSON list of the four xoshiro words), zsnav_complete.
+// Saving writes <path>.partial and renames. Loading checks every name and
+// shape first and changes nothing on error; the message names the
+// parameter and both shapes.
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "models/nn/optim.h"
+#include "pipeline/status.h"
+
+namespace zsnav::models {
+
+struct CheckpointExtras {
+  std::map<std::string, int64_t> counters;  // epoch, step, episodes, ...
+  std::vector<uint64_t> rng_state;          // Rng::state() words, if any
+};
+
+pipeline::Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params,
+                                Adam<float>* adam, const CheckpointExtras& extras);
+pipeline::Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                                CheckpointExtras* extras);
+
+}  // namespace zsnav::models

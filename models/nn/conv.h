@@ -1,0 +1,217 @@
+// Convolutions and pooling on channel-major image rows (N, C*H*W).
+//
+// Conv2d: im2col + one GEMM per image (W (OC, C*KH*KW) times the column
+// matrix); 1x1 convolutions at stride 1 skip im2col (the image is already
+// its column matrix). Buffers live in the module's workspace (mutable,
+// reused) so that no call allocates after the first.
+#pragma once
+
+#include <algorithm>
+#include <limits>
+
+#include "models/nn/tensor.h"
+
+namespace zsnav::models {
+
+struct ConvShape {
+  int c = 1, h = 1, w = 1;                                 // input channels, height, width
+  int oc = 1, kh = 1, kw = 1, stride = 1, pad = 0;          // output channels, kernel, stride, padding
+  int oh() const { return (h + 2 * pad - kh) / stride + 1; }
+  int ow() const { return (w + 2 * pad - kw) / stride + 1; }
+  int in_size() const { return c * h * w; }
+  int out_size() const { return oc * oh() * ow(); }
+};
+
+// cols (C*KH*KW, OH*OW) of one image.
+template <typename S>
+void Im2Col(const S* img, const ConvShape& s, S* cols) {
+  const int oh = s.oh(), ow = s.ow();
+  for (int c = 0; c < s.c; ++c)
+    for (int ky = 0; ky < s.kh; ++ky)
+      for (int kx = 0; kx < s.kw; ++kx) {
+        S* row = cols + ((c * s.kh + ky) * s.kw + kx) * oh * ow;
+        for (int y = 0; y < oh; ++y) {
+          const int iy = y * s.stride - s.pad + ky;
+          for (int x = 0; x < ow; ++x) {
+            const int ix = x * s.stride - s.pad + kx;
+            row[y * ow + x] = (iy >= 0 && iy < s.h && ix >= 0 && ix < s.w) ? img[(c * s.h + iy) * s.w + ix] : S(0);
+          }
+        }
+      }
+}
+
+// The adjoint of Im2Col: accumulates cols into an image gradient.
+template <typename S>
+void Col2Im(const S* cols, const ConvShape& s, S* img) {
+  const int oh = s.oh(), ow = s.ow();
+  for (int c = 0; c < s.c; ++c)
+    for (int ky = 0; ky < s.kh; ++ky)
+      for (int kx = 0; kx < s.kw; ++kx) {
+        const S* row = cols + ((c * s.kh + ky) * s.kw + kx) * oh * ow;
+        for (int y = 0; y < oh; ++y) {
+          const int iy = y * s.stride - s.pad + ky;
+          if (iy < 0 || iy >= s.h) continue;
+          for (int x = 0; x < ow; ++x) {
+            const int ix = x * s.stride - s.pad + kx;
+            if (ix >= 0 && ix < s.w) img[(c * s.h + iy) * s.w + ix] += row[y * ow + x];
+          }
+        }
+      }
+}
+
+template <typename S>
+class Conv2d {
+ public:
+  struct Cache {
+    Mat<S> x;
+  };
+  Conv2d() = default;
+  Conv2d(const ConvShape& s, pipeline::Rng* rng, bool bias = true) : s_(s), has_bias_(bias) {
+    weight.Init("weight", s.oc, s.c * s.kh * s.kw);
+    GlorotUniform(&weight.value, s.c * s.kh * s.kw, s.oc * s.kh * s.kw, rng);
+    if (bias) this->bias.Init("bias", 1, s.oc);
+  }
+  const ConvShape& shape() const { return s_; }
+  bool pointwise() const { return s_.kh == 1 && s_.kw == 1 && s_.stride == 1 && s_.pad == 0; }
+
+  void Forward(const Mat<S>& x, Mat<S>* y, Cache* cache) const {
+    ZSNAV_CHECK_EQ(x.cols(), s_.in_size()) << "Conv2d::Forward(): input size";
+    const int P = s_.oh() * s_.ow(), K = s_.c * s_.kh * s_.kw;
+    y->resize(x.rows(), s_.out_size());
+    using MapM = Eigen::Map<Mat<S>>;
+    using CMapM = Eigen::Map<const Mat<S>>;
+    if (!pointwise()) cols_.resize(K, P);
+    for (Eigen::Index n = 0; n < x.rows(); ++n) {
+      MapM out(y->row(n).data(), s_.oc, P);
+      if (pointwise()) {
+        out.noalias() = weight.Eff() * CMapM(x.row(n).data(), K, P);
+      } else {
+        Im2Col(x.row(n).data(), s_, cols_.data());
+        out.noalias() = weight.Eff() * cols_;
+      }
+      if (has_bias_) out.colwise() += bias.Eff().row(0).transpose();
+    }
+    if (cache) cache->x = x;
+  }
+
+  void Backward(const Mat<S>& dy, const Cache& c, Mat<S>* dx) {
+    const int P = s_.oh() * s_.ow(), K = s_.c * s_.kh * s_.kw;
+    using CMapM = Eigen::Map<const Mat<S>>;
+    using MapM = Eigen::Map<Mat<S>>;
+    if (dx) dx->setZero(dy.rows(), s_.in_size());
+    if (!pointwise()) cols_.resize(K, P), dcols_.resize(K, P);
+    for (Eigen::Index n = 0; n < dy.rows(); ++n) {
+      CMapM g(dy.row(n).data(), s_.oc, P);
+      if (has_bias_) bias.grad.row(0) += g.rowwise().sum().transpose();
+      if (pointwise()) {
+        weight.grad.noalias() += g * CMapM(c.x.row(n).data(), K, P).transpose();
+        if (dx) MapM(dx->row(n).data(), K, P).noalias() = weight.Eff().transpose() * g;
+      } else {
+        Im2Col(c.x.row(n).data(), s_, cols_.data());
+        weight.grad.noalias() += g * cols_.transpose();
+        if (dx) {
+          dcols_.noalias() = weight.Eff().transpose() * g;
+          Col2Im(dcols_.data(), s_, dx->row(n).data());
+        }
+      }
+    }
+  }
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {
+    weight.name = Join(prefix, "weight");
+    v->Visit(&weight);
+    if (has_bias_) {
+      bias.name = Join(prefix, "bias");
+      v->Visit(&bias);
+    }
+  }
+  Param<S> weight, bias;
+
+ private:
+  ConvShape s_;
+  bool has_bias_ = true;
+  mutable Mat<S> cols_, dcols_;  // workspace, reused across calls
+};
+
+enum class PoolKind { kMax, kAvg };
+
+// Max or average pooling (average counts padding, as PyTorch's default);
+// ConvShape's oc is ignored (channels pass through).
+template <typename S>
+class Pool2d {
+ public:
+  struct Cache {
+    std::vector<int> argmax;  // per output element, input index (max)
+    Eigen::Index rows = 0;
+  };
+  Pool2d(PoolKind kind, const ConvShape& s) : kind_(kind), s_(s) { s_.oc = s.c; }
+  const ConvShape& shape() const { return s_; }
+  void Forward(const Mat<S>& x, Mat<S>* y, Cache* cache) const {
+    ZSNAV_CHECK_EQ(x.cols(), s_.in_size()) << "Pool2d::Forward(): input size";
+    const int oh = s_.oh(), ow = s_.ow();
+    y->resize(x.rows(), s_.c * oh * ow);
+    if (cache) cache->argmax.assign(size_t(x.rows()) * size_t(s_.c * oh * ow), -1), cache->rows = x.rows();
+    for (Eigen::Index n = 0; n < x.rows(); ++n)
+      for (int c = 0; c < s_.c; ++c)
+        for (int oy = 0; oy < oh; ++oy)
+          for (int ox = 0; ox < ow; ++ox) {
+            S best = -std::numeric_limits<S>::infinity(), sum = 0;
+            int arg = -1;
+            for (int ky = 0; ky < s_.kh; ++ky)
+              for (int kx = 0; kx < s_.kw; ++kx) {
+                const int iy = oy * s_.stride - s_.pad + ky, ix = ox * s_.stride - s_.pad + kx;
+                if (iy < 0 || iy >= s_.h || ix < 0 || ix >= s_.w) continue;
+                const int idx = (c * s_.h + iy) * s_.w + ix;
+                const S v = x(n, idx);
+                sum += v;
+                if (v > best) best = v, arg = idx;
+              }
+            const int o = (c * oh + oy) * ow + ox;
+            (*y)(n, o) = kind_ == PoolKind::kMax ? best : sum / S(s_.kh * s_.kw);
+            if (cache) cache->argmax[size_t(n) * size_t(s_.c * oh * ow) + size_t(o)] = arg;
+          }
+  }
+  void Backward(const Mat<S>& dy, const Cache& c, Mat<S>* dx) const {
+    const int oh = s_.oh(), ow = s_.ow();
+    dx->setZero(dy.rows(), s_.in_size());
+    for (Eigen::Index n = 0; n < dy.rows(); ++n)
+      for (int ch = 0; ch < s_.c; ++ch)
+        for (int oy = 0; oy < oh; ++oy)
+          for (int ox = 0; ox < ow; ++ox) {
+            const int o = (ch * oh + oy) * ow + ox;
+            const S g = dy(n, o);
+            if (kind_ == PoolKind::kMax) {
+              (*dx)(n, c.argmax[size_t(n) * size_t(s_.c * oh * ow) + size_t(o)]) += g;
+              continue;
+            }
+            for (int ky = 0; ky < s_.kh; ++ky)
+              for (int kx = 0; kx < s_.kw; ++kx) {
+                const int iy = oy * s_.stride - s_.pad + ky, ix = ox * s_.stride - s_.pad + kx;
+                if (iy >= 0 && iy < s_.h && ix >= 0 && ix < s_.w)
+                  (*dx)(n, (ch * s_.h + iy) * s_.w + ix) += g / S(s_.kh * s_.kw);
+              }
+          }
+  }
+  void VisitParameters(ParameterVisitor<S>*, const std::string&) {}
+
+ private:
+  PoolKind kind_;
+  ConvShape s_;
+};
+
+// Mean over each channel's H*W values: (N, C*H*W) -> (N, C).
+template <typename S>
+struct GlobalAvgPool {
+  int c = 1, hw = 1;
+  void Forward(const Mat<S>& x, Mat<S>* y) const {
+    y->resize(x.rows(), c);
+    for (Eigen::Index n = 0; n < x.rows(); ++n)
+      for (int k = 0; k < c; ++k) (*y)(n, k) = x.row(n).segment(k * hw, hw).mean();
+  }
+  void Backward(const Mat<S>& dy, Mat<S>* dx) const {
+    dx->resize(dy.rows(), c * hw);
+    for (Eigen::Index n = 0; n < dy.rows(); ++n)
+      for (int k = 0; k < c; ++k) dx->row(n).segment(k * hw, hw).setConstant(dy(n, k) / S(hw));
+  }
+};
+
+}  // namespace zsnav::models

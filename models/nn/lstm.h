@@ -1,0 +1,127 @@
+// LSTMCell as PyTorch's (gate order i, f, g, o), with backpropagation
+// through a rollout. Per step: gates = x W_ih^T + b_ih + h W_hh^T + b_hh,
+// c' = f*c + i*g, h' = o*tanh(c').
+//
+// BackwardSequence() runs the whole rollout backwards and forms the weight
+// gradients as one GEMM over all steps (dW = dGates^T X), not T GEMVs.
+#pragma once
+
+#include <cmath>
+
+#include "models/nn/tensor.h"
+
+namespace zsnav::models {
+
+template <typename S>
+class LSTMCell {
+ public:
+  struct Cache {
+    Mat<S> x, h_prev, c_prev, i, f, g, o, c, tanh_c;
+  };
+  LSTMCell() = default;
+  LSTMCell(int in, int hidden, pipeline::Rng* rng) : in_(in), h_(hidden) {
+    w_ih.Init("w_ih", 4 * hidden, in);
+    w_hh.Init("w_hh", 4 * hidden, hidden);
+    b_ih.Init("b_ih", 1, 4 * hidden);
+    b_hh.Init("b_hh", 1, 4 * hidden);
+    const double k = 1.0 / std::sqrt(double(hidden));  // PyTorch's init; biases 0 as in SAVN
+    for (auto* w : {&w_ih.value, &w_hh.value})
+      for (Eigen::Index q = 0; q < w->size(); ++q) w->data()[q] = static_cast<S>(rng->Uniform(-k, k));
+  }
+  int hidden() const { return h_; }
+  int in() const { return in_; }
+
+  void Forward(const Mat<S>& x, const Mat<S>& h, const Mat<S>& c, Mat<S>* h_out, Mat<S>* c_out, Cache* cache) const {
+    ZSNAV_CHECK_EQ(x.cols(), in_) << "LSTMCell::Forward(): input width";
+    ZSNAV_CHECK_EQ(h.cols(), h_) << "LSTMCell::Forward(): hidden width";
+    const Eigen::Index n = x.rows();
+    Mat<S> gates(n, 4 * h_);
+    gates.noalias() = x * w_ih.Eff().transpose();
+    gates.noalias() += h * w_hh.Eff().transpose();
+    gates.rowwise() += b_ih.Eff().row(0) + b_hh.Eff().row(0);
+    auto sig = [](S v) { return S(1) / (S(1) + std::exp(-v)); };
+    Mat<S> i = gates.leftCols(h_).unaryExpr(sig), f = gates.middleCols(h_, h_).unaryExpr(sig);
+    Mat<S> g = gates.middleCols(2 * h_, h_).array().tanh(), o = gates.rightCols(h_).unaryExpr(sig);
+    Mat<S> cn = f.cwiseProduct(c) + i.cwiseProduct(g);
+    Mat<S> tc = cn.array().tanh();
+    *h_out = o.cwiseProduct(tc);
+    *c_out = cn;
+    if (cache) {
+      cache->x = x, cache->h_prev = h, cache->c_prev = c;
+      cache->i = std::move(i), cache->f = std::move(f), cache->g = std::move(g), cache->o = std::move(o);
+      cache->c = std::move(cn), cache->tanh_c = std::move(tc);
+    }
+  }
+
+  // Gate gradients of one step from dh (of h'), dc (of c', from the next
+  // step); writes dc_prev. No weight gradients here.
+  void GateGrads(const Mat<S>& dh, const Mat<S>& dc, const Cache& k, Mat<S>* dgates, Mat<S>* dc_prev) const {
+    Mat<S> dct = dc + dh.cwiseProduct(k.o).cwiseProduct((S(1) - k.tanh_c.array().square()).matrix());
+    dgates->resize(dh.rows(), 4 * h_);
+    dgates->leftCols(h_) = dct.cwiseProduct(k.g).cwiseProduct(k.i.cwiseProduct((S(1) - k.i.array()).matrix()));
+    dgates->middleCols(h_, h_) =
+        dct.cwiseProduct(k.c_prev).cwiseProduct(k.f.cwiseProduct((S(1) - k.f.array()).matrix()));
+    dgates->middleCols(2 * h_, h_) = dct.cwiseProduct(k.i).cwiseProduct((S(1) - k.g.array().square()).matrix());
+    dgates->rightCols(h_) = dh.cwiseProduct(k.tanh_c).cwiseProduct(k.o.cwiseProduct((S(1) - k.o.array()).matrix()));
+    *dc_prev = dct.cwiseProduct(k.f);
+  }
+
+  // One step backwards (weight gradients accumulated here).
+  void Backward(const Mat<S>& dh, const Mat<S>& dc, const Cache& k, Mat<S>* dx, Mat<S>* dh_prev, Mat<S>* dc_prev) {
+    Mat<S> dg;
+    GateGrads(dh, dc, k, &dg, dc_prev);
+    w_ih.grad.noalias() += dg.transpose() * k.x;
+    w_hh.grad.noalias() += dg.transpose() * k.h_prev;
+    b_ih.grad.row(0) += dg.colwise().sum();
+    b_hh.grad.row(0) += dg.colwise().sum();
+    if (dx) dx->noalias() = dg * w_ih.Eff();
+    dh_prev->noalias() = dg * w_hh.Eff();
+  }
+
+  // A rollout of T steps backwards. dh_out[t] is the loss gradient of step
+  // t's output h (zero rows allowed); dh_T, dc_T flow in from beyond the
+  // rollout. dxs[t] receives the input gradients; dh0, dc0 those of the
+  // initial state. The weight gradients are two GEMMs over all steps.
+  void BackwardSequence(const std::vector<Cache>& caches, const std::vector<Mat<S>>& dh_out, const Mat<S>& dh_T,
+                        const Mat<S>& dc_T, std::vector<Mat<S>>* dxs, Mat<S>* dh0, Mat<S>* dc0) {
+    const size_t T = caches.size();
+    ZSNAV_CHECK_EQ(dh_out.size(), T) << "LSTMCell::BackwardSequence(): steps";
+    const Eigen::Index n = dh_T.rows();
+    Mat<S> dG(Eigen::Index(T) * n, 4 * h_), X(Eigen::Index(T) * n, in_), H(Eigen::Index(T) * n, h_);
+    Mat<S> dh = dh_T, dc = dc_T, dg, dcp;
+    for (size_t t = T; t-- > 0;) {
+      Mat<S> dht = dh + dh_out[t];
+      GateGrads(dht, dc, caches[t], &dg, &dcp);
+      dG.middleRows(Eigen::Index(t) * n, n) = dg;
+      X.middleRows(Eigen::Index(t) * n, n) = caches[t].x;
+      H.middleRows(Eigen::Index(t) * n, n) = caches[t].h_prev;
+      dh.noalias() = dg * w_hh.Eff();
+      dc = dcp;
+    }
+    w_ih.grad.noalias() += dG.transpose() * X;
+    w_hh.grad.noalias() += dG.transpose() * H;
+    b_ih.grad.row(0) += dG.colwise().sum();
+    b_hh.grad.row(0) += dG.colwise().sum();
+    if (dxs) {
+      Mat<S> dX = dG * w_ih.Eff();
+      dxs->resize(T);
+      for (size_t t = 0; t < T; ++t) (*dxs)[t] = dX.middleRows(Eigen::Index(t) * n, n);
+    }
+    *dh0 = dh;
+    *dc0 = dc;
+  }
+
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {
+    for (auto* p : {&w_ih, &w_hh, &b_ih, &b_hh}) {
+      const std::string base = p->name.substr(p->name.rfind('.') + 1);
+      p->name = Join(prefix, base.c_str());
+      v->Visit(p);
+    }
+  }
+  Param<S> w_ih, w_hh, b_ih, b_hh;
+
+ private:
+  int in_ = 0, h_ = 0;
+};
+
+}  // namespace zsnav::models

@@ -1,0 +1,129 @@
+// Optimizers over a list of parameters (borrowed; must outlive them):
+// SGD, Adam with AMSGrad (SAVN's shared Adam: lr 1e-4, β (0.9, 0.999),
+// eps 1e-3, amsgrad on), gradient-norm clipping, and fast weights for the
+// paper's inner loop. Step() reads p->grad and updates p->value.
+//
+// Hogwild: Step() takes an optional list of gradients, so that asynchronous
+// workers apply their own gradients to the shared parameters without locks
+// (as SAVN's SharedAdam does with torch's shared memory).
+#pragma once
+
+#include <cmath>
+#include <vector>
+
+#include "models/nn/tensor.h"
+
+namespace zsnav::models {
+
+// Scales all gradients so that their global L2 norm is at most max_norm;
+// returns the norm before clipping (non-finite if any gradient is).
+template <typename S>
+double ClipGradNorm(const std::vector<Param<S>*>& params, double max_norm) {
+  double sq = 0;
+  for (auto* p : params) sq += double(p->grad.squaredNorm());
+  const double norm = std::sqrt(sq);
+  if (std::isfinite(norm) && norm > max_norm && norm > 0)
+    for (auto* p : params) p->grad *= static_cast<S>(max_norm / norm);
+  return norm;
+}
+
+template <typename S>
+class Sgd {
+ public:
+  Sgd(std::vector<Param<S>*> params, double lr) : params_(std::move(params)), lr_(lr) {}
+  void Step() {
+    for (auto* p : params_) p->value -= static_cast<S>(lr_) * p->grad;
+  }
+
+ private:
+  std::vector<Param<S>*> params_;
+  double lr_;
+};
+
+struct AdamOptions {
+  double lr = 1e-4, beta1 = 0.9, beta2 = 0.999, eps = 1e-3;
+  bool amsgrad = true;
+};
+
+template <typename S>
+class Adam {
+ public:
+  // Moments per parameter: m, v, and the running max of v (AMSGrad).
+  struct State {
+    Mat<S> m, v, vmax;
+  };
+  Adam(std::vector<Param<S>*> params, AdamOptions o = {}) : params_(std::move(params)), o_(o) {
+    for (auto* p : params_) {
+      State s;
+      s.m = Mat<S>::Zero(p->value.rows(), p->value.cols());
+      s.v = s.m;
+      s.vmax = s.m;
+      state_.push_back(std::move(s));
+    }
+  }
+  // One update with the parameters' own gradients, or `grads` (Hogwild:
+  // a worker's gradients applied to the shared parameters).
+  void Step(const std::vector<const Mat<S>*>* grads = nullptr) {
+    ++step_;
+    const double bc1 = 1 - std::pow(o_.beta1, double(step_)), bc2 = 1 - std::pow(o_.beta2, double(step_));
+    const S b1 = S(o_.beta1), b2 = S(o_.beta2), lr = S(o_.lr / bc1), eps = S(o_.eps), sb2 = S(std::sqrt(bc2));
+    for (size_t i = 0; i < params_.size(); ++i) {
+      const Mat<S>& g = grads ? *(*grads)[i] : params_[i]->grad;
+      State& s = state_[i];
+      s.m = b1 * s.m + (S(1) - b1) * g;
+      s.v = b2 * s.v + (S(1) - b2) * g.cwiseProduct(g);
+      const Mat<S>* v = &s.v;
+      if (o_.amsgrad) {
+        s.vmax = s.vmax.cwiseMax(s.v);
+        v = &s.vmax;
+      }
+      // PyTorch's form: θ -= lr/bc1 · m / (sqrt(v)/sqrt(bc2) + eps).
+      params_[i]->value.array() -= lr * s.m.array() / (v->array().sqrt() / sb2 + eps);
+    }
+  }
+  int64_t step() const { return step_; }
+  void set_step(int64_t s) { step_ = s; }
+  std::vector<State>& state() { return state_; }
+  const std::vector<Param<S>*>& params() const { return params_; }
+
+ private:
+  std::vector<Param<S>*> params_;
+  AdamOptions o_;
+  std::vector<State> state_;
+  int64_t step_ = 0;
+};
+
+// Fast weights: θ' = θ − λ ∇L for a subset of parameters, used by Forward
+// through Param::fast without copying any module. Adapt() may be called
+// repeatedly (θ'' = θ' − λ ∇L(θ'), with the gradients at θ'); Release()
+// returns the module to θ. The outer update is first-order: gradients
+// accumulated at θ' are applied to θ by the ordinary optimizer.
+template <typename S>
+class FastWeights {
+ public:
+  explicit FastWeights(std::vector<Param<S>*> params) : params_(std::move(params)), adapted_(params_.size()) {}
+  ~FastWeights() { Release(); }
+  FastWeights(const FastWeights&) = delete;
+  FastWeights& operator=(const FastWeights&) = delete;
+
+  // Uses each parameter's current grad, then zeroes it.
+  void Adapt(double lr) {
+    for (size_t i = 0; i < params_.size(); ++i) {
+      Param<S>* p = params_[i];
+      Mat<S> next = p->Eff() - static_cast<S>(lr) * p->grad;
+      adapted_[i] = std::move(next);
+      p->fast = &adapted_[i];
+      p->grad.setZero();
+    }
+  }
+  void Release() {
+    for (auto* p : params_) p->fast = nullptr;
+  }
+  const Mat<S>& adapted(size_t i) const { return adapted_[i]; }
+
+ private:
+  std::vector<Param<S>*> params_;
+  std::vector<Mat<S>> adapted_;
+};
+
+}  // namespace zsnav::models
