@@ -13,5 +13,8 @@ namespace zsnav::stages {
 pipeline::Status BenchRender(const std::string& family, int size, int threads, int max_frames, int batch);
 // Random actions in the offline environment; prints `env_steps_per_s: X`.
 pipeline::Status BenchEnv(int64_t steps);
+// The NN core on one core; prints gemm_gflops, conv_fwd_efficiency,
+// baseline_train_steps_per_s, LSTM and GCN timings per backend.
+pipeline::Status BenchNn();
 
 }  // namespace zsnav::stages

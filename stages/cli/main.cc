@@ -227,7 +227,7 @@ int CmdBench(int argc, char** argv) {
   std::string what, family;
   int size = 300, threads = 1, max_frames = 4000, batch = 16;
   int64_t steps = 20000000;
-  d.add_options()("help,h", "show this help")("what", po::value<std::string>(&what), "render | env")(
+  d.add_options()("help,h", "show this help")("what", po::value<std::string>(&what), "render | env | nn")(
       "family", po::value<std::string>(&family)->default_value("thor"), "thor | robothor")(
       "size", po::value<int>(&size)->default_value(300), "frame width and height")(
       "threads", po::value<int>(&threads)->default_value(1), "renderers (one OSMesa context each)")(
@@ -242,7 +242,8 @@ int CmdBench(int argc, char** argv) {
   Status s;
   if (what == "render") s = stages::BenchRender(family, size, threads, max_frames, batch);
   else if (what == "env") s = stages::BenchEnv(steps);
-  else s = Status::InvalidArgument("zsnav bench: expected render|env, got '" + what + "'");
+  else if (what == "nn") s = stages::BenchNn();
+  else s = Status::InvalidArgument("zsnav bench: expected render|env|nn, got '" + what + "'");
   return s.ok() ? 0 : Fail(s);
 }
 

@@ -28,7 +28,7 @@ struct GradCheckOptions {
   bool precise = false;      // 4-point stencil
   int max_elements = 400;    // per entry; sampled above this
   double tolerance = 1e-6;   // mean asymmetry |a-b|/(|a|+|b|)
-  double abs_floor = 1e-10;  // |a|,|b| below this: agree
+  double abs_floor = 1e-8;   // |a|,|b| below this agree: central-difference noise is ~1e-10
   bool skip_kinks = true;    // drop entries whose one-sided slopes disagree
   double kink_ratio = 0.1;
   uint64_t seed = 1;

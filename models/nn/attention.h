@@ -1,0 +1,293 @@
+// Attention: multi-head attention, DETR's transformer encoder and decoder
+// layers (post-norm as DETR; pre-norm as an option), and DETR's sine
+// positional embedding. One sequence per call: rows are tokens (L, d).
+#pragma once
+
+#include <cmath>
+
+#include "models/nn/layers.h"
+
+namespace zsnav::models {
+
+template <typename S>
+class MultiHeadAttention {
+ public:
+  struct Cache {
+    typename Linear<S>::Cache cq, ck, cv, co;
+    Mat<S> q, k, v;          // projections (L, d)
+    std::vector<Mat<S>> p;   // per head attention weights (Lq, Lk)
+  };
+  MultiHeadAttention() = default;
+  MultiHeadAttention(int d, int heads, pipeline::Rng* rng)
+      : d_(d), h_(heads), wq_(d, d, rng), wk_(d, d, rng), wv_(d, d, rng), wo_(d, d, rng) {
+    ZSNAV_CHECK_EQ(d % heads, 0) << "MultiHeadAttention: d must divide by heads";
+  }
+  // `mask` (Lq, Lk), optional, is added to the scores (-inf blocks).
+  void Forward(const Mat<S>& qi, const Mat<S>& ki, const Mat<S>& vi, Mat<S>* out, Cache* c,
+               const Mat<S>* mask = nullptr) const {
+    Cache local;
+    Cache& k = c ? *c : local;
+    wq_.Forward(qi, &k.q, &k.cq);
+    wk_.Forward(ki, &k.k, &k.ck);
+    wv_.Forward(vi, &k.v, &k.cv);
+    const int dh = d_ / h_;
+    const S scale = S(1) / std::sqrt(S(dh));
+    Mat<S> o(qi.rows(), d_);
+    k.p.resize(size_t(h_));
+    for (int h = 0; h < h_; ++h) {
+      Mat<S> s = k.q.middleCols(h * dh, dh) * k.k.middleCols(h * dh, dh).transpose() * scale;
+      if (mask) s += *mask;
+      for (Eigen::Index r = 0; r < s.rows(); ++r) {
+        const S m = s.row(r).maxCoeff();
+        s.row(r) = (s.row(r).array() - m).exp().matrix();
+        s.row(r) /= s.row(r).sum();
+      }
+      o.middleCols(h * dh, dh).noalias() = s * k.v.middleCols(h * dh, dh);
+      k.p[size_t(h)] = std::move(s);
+    }
+    wo_.Forward(o, out, &k.co);
+  }
+  void Backward(const Mat<S>& dout, const Cache& k, Mat<S>* dq, Mat<S>* dk, Mat<S>* dv) {
+    Mat<S> dO;
+    wo_.Backward(dout, k.co, &dO);
+    const int dh = d_ / h_;
+    const S scale = S(1) / std::sqrt(S(dh));
+    Mat<S> dQ(k.q.rows(), d_), dK(k.k.rows(), d_), dV(k.v.rows(), d_);
+    for (int h = 0; h < h_; ++h) {
+      const Mat<S>& P = k.p[size_t(h)];
+      auto dOh = dO.middleCols(h * dh, dh);
+      Mat<S> dP = dOh * k.v.middleCols(h * dh, dh).transpose();
+      dV.middleCols(h * dh, dh).noalias() = P.transpose() * dOh;
+      Mat<S> ds = P.cwiseProduct(dP);
+      Vec<S> rs = ds.rowwise().sum().transpose();
+      ds -= (P.array().colwise() * rs.transpose().array()).matrix();
+      ds *= scale;
+      dQ.middleCols(h * dh, dh).noalias() = ds * k.k.middleCols(h * dh, dh);
+      dK.middleCols(h * dh, dh).noalias() = ds.transpose() * k.q.middleCols(h * dh, dh);
+    }
+    wq_.Backward(dQ, k.cq, dq);
+    wk_.Backward(dK, k.ck, dk);
+    wv_.Backward(dV, k.cv, dv);
+  }
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
+    wq_.VisitParameters(v, Join(p, "q_proj"));
+    wk_.VisitParameters(v, Join(p, "k_proj"));
+    wv_.VisitParameters(v, Join(p, "v_proj"));
+    wo_.VisitParameters(v, Join(p, "out_proj"));
+  }
+
+ private:
+  int d_ = 0, h_ = 1;
+  Linear<S> wq_, wk_, wv_, wo_;
+};
+
+// FFN: linear2(relu(linear1(x))).
+template <typename S>
+class FeedForward {
+ public:
+  struct Cache {
+    typename Linear<S>::Cache c1, c2;
+    Mat<S> pre;
+  };
+  FeedForward() = default;
+  FeedForward(int d, int hidden, pipeline::Rng* rng) : l1_(d, hidden, rng), l2_(hidden, d, rng) {}
+  void Forward(const Mat<S>& x, Mat<S>* y, Cache* c) const {
+    Cache local;
+    Cache& k = c ? *c : local;
+    l1_.Forward(x, &k.pre, &k.c1);
+    Mat<S> r = k.pre.cwiseMax(S(0));
+    l2_.Forward(r, y, &k.c2);
+  }
+  void Backward(const Mat<S>& dy, const Cache& k, Mat<S>* dx) {
+    Mat<S> dr;
+    l2_.Backward(dy, k.c2, &dr);
+    dr = dr.cwiseProduct((k.pre.array() > S(0)).template cast<S>().matrix());
+    l1_.Backward(dr, k.c1, dx);
+  }
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
+    l1_.VisitParameters(v, Join(p, "linear1"));
+    l2_.VisitParameters(v, Join(p, "linear2"));
+  }
+
+ private:
+  Linear<S> l1_, l2_;
+};
+
+// DETR's TransformerEncoderLayer: q = k = src + pos, v = src.
+template <typename S>
+class TransformerEncoderLayer {
+ public:
+  struct Cache {
+    typename MultiHeadAttention<S>::Cache att;
+    typename LayerNorm<S>::Cache n1, n2;
+    typename FeedForward<S>::Cache ff;
+  };
+  TransformerEncoderLayer() = default;
+  TransformerEncoderLayer(int d, int heads, int ffn, pipeline::Rng* rng, bool pre_norm = false)
+      : att_(d, heads, rng), ff_(d, ffn, rng), n1_(d), n2_(d), pre_(pre_norm) {}
+
+  void Forward(const Mat<S>& src, const Mat<S>& pos, Mat<S>* out, Cache* c) const {
+    Cache local;
+    Cache& k = c ? *c : local;
+    Mat<S> a, f;
+    if (!pre_) {
+      Mat<S> q = src + pos, x1;
+      att_.Forward(q, q, src, &a, &k.att);
+      n1_.Forward(src + a, &x1, &k.n1);
+      ff_.Forward(x1, &f, &k.ff);
+      n2_.Forward(x1 + f, out, &k.n2);
+    } else {
+      Mat<S> s2, s3;
+      n1_.Forward(src, &s2, &k.n1);
+      Mat<S> q = s2 + pos;
+      att_.Forward(q, q, s2, &a, &k.att);
+      Mat<S> x1 = src + a;
+      n2_.Forward(x1, &s3, &k.n2);
+      ff_.Forward(s3, &f, &k.ff);
+      *out = x1 + f;
+    }
+  }
+  void Backward(const Mat<S>& dout, const Cache& k, Mat<S>* dsrc) {
+    Mat<S> dq, dk, dv;
+    if (!pre_) {
+      Mat<S> dsum2, df, dx1, dsum1;
+      n2_.Backward(dout, k.n2, &dsum2);
+      ff_.Backward(dsum2, k.ff, &df);
+      dx1 = dsum2 + df;
+      n1_.Backward(dx1, k.n1, &dsum1);
+      att_.Backward(dsum1, k.att, &dq, &dk, &dv);
+      *dsrc = dsum1 + dq + dk + dv;
+    } else {
+      Mat<S> df, ds3, ds2;
+      ff_.Backward(dout, k.ff, &df);
+      n2_.Backward(df, k.n2, &ds3);
+      Mat<S> dx1 = dout + ds3;
+      att_.Backward(dx1, k.att, &dq, &dk, &dv);
+      Mat<S> dn = dq + dk + dv;
+      n1_.Backward(dn, k.n1, &ds2);
+      *dsrc = dx1 + ds2;
+    }
+  }
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
+    att_.VisitParameters(v, Join(p, "self_attn"));
+    ff_.VisitParameters(v, p);
+    n1_.VisitParameters(v, Join(p, "norm1"));
+    n2_.VisitParameters(v, Join(p, "norm2"));
+  }
+
+ private:
+  MultiHeadAttention<S> att_;
+  FeedForward<S> ff_;
+  LayerNorm<S> n1_, n2_;
+  bool pre_ = false;
+};
+
+// DETR's TransformerDecoderLayer: self-attention over the queries
+// (q = k = tgt + query_pos), cross-attention to the memory
+// (q = tgt + query_pos, k = memory + pos, v = memory), FFN.
+template <typename S>
+class TransformerDecoderLayer {
+ public:
+  struct Cache {
+    typename MultiHeadAttention<S>::Cache sa, ca;
+    typename LayerNorm<S>::Cache n1, n2, n3;
+    typename FeedForward<S>::Cache ff;
+  };
+  TransformerDecoderLayer() = default;
+  TransformerDecoderLayer(int d, int heads, int ffn, pipeline::Rng* rng, bool pre_norm = false)
+      : sa_(d, heads, rng), ca_(d, heads, rng), ff_(d, ffn, rng), n1_(d), n2_(d), n3_(d), pre_(pre_norm) {}
+
+  void Forward(const Mat<S>& tgt, const Mat<S>& memory, const Mat<S>& pos, const Mat<S>& query_pos, Mat<S>* out,
+               Cache* c) const {
+    Cache local;
+    Cache& k = c ? *c : local;
+    Mat<S> a1, a2, f;
+    const Mat<S> kmem = memory + pos;
+    if (!pre_) {
+      Mat<S> q = tgt + query_pos, t1, t2;
+      sa_.Forward(q, q, tgt, &a1, &k.sa);
+      n1_.Forward(tgt + a1, &t1, &k.n1);
+      ca_.Forward(t1 + query_pos, kmem, memory, &a2, &k.ca);
+      n2_.Forward(t1 + a2, &t2, &k.n2);
+      ff_.Forward(t2, &f, &k.ff);
+      n3_.Forward(t2 + f, out, &k.n3);
+    } else {
+      Mat<S> s1, s2, s3;
+      n1_.Forward(tgt, &s1, &k.n1);
+      Mat<S> q = s1 + query_pos;
+      sa_.Forward(q, q, s1, &a1, &k.sa);
+      Mat<S> t1 = tgt + a1;
+      n2_.Forward(t1, &s2, &k.n2);
+      ca_.Forward(s2 + query_pos, kmem, memory, &a2, &k.ca);
+      Mat<S> t2 = t1 + a2;
+      n3_.Forward(t2, &s3, &k.n3);
+      ff_.Forward(s3, &f, &k.ff);
+      *out = t2 + f;
+    }
+  }
+  void Backward(const Mat<S>& dout, const Cache& k, Mat<S>* dtgt, Mat<S>* dmemory) {
+    Mat<S> dq, dk, dv, cq, ck, cv;
+    if (!pre_) {
+      Mat<S> ds3, df, dt2, ds2, dt1, ds1;
+      n3_.Backward(dout, k.n3, &ds3);
+      ff_.Backward(ds3, k.ff, &df);
+      dt2 = ds3 + df;
+      n2_.Backward(dt2, k.n2, &ds2);
+      ca_.Backward(ds2, k.ca, &cq, &ck, &cv);
+      dt1 = ds2 + cq;
+      *dmemory = ck + cv;
+      n1_.Backward(dt1, k.n1, &ds1);
+      sa_.Backward(ds1, k.sa, &dq, &dk, &dv);
+      *dtgt = ds1 + dq + dk + dv;
+    } else {
+      Mat<S> df, dn3, dn2, dn1;
+      ff_.Backward(dout, k.ff, &df);
+      n3_.Backward(df, k.n3, &dn3);
+      Mat<S> dt2 = dout + dn3;
+      ca_.Backward(dt2, k.ca, &cq, &ck, &cv);
+      *dmemory = ck + cv;
+      n2_.Backward(cq, k.n2, &dn2);
+      Mat<S> dt1 = dt2 + dn2;
+      sa_.Backward(dt1, k.sa, &dq, &dk, &dv);
+      Mat<S> ds1 = dq + dk + dv;
+      n1_.Backward(ds1, k.n1, &dn1);
+      *dtgt = dt1 + dn1;
+    }
+  }
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
+    sa_.VisitParameters(v, Join(p, "self_attn"));
+    ca_.VisitParameters(v, Join(p, "multihead_attn"));
+    ff_.VisitParameters(v, p);
+    n1_.VisitParameters(v, Join(p, "norm1"));
+    n2_.VisitParameters(v, Join(p, "norm2"));
+    n3_.VisitParameters(v, Join(p, "norm3"));
+  }
+
+ private:
+  MultiHeadAttention<S> sa_, ca_;
+  FeedForward<S> ff_;
+  LayerNorm<S> n1_, n2_, n3_;
+  bool pre_ = false;
+};
+
+// DETR's PositionEmbeddingSine (normalize=True, scale 2π, temperature
+// 10000) for an h x w map: (h*w, 2*num_pos_feats), row-major positions,
+// features [pos_y, pos_x], each interleaving sin (even) and cos (odd).
+template <typename S>
+Mat<S> SinePositionEmbedding(int h, int w, int num_pos_feats = 128, double temperature = 10000.0) {
+  const double eps = 1e-6, scale = 2 * M_PI;
+  Mat<S> out(h * w, 2 * num_pos_feats);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const double ye = (y + 1) / (h + eps) * scale, xe = (x + 1) / (w + eps) * scale;
+      for (int i = 0; i < num_pos_feats; ++i) {
+        const double dim_t = std::pow(temperature, 2.0 * (i / 2) / num_pos_feats);
+        const double py = ye / dim_t, px = xe / dim_t;
+        out(y * w + x, i) = static_cast<S>(i % 2 == 0 ? std::sin(py) : std::cos(py));
+        out(y * w + x, num_pos_feats + i) = static_cast<S>(i % 2 == 0 ? std::sin(px) : std::cos(px));
+      }
+    }
+  return out;
+}
+
+}  // namespace zsnav::models

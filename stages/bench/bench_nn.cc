@@ -1,0 +1,196 @@
+// `zsnav bench nn`: the NN core's figures, one `name: value` line each, all
+// on one core (Eigen single-threaded), ratios measured in the same run.
+#include <malloc.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+
+#include "graph/sparse_ops.h"
+#include "models/nn/conv.h"
+#include "models/nn/layers.h"
+#include "models/nn/losses.h"
+#include "models/nn/lstm.h"
+#include "stages/bench/bench.h"
+
+namespace zsnav::stages {
+
+namespace {
+using models::Mat;
+using F = Mat<float>;
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// Median of `reps` timings of f, in seconds, after a warm-up call.
+template <typename Fn>
+double Time(Fn&& f, int reps) {
+  f();
+  std::vector<double> t;
+  for (int i = 0; i < reps; ++i) {
+    double t0 = Now();
+    f();
+    t.push_back(Now() - t0);
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+F Random(int r, int c, uint64_t seed) {
+  pipeline::Rng g(seed);
+  F m(r, c);
+  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = float(g.Uniform(-1, 1));
+  return m;
+}
+
+// The paper-size Baseline's compute per environment step (allenai/savn
+// basemodel.py): 1x1 conv 512->64 on the 7x7 map, target (attributes,
+// here 40 + 21 one-hot) and previous-action embeddings tiled to 7x7, 1x1 conv
+// 138->64, LSTMCell(3136, 512), actor 512->6, critic 512->1; A3C loss over a
+// rollout of T steps for B environments at once, backward through the
+// rollout.
+struct BaselineCompute {
+  static constexpr int kB = 1;
+  pipeline::Rng rng{1};
+  models::Conv2d<float> conv1{models::ConvShape{512, 7, 7, 64, 1, 1, 1, 0}, &rng};
+  models::Linear<float> target{61, 64, &rng}, action{6, 10, &rng};
+  models::Conv2d<float> conv2{models::ConvShape{138, 7, 7, 64, 1, 1, 1, 0}, &rng};
+  models::LSTMCell<float> lstm{3136, 512, &rng};
+  models::Linear<float> actor{512, 6, &rng}, critic{512, 1, &rng};
+  models::Activation<float> relu{models::Act::kReLU};
+
+  // One rollout of T steps for B environments; returns the loss.
+  double Rollout(int T, int B, const F& maps, const F& tgt) {
+    std::vector<models::LSTMCell<float>::Cache> lc(static_cast<size_t>(T));
+    std::vector<models::Conv2d<float>::Cache> c1(static_cast<size_t>(T)), c2(static_cast<size_t>(T));
+    std::vector<models::Activation<float>::Cache> r1(static_cast<size_t>(T)), r2(static_cast<size_t>(T));
+    std::vector<models::Linear<float>::Cache> ac(static_cast<size_t>(T)), cc(static_cast<size_t>(T)), tc(static_cast<size_t>(T)), pc(static_cast<size_t>(T));
+    F h = F::Zero(B, 512), c = F::Zero(B, 512), hn, cn, prev = F::Zero(B, 6);
+    std::vector<F> hs(static_cast<size_t>(T));
+    F logits(T * B, 6), values(T * B, 1);
+    for (int t = 0; t < T; ++t) {
+      F a, ar, te, pe, x(B, 138 * 49), b, br;
+      conv1.Forward(maps, &a, &c1[size_t(t)]);
+      relu.Forward(a, &ar, &r1[size_t(t)]);
+      target.Forward(tgt, &te, &tc[size_t(t)]);
+      action.Forward(prev, &pe, &pc[size_t(t)]);
+      for (int n = 0; n < B; ++n) {
+        x.row(n).head(64 * 49) = ar.row(n);
+        for (int k = 0; k < 64; ++k) x.row(n).segment((64 + k) * 49, 49).setConstant(te(n, k));
+        for (int k = 0; k < 10; ++k) x.row(n).segment((128 + k) * 49, 49).setConstant(pe(n, k));
+      }
+      conv2.Forward(x, &b, &c2[size_t(t)]);
+      relu.Forward(b, &br, &r2[size_t(t)]);
+      lstm.Forward(br, h, c, &hn, &cn, &lc[size_t(t)]);
+      h = hn, c = cn;
+      hs[size_t(t)] = h;
+      F lo, va;
+      actor.Forward(h, &lo, &ac[size_t(t)]);
+      critic.Forward(h, &va, &cc[size_t(t)]);
+      logits.middleRows(t * B, B) = lo;
+      values.middleRows(t * B, B) = va;
+      prev = lo;
+    }
+    // A3C loss per environment, then backward through the rollout.
+    std::vector<int> actions(size_t(T), 0);
+    std::vector<float> rewards(size_t(T), -0.01f);
+    F dlogits(T * B, 6), dvalues(T * B, 1);
+    double loss = 0;
+    for (int n = 0; n < B; ++n) {
+      F lo(T, 6), va(T, 1), dl, dv;
+      for (int t = 0; t < T; ++t) lo.row(t) = logits.row(t * B + n), va.row(t) = values.row(t * B + n);
+      loss += models::A3cLoss(lo, va, actions, rewards, 0.f, {}, &dl, &dv).total;
+      for (int t = 0; t < T; ++t) dlogits.row(t * B + n) = dl.row(t), dvalues.row(t * B + n) = dv.row(t);
+    }
+    std::vector<F> dh(static_cast<size_t>(T));
+    for (int t = 0; t < T; ++t) {
+      F d1, d2;
+      actor.Backward(dlogits.middleRows(t * B, B), ac[size_t(t)], &d1);
+      critic.Backward(dvalues.middleRows(t * B, B), cc[size_t(t)], &d2);
+      dh[size_t(t)] = d1 + d2;
+    }
+    std::vector<F> dxs;
+    F dh0, dc0;
+    lstm.BackwardSequence(lc, dh, F::Zero(B, 512), F::Zero(B, 512), &dxs, &dh0, &dc0);
+    for (int t = 0; t < T; ++t) {
+      F db, dx, dar, da;
+      relu.Backward(dxs[size_t(t)], r2[size_t(t)], &db);
+      conv2.Backward(db, c2[size_t(t)], &dx);
+      relu.Backward(dx.leftCols(64 * 49), r1[size_t(t)], &dar);
+      conv1.Backward(dar, c1[size_t(t)], nullptr);
+      F dte(B, 64), dpe(B, 10);
+      for (int n = 0; n < B; ++n) {
+        for (int k = 0; k < 64; ++k) dte(n, k) = dx.row(n).segment((64 + k) * 49, 49).sum();
+        for (int k = 0; k < 10; ++k) dpe(n, k) = dx.row(n).segment((128 + k) * 49, 49).sum();
+      }
+      target.Backward(dte, tc[size_t(t)], nullptr);
+      action.Backward(dpe, pc[size_t(t)], nullptr);
+    }
+    return loss;
+  }
+};
+
+}  // namespace
+
+pipeline::Status BenchNn() {
+  // Measured: fresh pages cost ~9 us at first touch; keep freed memory.
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  Eigen::setNbThreads(1);
+  std::printf("eigen_simd: %s\n", Eigen::SimdInstructionSetsInUse());
+  // GEMM peak, 512^3 float.
+  F a = Random(512, 512, 1), b = Random(512, 512, 2), c(512, 512);
+  double t = Time([&] { c.noalias() = a * b; }, 9);
+  const double gemm = 2.0 * 512 * 512 * 512 / t / 1e9;
+  std::printf("gemm_gflops: %.1f\n", gemm);
+  // 3x3 64->64 convolution at 56x56, forward.
+  pipeline::Rng rng(3);
+  models::ConvShape cs{64, 56, 56, 64, 3, 3, 1, 1};
+  models::Conv2d<float> conv(cs, &rng);
+  F x = Random(1, cs.in_size(), 4), y;
+  t = Time([&] { conv.Forward(x, &y, nullptr); }, 9);
+  const double conv_gflops = 2.0 * 64 * 9 * 64 * 56 * 56 / t / 1e9;
+  std::printf("conv3x3_64_56_ms: %.3f\n", t * 1e3);
+  std::printf("conv3x3_64_56_gflops: %.1f\n", conv_gflops);
+  std::printf("conv_fwd_efficiency: %.2f\n", conv_gflops / gemm);
+  // LSTM step at the Baseline's size, batch 1 and 8.
+  models::LSTMCell<float> lstm(3136, 512, &rng);
+  for (int B : {1, 8}) {
+    F xi = Random(B, 3136, 5), h = F::Zero(B, 512), cc = F::Zero(B, 512), hn, cn;
+    t = Time([&] { lstm.Forward(xi, h, cc, &hn, &cn, nullptr); }, 21);
+    std::printf("lstm_step_b%d_us: %.1f\n", B, t * 1e6);
+  }
+  // The Baseline's training step, counted in environment steps.
+  BaselineCompute net;
+  for (int B : {1, 8}) {
+    const int T = 20;
+    F maps = Random(B, 512 * 49, 6), tgt = Random(B, 61, 7);
+    t = Time([&] { net.Rollout(T, B, maps, tgt); }, 5);
+    std::printf("baseline_train_b%d_steps_per_s: %.0f\n", B, T * B / t);
+    if (B == 8) std::printf("baseline_train_steps_per_s: %.0f\n", T * B / t);
+  }
+  // GCN propagation per backend: one 23-node object graph, and 88 of them
+  // stacked block-diagonally (~2,000 nodes), 256 features.
+  for (int graphs : {1, 88}) {
+    std::vector<graph::SpMat> blocks;
+    for (int k = 0; k < graphs; ++k) {
+      graph::UGraph g(23);
+      pipeline::Rng gr(100 + uint64_t(k));
+      for (int i = 0; i < 23; ++i)
+        for (int j = i + 1; j < 23; ++j)
+          if (gr.Bernoulli(0.15)) boost::add_edge(size_t(i), size_t(j), g);
+      blocks.push_back(graph::NormalizedAdjacency(g));
+    }
+    graph::SpMat A = graph::BlockDiagonal(blocks);
+    F v = Random(int(A.rows()), 256, 8), out;
+    for (auto be : {graph::SpmmBackend::kSuiteSparse, graph::SpmmBackend::kEigenSparse, graph::SpmmBackend::kDense}) {
+      graph::Spmm op(A, be);
+      t = Time([&] { op.Apply(v, &out); }, graphs == 1 ? 201 : 11);
+      std::printf("gcn_%s_%d_nodes_us: %.1f\n", graph::BackendName(be), int(A.rows()), t * 1e6);
+    }
+  }
+  return pipeline::Status::Ok();
+}
+
+}  // namespace zsnav::stages

@@ -1,0 +1,201 @@
+// Gradient checks (label gradcheck) of BatchNorm2d, the ResNet BasicBlock,
+// multi-head attention, DETR's encoder and decoder layers (post- and
+// pre-norm) and SAVN's temporal convolution; the sine embedding's values.
+#include <gtest/gtest.h>
+
+#include "models/nn/attention.h"
+#include "models/nn/batchnorm.h"
+#include "models/nn/conv1d.h"
+#include "models/nn/resnet.h"
+#include "tests/support/grad_check.h"
+
+namespace zsnav::models {
+namespace {
+
+using testing::GradCheck;
+using testing::GradCheckEntry;
+using testing::RandomMat;
+using M = Mat<double>;
+
+double Dot(const M& a, const M& b) { return (a.array() * b.array()).sum(); }
+
+// Generic: inputs xs, f(xs) -> y; back(r) fills dxs and parameter grads.
+template <typename Module>
+void Check(Module* m, std::vector<M*> xs, std::vector<M>* dxs, const std::function<M()>& fwd,
+           const std::function<void(const M&)>& back, const char* what) {
+  M y0 = fwd();
+  const M r = RandomMat(int(y0.rows()), int(y0.cols()), 77);
+  dxs->resize(xs.size());
+  std::vector<GradCheckEntry> entries;
+  for (size_t i = 0; i < xs.size(); ++i) entries.push_back({"x" + std::to_string(i), xs[i], &(*dxs)[i]});
+  for (auto* p : CollectParams<double>(m)) entries.push_back({p->name, &p->value, &p->grad});
+  auto rep = GradCheck().Check(
+      entries, [&] { return Dot(fwd(), r); },
+      [&] {
+        ZeroGrad<double>(m);
+        back(r);
+      });
+  EXPECT_TRUE(rep.ok) << what << "\n" << rep.table;
+  EXPECT_GT(rep.checked, 20) << what;
+}
+
+TEST(GradCheck, BatchNorm2dTrainingAndFoldedInference) {
+  BatchNorm2d<double> bn(3, 4);
+  bn.gamma.value = RandomMat(1, 3, 1) + M::Ones(1, 3);
+  bn.beta.value = RandomMat(1, 3, 2);
+  M x = RandomMat(5, 12, 3, 2.0);
+  std::vector<M> dx;
+  Check(&bn, {&x}, &dx,
+        [&] {
+          M y;
+          bn.Forward(x, &y, nullptr, true);
+          return y;
+        },
+        [&](const M& r) {
+          BatchNorm2d<double>::Cache c;
+          M y;
+          bn.Forward(x, &y, &c, true);
+          bn.Backward(r, c, &dx[0]);
+        },
+        "BatchNorm2d");
+  // Inference: (x - running_mean) / sqrt(running_var + eps) * gamma + beta.
+  bn.running_mean << 0.1, -0.2, 0.3;
+  bn.running_var << 0.5, 1.5, 2.0;
+  M y;
+  bn.Forward(x, &y, nullptr, false);
+  EXPECT_NEAR(y(2, 5), (x(2, 5) + 0.2) / std::sqrt(1.5 + 1e-5) * bn.gamma.value(0, 1) + bn.beta.value(0, 1), 1e-12);
+}
+
+TEST(GradCheck, ResNetBasicBlockIdentityAndDownsample) {
+  for (int stride : {1, 2}) {
+    pipeline::Rng rng(4);
+    const int c = 3, oc = stride == 1 ? 3 : 4;
+    BasicBlock<double> b(c, 6, 6, oc, stride, &rng);
+    M x = RandomMat(2, c * 36, 5);
+    std::vector<M> dx;
+    Check(&b, {&x}, &dx,
+          [&] {
+            M y;
+            b.Forward(x, &y, nullptr, true);
+            return y;
+          },
+          [&](const M& r) {
+            BasicBlock<double>::Cache k;
+            M y;
+            b.Forward(x, &y, &k, true);
+            b.Backward(r, k, &dx[0]);
+          },
+          stride == 1 ? "BasicBlock" : "BasicBlock/2");
+    int names = 0;
+    for (auto* p : CollectParams<double>(&b)) names += p->name.find("downsample.0.weight") != std::string::npos;
+    EXPECT_EQ(names, stride == 1 ? 0 : 1);
+  }
+}
+
+TEST(GradCheck, MultiHeadAttention) {
+  pipeline::Rng rng(6);
+  MultiHeadAttention<double> att(8, 2, &rng);
+  M q = RandomMat(3, 8, 7), k = RandomMat(5, 8, 8), v = RandomMat(5, 8, 9);
+  std::vector<M> d;
+  Check(&att, {&q, &k, &v}, &d,
+        [&] {
+          M o;
+          att.Forward(q, k, v, &o, nullptr);
+          return o;
+        },
+        [&](const M& r) {
+          MultiHeadAttention<double>::Cache c;
+          M o;
+          att.Forward(q, k, v, &o, &c);
+          att.Backward(r, c, &d[0], &d[1], &d[2]);
+        },
+        "MHA");
+  // A mask of -inf hides keys: the output ignores them.
+  M mask = M::Zero(3, 5);
+  mask.col(4).setConstant(-std::numeric_limits<double>::infinity());
+  M o1, o2, v2 = v;
+  v2.row(4) *= 10;
+  att.Forward(q, k, v, &o1, nullptr, &mask);
+  att.Forward(q, k, v2, &o2, nullptr, &mask);
+  EXPECT_LT((o1 - o2).cwiseAbs().maxCoeff(), 1e-12);
+}
+
+TEST(GradCheck, TransformerEncoderAndDecoderLayers) {
+  for (bool pre : {false, true}) {
+    pipeline::Rng rng(10);
+    TransformerEncoderLayer<double> enc(8, 2, 16, &rng, pre);
+    M src = RandomMat(5, 8, 11), pos = RandomMat(5, 8, 12);
+    std::vector<M> d;
+    Check(&enc, {&src}, &d,
+          [&] {
+            M o;
+            enc.Forward(src, pos, &o, nullptr);
+            return o;
+          },
+          [&](const M& r) {
+            TransformerEncoderLayer<double>::Cache c;
+            M o;
+            enc.Forward(src, pos, &o, &c);
+            enc.Backward(r, c, &d[0]);
+          },
+          pre ? "encoder pre-norm" : "encoder post-norm");
+    TransformerDecoderLayer<double> dec(8, 2, 16, &rng, pre);
+    M tgt = RandomMat(3, 8, 13), mem = RandomMat(5, 8, 14), qpos = RandomMat(3, 8, 15);
+    std::vector<M> dd;
+    Check(&dec, {&tgt, &mem}, &dd,
+          [&] {
+            M o;
+            dec.Forward(tgt, mem, pos, qpos, &o, nullptr);
+            return o;
+          },
+          [&](const M& r) {
+            TransformerDecoderLayer<double>::Cache c;
+            M o;
+            dec.Forward(tgt, mem, pos, qpos, &o, &c);
+            dec.Backward(r, c, &dd[0], &dd[1]);
+          },
+          pre ? "decoder pre-norm" : "decoder post-norm");
+  }
+}
+
+TEST(GradCheck, TemporalConv1dOfSavnsLearnedLoss) {
+  pipeline::Rng rng(16);
+  // 6 time steps as channels, a 20-long signal (518 in SAVN), k 2, dilation 2.
+  TemporalConv1d<double> tc(6, 4, 20, 2, 2, &rng);
+  M x = RandomMat(2, 120, 17);
+  std::vector<M> d;
+  Check(&tc, {&x}, &d,
+        [&] {
+          M y;
+          tc.Forward(x, &y, nullptr);
+          return y;
+        },
+        [&](const M& r) {
+          TemporalConv1d<double>::Cache c;
+          M y;
+          tc.Forward(x, &y, &c);
+          tc.Backward(r, c, &d[0]);
+        },
+        "TemporalConv1d");
+  // Causal: output t depends on no input after t.
+  M y1, y2, x2 = x;
+  x2(0, 15) += 1;
+  tc.Forward(x, &y1, nullptr);
+  tc.Forward(x2, &y2, nullptr);
+  for (int t = 0; t < 15; ++t) EXPECT_EQ(y1(0, t), y2(0, t));
+}
+
+TEST(SinePositionEmbedding, ValuesOfDetrsFormula) {
+  M p = SinePositionEmbedding<double>(7, 7, 128);
+  ASSERT_EQ(p.rows(), 49);
+  ASSERT_EQ(p.cols(), 256);
+  const double scale = 2 * M_PI, ye = 3 / (7 + 1e-6) * scale, xe = 5 / (7 + 1e-6) * scale;
+  // position (y=2, x=4); feature 0 = sin(y/1), 1 = cos(y/1), 2 = sin(y / 10000^(2/128)).
+  EXPECT_NEAR(p(2 * 7 + 4, 0), std::sin(ye), 1e-12);
+  EXPECT_NEAR(p(2 * 7 + 4, 1), std::cos(ye), 1e-12);
+  EXPECT_NEAR(p(2 * 7 + 4, 2), std::sin(ye / std::pow(10000.0, 2.0 / 128)), 1e-12);
+  EXPECT_NEAR(p(2 * 7 + 4, 128 + 3), std::cos(xe / std::pow(10000.0, 2.0 / 128)), 1e-12);
+}
+
+}  // namespace
+}  // namespace zsnav::models
