@@ -123,9 +123,14 @@ void Spmm::Apply(const DMat& x, DMat* y) {
 }
 
 SpmmBackend ChooseBackend(int nodes) {
-  // Measured with `zsnav bench nn` (README): dense wins for one object
-  // graph, Eigen's sparse product for block-diagonal stacks.
-  return nodes <= 64 ? SpmmBackend::kDense : SpmmBackend::kEigenSparse;
+  // Measured with `zsnav bench nn` (README), 256 float features: Eigen's
+  // sparse product wins at 23 nodes (1.6 us; dense 3.2, CHOLMOD 13) and at
+  // 2,024 block-diagonal nodes (0.16 ms; CHOLMOD 1.25, dense 20). CHOLMOD 3
+  // has no single precision, and the float <-> double copies cost more
+  // than the product. Both sizes choose Eigen; the rule stays here so that
+  // a new measurement changes one line.
+  (void)nodes;
+  return SpmmBackend::kEigenSparse;
 }
 
 UGraph DropEdges(const UGraph& g, double p, pipeline::Rng* rng) {

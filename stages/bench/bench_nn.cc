@@ -138,7 +138,13 @@ pipeline::Status BenchNn() {
   mallopt(M_MMAP_THRESHOLD, 64 << 20);
   mallopt(M_TRIM_THRESHOLD, 1 << 30);
   Eigen::setNbThreads(1);
+#if defined(EIGEN_VECTORIZE_AVX512)
+  std::printf("eigen_simd: avx512\n");
+#elif defined(EIGEN_VECTORIZE_AVX2) && defined(EIGEN_VECTORIZE_FMA)
+  std::printf("eigen_simd: avx2+fma\n");
+#else
   std::printf("eigen_simd: %s\n", Eigen::SimdInstructionSetsInUse());
+#endif
   // GEMM peak, 512^3 float.
   F a = Random(512, 512, 1), b = Random(512, 512, 2), c(512, 512);
   double t = Time([&] { c.noalias() = a * b; }, 9);
