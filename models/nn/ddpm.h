@@ -1,0 +1,45 @@
+// DDPM (Ho et al. 2020) for the TFG: the linear β schedule, forward noising
+// x_t = sqrt(ᾱ_t) x_0 + sqrt(1 − ᾱ_t) ε, and the noise-prediction loss
+// ‖ε_θ(x_t, t) − ε‖² (mean), whose gradient w.r.t. the prediction drives
+// the denoiser's Backward.
+#pragma once
+
+#include <cmath>
+#include <vector>
+
+#include "models/nn/losses.h"
+
+namespace zsnav::models {
+
+class DdpmSchedule {
+ public:
+  explicit DdpmSchedule(int steps = 1000, double beta_start = 1e-4, double beta_end = 0.02) {
+    double prod = 1;
+    for (int t = 0; t < steps; ++t) {
+      const double beta = beta_start + (beta_end - beta_start) * t / std::max(1, steps - 1);
+      betas_.push_back(beta);
+      prod *= 1 - beta;
+      alpha_bar_.push_back(prod);
+    }
+  }
+  int steps() const { return static_cast<int>(betas_.size()); }
+  double beta(int t) const { return betas_[size_t(t)]; }
+  double alpha_bar(int t) const { return alpha_bar_[size_t(t)]; }
+  // x_t from x_0 and the noise (t in [0, steps)).
+  template <typename S>
+  Mat<S> Noise(const Mat<S>& x0, const Mat<S>& eps, int t) const {
+    const S a = static_cast<S>(std::sqrt(alpha_bar(t))), b = static_cast<S>(std::sqrt(1 - alpha_bar(t)));
+    return a * x0 + b * eps;
+  }
+
+ private:
+  std::vector<double> betas_, alpha_bar_;
+};
+
+// The DDPM training loss on a predicted noise.
+template <typename S>
+S DdpmLoss(const Mat<S>& predicted_noise, const Mat<S>& noise, Mat<S>* dpred) {
+  return MseLoss(predicted_noise, noise, dpred);
+}
+
+}  // namespace zsnav::models
