@@ -40,6 +40,40 @@ void Im2Col(const S* img, const ConvShape& s, S* cols) {
       }
 }
 
+// Columns of output rows [y0, y1) only: a (K, (y1 - y0) * OW) block. Rows
+// are filled segment by segment (a copy of the inside of each input row,
+// zeros for the padding), without a test per element.
+template <typename S>
+void Im2ColRows(const S* img, const ConvShape& s, int y0, int y1, S* cols) {
+  const int ow = s.ow(), n = (y1 - y0) * ow;
+  for (int c = 0; c < s.c; ++c)
+    for (int ky = 0; ky < s.kh; ++ky)
+      for (int kx = 0; kx < s.kw; ++kx) {
+        S* row = cols + ((c * s.kh + ky) * s.kw + kx) * n;
+        // Output columns x whose input column ix = x*stride - pad + kx is inside.
+        const int off = kx - s.pad;
+        int xa = off >= 0 ? 0 : (-off + s.stride - 1) / s.stride;
+        int xb = std::min(ow, (s.w - 1 - off) / s.stride + 1);
+        if (xb < xa) xb = xa;
+        for (int y = y0; y < y1; ++y) {
+          S* o = row + (y - y0) * ow;
+          const int iy = y * s.stride - s.pad + ky;
+          if (iy < 0 || iy >= s.h) {
+            std::fill(o, o + ow, S(0));
+            continue;
+          }
+          const S* in = img + (c * s.h + iy) * s.w + off;
+          std::fill(o, o + xa, S(0));
+          if (s.stride == 1) {
+            std::copy(in + xa, in + xb, o + xa);
+          } else {
+            for (int x = xa; x < xb; ++x) o[x] = in[x * s.stride];
+          }
+          std::fill(o + xb, o + ow, S(0));
+        }
+      }
+}
+
 // The adjoint of Im2Col: accumulates cols into an image gradient.
 template <typename S>
 void Col2Im(const S* cols, const ConvShape& s, S* img) {
@@ -86,8 +120,14 @@ class Conv2d {
       if (pointwise()) {
         out.noalias() = weight.Eff() * CMapM(x.row(n).data(), K, P);
       } else {
-        Im2Col(x.row(n).data(), s_, cols_.data());
-        out.noalias() = weight.Eff() * cols_;
+        // Output rows in bands whose column block stays in L2 (~1 MB).
+        const int ow = s_.ow(), oh = s_.oh();
+        const int band = std::max(1, std::min(oh, int((1 << 20) / sizeof(S)) / std::max(1, K * ow)));
+        for (int y0 = 0; y0 < oh; y0 += band) {
+          const int y1 = std::min(oh, y0 + band), np = (y1 - y0) * ow;
+          Im2ColRows(x.row(n).data(), s_, y0, y1, cols_.data());
+          out.middleCols(y0 * ow, np).noalias() = weight.Eff() * CMapM(cols_.data(), K, np);
+        }
       }
       if (has_bias_) out.colwise() += bias.Eff().row(0).transpose();
     }

@@ -9,6 +9,8 @@
 #pragma once
 
 #include <cmath>
+#include <memory>
+#include <mutex>
 #include <vector>
 
 #include "models/nn/tensor.h"
@@ -91,6 +93,64 @@ class Adam {
   AdamOptions o_;
   std::vector<State> state_;
   int64_t step_ = 0;
+};
+
+// Hogwild A3C (SAVN's SharedAdam on threads): one shared set of parameters
+// and Adam moments; each worker Pull()s the shared values into its local
+// model at the start of a rollout, computes its gradients locally, and
+// Push()es them. A per-tensor mutex makes each tensor's update atomic (no
+// torn reads, no data race) while workers interleave freely across tensors
+// and steps, as in Hogwild; there is no global lock. Per-tensor step
+// counters give each tensor its own bias correction, as PyTorch's Adam.
+template <typename S>
+class SharedAdam {
+ public:
+  SharedAdam(std::vector<Param<S>*> shared, AdamOptions o = {})
+      : shared_(std::move(shared)), o_(o), locks_(shared_.size()) {
+    for (auto* p : shared_) {
+      typename Adam<S>::State st;
+      st.m = Mat<S>::Zero(p->value.rows(), p->value.cols());
+      st.v = st.m;
+      st.vmax = st.m;
+      state_.push_back(std::move(st));
+      steps_.push_back(0);
+    }
+    for (auto& l : locks_) l = std::make_unique<std::mutex>();
+  }
+  // Copies the shared values into a worker's parameters (same order/shapes).
+  void Pull(const std::vector<Param<S>*>& local) {
+    for (size_t i = 0; i < shared_.size(); ++i) {
+      std::lock_guard<std::mutex> g(*locks_[i]);
+      local[i]->value = shared_[i]->value;
+    }
+  }
+  // Applies a worker's gradients to the shared parameters.
+  void Push(const std::vector<Param<S>*>& local) {
+    for (size_t i = 0; i < shared_.size(); ++i) {
+      std::lock_guard<std::mutex> g(*locks_[i]);
+      const Mat<S>& grad = local[i]->grad;
+      auto& st = state_[i];
+      const int64_t t = ++steps_[i];
+      const double bc1 = 1 - std::pow(o_.beta1, double(t)), bc2 = 1 - std::pow(o_.beta2, double(t));
+      st.m = S(o_.beta1) * st.m + S(1 - o_.beta1) * grad;
+      st.v = S(o_.beta2) * st.v + S(1 - o_.beta2) * grad.cwiseProduct(grad);
+      const Mat<S>* v = &st.v;
+      if (o_.amsgrad) {
+        st.vmax = st.vmax.cwiseMax(st.v);
+        v = &st.vmax;
+      }
+      shared_[i]->value.array() -=
+          S(o_.lr / bc1) * st.m.array() / (v->array().sqrt() / S(std::sqrt(bc2)) + S(o_.eps));
+    }
+  }
+  int64_t steps(size_t i) const { return steps_[i]; }
+
+ private:
+  std::vector<Param<S>*> shared_;
+  AdamOptions o_;
+  std::vector<typename Adam<S>::State> state_;
+  std::vector<int64_t> steps_;
+  std::vector<std::unique_ptr<std::mutex>> locks_;
 };
 
 // Fast weights: θ' = θ − λ ∇L for a subset of parameters, used by Forward

@@ -85,4 +85,78 @@ class BasicBlock {
   bool down_ = false;
 };
 
+// The ResNet-18 trunk of torchvision (no pooling head, no fc): conv1 7x7/2,
+// bn1, ReLU, max-pool 3x3/2, layer1..layer4 of two BasicBlocks each with
+// widths w, 2w, 4w, 8w (w = 64: ResNet-18 itself; smaller w for the family's
+// smaller members). 224x224 in -> 8w x 7x7 out. Parameter names as
+// torchvision's state_dict ("layer2.0.downsample.0.weight").
+template <typename S>
+class ResNet18 {
+ public:
+  struct Cache {
+    typename Conv2d<S>::Cache c1;
+    typename BatchNorm2d<S>::Cache b1;
+    typename Pool2d<S>::Cache pool;
+    Mat<S> a1;
+    std::vector<typename BasicBlock<S>::Cache> blocks;
+  };
+  ResNet18(int size, int width, pipeline::Rng* rng)
+      : conv1_({3, size, size, width, 7, 7, 2, 3}, rng, false),
+        bn1_(width, conv1_.shape().oh() * conv1_.shape().ow()),
+        pool_(PoolKind::kMax, {width, conv1_.shape().oh(), conv1_.shape().ow(), width, 3, 3, 2, 1}) {
+    int c = width, h = pool_.shape().oh();
+    for (int stage = 0; stage < 4; ++stage) {
+      const int oc = width << stage, stride = stage == 0 ? 1 : 2;
+      blocks_.emplace_back(c, h, h, oc, stride, rng);
+      h = (h + 2 - 3) / stride + 1;
+      blocks_.emplace_back(oc, h, h, oc, 1, rng);
+      c = oc;
+    }
+    out_c_ = c, out_hw_ = h;
+  }
+  int out_channels() const { return out_c_; }
+  int out_hw() const { return out_hw_; }
+
+  void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training) {
+    Mat<S> t, a, r, p;
+    conv1_.Forward(x, &t, k ? &k->c1 : nullptr);
+    bn1_.Forward(t, &a, k ? &k->b1 : nullptr, training);
+    r = a.cwiseMax(S(0));
+    pool_.Forward(r, &p, k ? &k->pool : nullptr);
+    if (k) k->a1 = std::move(a), k->blocks.resize(blocks_.size());
+    for (size_t i = 0; i < blocks_.size(); ++i) {
+      Mat<S> o;
+      blocks_[i].Forward(p, &o, k ? &k->blocks[i] : nullptr, training);
+      p = std::move(o);
+    }
+    *y = std::move(p);
+  }
+  void Backward(const Mat<S>& dy, const Cache& k, Mat<S>* dx) {
+    Mat<S> g = dy;
+    for (size_t i = blocks_.size(); i-- > 0;) {
+      Mat<S> d;
+      blocks_[i].Backward(g, k.blocks[i], &d);
+      g = std::move(d);
+    }
+    Mat<S> dr, da, dt;
+    pool_.Backward(g, k.pool, &dr);
+    da = dr.cwiseProduct((k.a1.array() > S(0)).template cast<S>().matrix());
+    bn1_.Backward(da, k.b1, &dt);
+    conv1_.Backward(dt, k.c1, dx);
+  }
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
+    conv1_.VisitParameters(v, Join(p, "conv1"));
+    bn1_.VisitParameters(v, Join(p, "bn1"));
+    for (size_t i = 0; i < blocks_.size(); ++i)
+      blocks_[i].VisitParameters(v, Join(p, ("layer" + std::to_string(i / 2 + 1) + "." + std::to_string(i % 2)).c_str()));
+  }
+
+ private:
+  Conv2d<S> conv1_;
+  BatchNorm2d<S> bn1_;
+  Pool2d<S> pool_;
+  std::vector<BasicBlock<S>> blocks_;
+  int out_c_ = 0, out_hw_ = 0;
+};
+
 }  // namespace zsnav::models

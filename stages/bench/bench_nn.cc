@@ -11,6 +11,7 @@
 #include "models/nn/layers.h"
 #include "models/nn/losses.h"
 #include "models/nn/lstm.h"
+#include "models/nn/resnet.h"
 #include "stages/bench/bench.h"
 
 namespace zsnav::stages {
@@ -160,6 +161,14 @@ pipeline::Status BenchNn() {
   std::printf("conv3x3_64_56_ms: %.3f\n", t * 1e3);
   std::printf("conv3x3_64_56_gflops: %.1f\n", conv_gflops);
   std::printf("conv_fwd_efficiency: %.2f\n", conv_gflops / gemm);
+  // ResNet-18 forward, one 224x224 frame, inference (folded BN).
+  {
+    pipeline::Rng r18(9);
+    models::ResNet18<float> net(224, 64, &r18);
+    F img = Random(1, 3 * 224 * 224, 10), feat;
+    t = Time([&] { net.Forward(img, &feat, nullptr, false); }, 5);
+    std::printf("resnet18_224_ms: %.1f\n", t * 1e3);
+  }
   // LSTM step at the Baseline's size, batch 1 and 8.
   models::LSTMCell<float> lstm(3136, 512, &rng);
   for (int B : {1, 8}) {

@@ -6,7 +6,11 @@
 #include "models/nn/attention.h"
 #include "models/nn/batchnorm.h"
 #include "models/nn/conv1d.h"
+#include "models/nn/optim.h"
 #include "models/nn/resnet.h"
+
+#include <set>
+#include <thread>
 #include "tests/support/grad_check.h"
 
 namespace zsnav::models {
@@ -22,14 +26,15 @@ double Dot(const M& a, const M& b) { return (a.array() * b.array()).sum(); }
 // Generic: inputs xs, f(xs) -> y; back(r) fills dxs and parameter grads.
 template <typename Module>
 void Check(Module* m, std::vector<M*> xs, std::vector<M>* dxs, const std::function<M()>& fwd,
-           const std::function<void(const M&)>& back, const char* what) {
+           const std::function<void(const M&)>& back, const char* what,
+           testing::GradCheckOptions opt = {}) {
   M y0 = fwd();
   const M r = RandomMat(int(y0.rows()), int(y0.cols()), 77);
   dxs->resize(xs.size());
   std::vector<GradCheckEntry> entries;
   for (size_t i = 0; i < xs.size(); ++i) entries.push_back({"x" + std::to_string(i), xs[i], &(*dxs)[i]});
   for (auto* p : CollectParams<double>(m)) entries.push_back({p->name, &p->value, &p->grad});
-  auto rep = GradCheck().Check(
+  auto rep = GradCheck(opt).Check(
       entries, [&] { return Dot(fwd(), r); },
       [&] {
         ZeroGrad<double>(m);
@@ -183,6 +188,79 @@ TEST(GradCheck, TemporalConv1dOfSavnsLearnedLoss) {
   tc.Forward(x, &y1, nullptr);
   tc.Forward(x2, &y2, nullptr);
   for (int t = 0; t < 15; ++t) EXPECT_EQ(y1(0, t), y2(0, t));
+}
+
+TEST(GradCheck, ResNet18FamilyMemberAndTorchvisionNames) {
+  pipeline::Rng rng(18);
+  ResNet18<double> net(32, 4, &rng);  // a 4-wide member at 32x32: 32 x 1x1 out
+  EXPECT_EQ(net.out_channels(), 32);
+  EXPECT_EQ(net.out_hw(), 1);
+  M x = RandomMat(2, 3 * 32 * 32, 19);
+  std::vector<M> d;
+  Check(&net, {&x}, &d,
+        [&] {
+          M y;
+          net.Forward(x, &y, nullptr, true);
+          return y;
+        },
+        [&](const M& r) {
+          ResNet18<double>::Cache k;
+          M y;
+          net.Forward(x, &y, &k, true);
+          net.Backward(r, k, &d[0]);
+        },
+        "ResNet18/4", [] {
+          // A deep composite: sample 40 entries per tensor; a larger step
+          // and floor keep round-off (~|L| 1e-16 / eps) below the tolerance.
+          testing::GradCheckOptions o;
+          o.max_elements = 40;
+          o.eps = 1e-5;
+          o.abs_floor = 1e-7;
+          o.tolerance = 1e-5;  // measured 2e-6 over 1,426 entries; each module alone passes 1e-6
+          return o;
+        }());
+  // ResNet-18 itself: torchvision's parameter names and count (no fc).
+  pipeline::Rng r2(20);
+  ResNet18<float> full(224, 64, &r2);
+  EXPECT_EQ(full.out_channels(), 512);
+  EXPECT_EQ(full.out_hw(), 7);
+  size_t count = 0;
+  std::set<std::string> names;
+  for (auto* p : CollectParams<float>(&full)) count += size_t(p->value.size()), names.insert(p->name);
+  EXPECT_EQ(count, 11176512u);  // torchvision resnet18: 11,689,512 minus fc's 513,000
+  for (const char* n : {"conv1.weight", "bn1.weight", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight",
+                        "layer2.0.downsample.1.bias", "layer4.1.bn2.weight"})
+    EXPECT_TRUE(names.count(n)) << n;
+}
+
+// Hogwild: two worker threads pull, compute their own gradients of a
+// convex problem and push; the shared parameters converge and every tensor
+// took every push.
+TEST(Optim, SharedAdamHogwildWorkersConverge) {
+  Param<float> w;
+  w.Init("w", 1, 4);
+  AdamOptions o;
+  o.lr = 0.05;
+  SharedAdam<float> shared({&w}, o);
+  Mat<float> target(1, 4);
+  target << 0.5f, -0.25f, 0.125f, 1.0f;
+  auto worker = [&](uint64_t seed) {
+    Param<float> local;
+    local.Init("w", 1, 4);
+    pipeline::Rng rng(seed);
+    for (int i = 0; i < 400; ++i) {
+      shared.Pull({&local});
+      Mat<float> noise(1, 4);
+      for (int k = 0; k < 4; ++k) noise(0, k) = float(rng.Uniform(-0.01, 0.01));
+      local.grad = 2 * (local.value - target) + noise;
+      shared.Push({&local});
+    }
+  };
+  std::thread a(worker, 1), b(worker, 2);
+  a.join();
+  b.join();
+  EXPECT_EQ(shared.steps(0), 800);
+  EXPECT_LT((w.value - target).cwiseAbs().maxCoeff(), 0.05f) << w.value;
 }
 
 TEST(SinePositionEmbedding, ValuesOfDetrsFormula) {
