@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "models/nn/tensor.h"
+#include "pipeline/status.h"
 
 namespace zsnav::models {
 
@@ -27,6 +28,18 @@ double ClipGradNorm(const std::vector<Param<S>*>& params, double max_norm) {
   if (std::isfinite(norm) && norm > max_norm && norm > 0)
     for (auto* p : params) p->grad *= static_cast<S>(max_norm / norm);
   return norm;
+}
+
+// Numerical health (STYLE): Ok when every gradient is finite; otherwise a
+// DataError naming the training step and the first parameter (in visiting
+// order, so the first module) whose gradient is not.
+template <typename S>
+pipeline::Status CheckFiniteGradients(const std::vector<Param<S>*>& params, int64_t step) {
+  for (auto* p : params)
+    if (!p->grad.allFinite())
+      return pipeline::Status::DataError("step " + std::to_string(step) + ": non-finite gradient in '" + p->name +
+                                         "'. Hint: lower the learning rate or check the inputs of that module.");
+  return pipeline::Status::Ok();
 }
 
 template <typename S>

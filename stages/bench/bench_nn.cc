@@ -7,6 +7,7 @@
 #include <cstdio>
 
 #include "graph/sparse_ops.h"
+#include "models/nn/attention.h"
 #include "models/nn/conv.h"
 #include "models/nn/layers.h"
 #include "models/nn/losses.h"
@@ -175,6 +176,25 @@ pipeline::Status BenchNn() {
     F xi = Random(B, 3136, 5), h = F::Zero(B, 512), cc = F::Zero(B, 512), hn, cn;
     t = Time([&] { lstm.Forward(xi, h, cc, &hn, &cn, nullptr); }, 21);
     std::printf("lstm_step_b%d_us: %.1f\n", B, t * 1e6);
+  }
+  // DETR-size transformer layers (d 256, 8 heads, FFN 2048): encoder over
+  // the 49 tokens of a 7x7 map, decoder of 100 queries over them.
+  {
+    pipeline::Rng rt(11);
+    models::TransformerEncoderLayer<float> enc(256, 8, 2048, &rt);
+    models::TransformerDecoderLayer<float> dec(256, 8, 2048, &rt);
+    F src = Random(49, 256, 12), pos = Random(49, 256, 13), q = Random(100, 256, 14), qp = Random(100, 256, 15);
+    F out, grad;
+    models::TransformerEncoderLayer<float>::Cache ce;
+    t = Time([&] { enc.Forward(src, pos, &out, nullptr); }, 21);
+    std::printf("transformer_encoder_fwd_us: %.1f\n", t * 1e6);
+    t = Time([&] {
+      enc.Forward(src, pos, &out, &ce);
+      enc.Backward(out, ce, &grad);
+    }, 11);
+    std::printf("transformer_encoder_fwd_bwd_us: %.1f\n", t * 1e6);
+    t = Time([&] { dec.Forward(q, src, pos, qp, &out, nullptr); }, 21);
+    std::printf("transformer_decoder_fwd_us: %.1f\n", t * 1e6);
   }
   // The Baseline's training step, counted in environment steps.
   BaselineCompute net;
