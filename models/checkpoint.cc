@@ -55,6 +55,7 @@ Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>&
         ZSNAV_RETURN_IF_ERROR(WriteMat(&h, "/adam/" + p->name + "/vmax", s.vmax));
       }
     }
+    for (const auto& [name, m] : extras.buffers) ZSNAV_RETURN_IF_ERROR(WriteMat(&h, "/buffers/" + name, m));
     ZSNAV_RETURN_IF_ERROR(h.SetAttr("/", "zsnav_checkpoint_schema", kSchema));
     ZSNAV_RETURN_IF_ERROR(h.SetAttr("/", "adam_step", int64_t{adam ? adam->step() : -1}));
     ZSNAV_RETURN_IF_ERROR(h.SetAttr("/", "counters", Json(extras.counters).dump()));
@@ -94,6 +95,13 @@ Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>&
       ZSNAV_RETURN_IF_ERROR(ReadMat(h, a + "/vmax", params[i]->value, &vmax[i]));
     }
   }
+  std::map<std::string, Mat<float>> buffers;
+  if (extras)
+    for (const auto& [name, like] : extras->buffers) {
+      if (!h.Exists("/buffers/" + name))
+        return Status::DataError(path + ": buffer '" + name + "' missing from the checkpoint");
+      ZSNAV_RETURN_IF_ERROR(ReadMat(h, "/buffers/" + name, like, &buffers[name]));
+    }
   auto step = h.GetAttrInt("/", "adam_step");
   auto counters = h.GetAttrString("/", "counters");
   auto rng = h.GetAttrString("/", "rng");
@@ -112,6 +120,7 @@ Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>&
   if (extras) {
     extras->counters = cj.get<std::map<std::string, int64_t>>();
     extras->rng_state = rj.get<std::vector<uint64_t>>();
+    extras->buffers = std::move(buffers);
   }
   return Status::Ok();
 }

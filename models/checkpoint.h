@@ -2,6 +2,7 @@
 // files. Layout:
 //   /params/<name>          float32 (rows, cols)   every parameter by name
 //   /adam/<name>/{m,v,vmax} float32                optimizer moments (optional)
+//   /buffers/<name>         float32                non-trained state (optional)
 //   attributes: zsnav_checkpoint_schema = 1, adam_step, counters (JSON
 //   object of int64), rng (JSON list of the four xoshiro words), zsnav_complete.
 // Saving writes <path>.partial and renames. Loading checks every name and
@@ -20,6 +21,10 @@ namespace zsnav::models {
 struct CheckpointExtras {
   std::map<std::string, int64_t> counters;  // epoch, step, episodes, ...
   std::vector<uint64_t> rng_state;          // Rng::state() words, if any
+  // Non-trained state by name (BatchNorm running statistics, ...), saved
+  // under /buffers/<name>; on load, every name given here is read back
+  // (shapes checked) and a missing one is an error.
+  std::map<std::string, Mat<float>> buffers;
 };
 
 pipeline::Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params,

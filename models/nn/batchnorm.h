@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cmath>
+#include <map>
 
 #include "models/nn/tensor.h"
 
@@ -75,6 +76,15 @@ class BatchNorm2d {
     beta.name = Join(prefix, "bias");
     v->Visit(&gamma);
     v->Visit(&beta);
+  }
+  // Running statistics for checkpoints: (prefix.running_mean, (1, C)), ...
+  void ExportBuffers(const std::string& prefix, std::map<std::string, Mat<S>>* out) const {
+    (*out)[Join(prefix, "running_mean")] = running_mean;
+    (*out)[Join(prefix, "running_var")] = running_var;
+  }
+  void ImportBuffers(const std::string& prefix, const std::map<std::string, Mat<S>>& in) {
+    running_mean = in.at(Join(prefix, "running_mean"));
+    running_var = in.at(Join(prefix, "running_var"));
   }
   Param<S> gamma, beta;
   Vec<S> running_mean, running_var;  // buffers (saved with checkpoints by the owner)

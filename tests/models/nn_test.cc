@@ -484,6 +484,22 @@ TEST(Checkpoint, ResumeReproducesAnUninterruptedRun) {
   for (size_t i = 0; i < ps.size(); ++i) EXPECT_EQ(ps[i]->value, pr[i]->value) << ps[i]->name;
 }
 
+TEST(Checkpoint, BuffersRoundTrip) {
+  std::string dir = testing::FreshDir("checkpoint_buffers");
+  TinyNet net(1);
+  CheckpointExtras ex;
+  ex.buffers["bn.running_mean"] = Mat<float>::Constant(1, 3, 0.5f);
+  ASSERT_TRUE(SaveCheckpoint(dir + "/ck.h5", CollectParams<float>(&net), nullptr, ex).ok());
+  CheckpointExtras got;
+  got.buffers["bn.running_mean"] = Mat<float>::Zero(1, 3);
+  ASSERT_TRUE(LoadCheckpoint(dir + "/ck.h5", CollectParams<float>(&net), nullptr, &got).ok());
+  EXPECT_EQ(got.buffers["bn.running_mean"](0, 2), 0.5f);
+  CheckpointExtras missing;
+  missing.buffers["bn.running_var"] = Mat<float>::Zero(1, 3);
+  auto s = LoadCheckpoint(dir + "/ck.h5", CollectParams<float>(&net), nullptr, &missing);
+  EXPECT_NE(s.message().find("buffer 'bn.running_var' missing"), std::string::npos) << s.message();
+}
+
 TEST(Checkpoint, AnotherArchitectureIsAClearErrorAndChangesNothing) {
   std::string dir = testing::FreshDir("checkpoint_bad");
   TinyNet net(1);
