@@ -5,6 +5,7 @@
 
 #include <cerrno>
 #include <cstdio>
+#include <filesystem>
 
 #include "pipeline/hash.h"
 #include "pipeline/json_config.h"
@@ -24,6 +25,22 @@ bool MakeDirs(const std::string& path) {
 }
 
 bool FileExists(const std::string& path) { return access(path.c_str(), F_OK) == 0; }
+
+Status ReplaceDir(const std::string& partial, const std::string& final_dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const std::string old = final_dir + ".old";
+  fs::remove_all(old, ec);
+  if (fs::exists(final_dir) && (fs::rename(final_dir, old, ec), ec))
+    return Status::IoError("ReplaceDir(): cannot move '" + final_dir + "' aside: " + ec.message());
+  if (fs::rename(partial, final_dir, ec), ec) {
+    std::error_code back;
+    if (fs::exists(old)) fs::rename(old, final_dir, back);  // put the earlier one back
+    return Status::IoError("ReplaceDir(): cannot rename '" + partial + "' to '" + final_dir + "': " + ec.message());
+  }
+  fs::remove_all(old, ec);
+  return Status::Ok();
+}
 
 std::string Provenance::Fingerprint() const {
   Json in = Json::object();

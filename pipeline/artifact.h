@@ -65,6 +65,11 @@ class ArtifactWriter {
   bool committed_ = false;
 };
 
+// Moves a finished folder `partial` to `final_dir`, replacing an earlier
+// one only after the new one is in place (the old is renamed aside first,
+// then removed). On error `partial` is left for the caller to remove.
+Status ReplaceDir(const std::string& partial, const std::string& final_dir);
+
 // mkdir -p; false on failure.
 bool MakeDirs(const std::string& path);
 bool FileExists(const std::string& path);

@@ -227,13 +227,9 @@ Status ExportAi2thor(const std::string& world_dir, const std::string& out_dir, p
     if (progress) progress->Update(int64_t(i + 1), int64_t(specs.size()));
   }
   // Replace any earlier export only once the new one is whole.
-  const std::string old = out_dir + ".old";
-  fs::remove_all(old, ec);
-  if (fs::exists(out_dir)) fs::rename(out_dir, old, ec);
-  fs::rename(partial, out_dir, ec);
-  if (ec) return Status::IoError("ExportAi2thor(): cannot rename '" + partial + "' to '" + out_dir + "': " + ec.message());
-  fs::remove_all(old, ec);
-  return Status::Ok();
+  Status moved = pipeline::ReplaceDir(partial, out_dir);
+  if (!moved.ok()) fs::remove_all(partial, ec);
+  return moved;
 }
 
 }  // namespace zsnav::stages

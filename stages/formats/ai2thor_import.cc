@@ -454,13 +454,9 @@ Status ImportAi2thor(const std::string& in_dir, const std::string& world_dir, st
   if (not_recovered)
     *not_recovered = "not recoverable from AI2-THOR offline data: " + lost +
                      "; the stages scenes, render and graph refuse this world";
-  const std::string old = world_dir + ".old";
-  fs::remove_all(old, ec);
-  if (fs::exists(world_dir)) fs::rename(world_dir, old, ec);
-  fs::rename(partial, world_dir, ec);
-  if (ec) return Status::IoError("ImportAi2thor(): cannot rename '" + partial + "' to '" + world_dir + "': " + ec.message());
-  fs::remove_all(old, ec);
-  return Status::Ok();
+  Status moved = pipeline::ReplaceDir(partial, world_dir);
+  if (!moved.ok()) fs::remove_all(partial, ec);
+  return moved;
 }
 
 }  // namespace zsnav::stages

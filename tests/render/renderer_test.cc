@@ -12,6 +12,7 @@
 #include "data/render/renderer.h"
 #include "data/world/scene.h"
 #include "test_paths.h"
+#include "tests/support/osmesa_skip.h"
 #include "tests/support/tiny_world.h"
 
 namespace zsnav::data {
@@ -21,8 +22,7 @@ class RendererTest : public ::testing::Test {
  protected:
   void SetUp() override {
     setenv("LP_NUM_THREADS", "0", 0);
-    std::string why;
-    if (!testing::OsmesaAvailable(&why)) GTEST_SKIP() << "OSMesa context unavailable: " << why;
+    ZSNAV_SKIP_WITHOUT_OSMESA();
   }
   static std::unique_ptr<Renderer> Make(int w, int h, int batch = 16) {
     RenderOptions o;

@@ -14,6 +14,7 @@
 #include "stages/formats/ai2thor.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
+#include "tests/support/osmesa_skip.h"
 #include "tests/support/tiny_world.h"
 
 namespace zsnav::stages {
@@ -25,8 +26,7 @@ using pipeline::Json;
 class Ai2thorTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    std::string why;
-    if (!testing::OsmesaAvailable(&why)) GTEST_SKIP() << "OSMesa context unavailable: " << why;
+    ZSNAV_SKIP_WITHOUT_OSMESA();
   }
 };
 

@@ -20,6 +20,7 @@
 #include "stages/eval/evaluate.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
+#include "tests/support/osmesa_skip.h"
 #include "tests/support/tiny_world.h"
 
 namespace zsnav::stages {
@@ -28,8 +29,7 @@ namespace {
 class WorldTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    std::string why;
-    if (!testing::OsmesaAvailable(&why)) GTEST_SKIP() << "OSMesa context unavailable: " << why;
+    ZSNAV_SKIP_WITHOUT_OSMESA();
   }
 };
 
