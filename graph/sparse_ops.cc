@@ -47,9 +47,12 @@ SpMat BlockDiagonal(const std::vector<SpMat>& blocks) {
 
 const char* BackendName(SpmmBackend b) {
   switch (b) {
-    case SpmmBackend::kSuiteSparse: return "suitesparse";
-    case SpmmBackend::kEigenSparse: return "eigen_sparse";
-    case SpmmBackend::kDense: return "dense";
+    case SpmmBackend::kSuiteSparse:
+      return "suitesparse";
+    case SpmmBackend::kEigenSparse:
+      return "eigen_sparse";
+    case SpmmBackend::kDense:
+      return "dense";
   }
   return "?";
 }

@@ -89,7 +89,8 @@ Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>&
     ZSNAV_RETURN_IF_ERROR(ReadMat(h, name, params[i]->value, &values[i]));
     if (adam) {
       const std::string a = "/adam/" + params[i]->name;
-      if (!h.Exists(a + "/m")) return Status::DataError(path + ": optimizer state of '" + params[i]->name + "' missing");
+      if (!h.Exists(a + "/m"))
+        return Status::DataError(path + ": optimizer state of '" + params[i]->name + "' missing");
       ZSNAV_RETURN_IF_ERROR(ReadMat(h, a + "/m", params[i]->value, &m[i]));
       ZSNAV_RETURN_IF_ERROR(ReadMat(h, a + "/v", params[i]->value, &v[i]));
       ZSNAV_RETURN_IF_ERROR(ReadMat(h, a + "/vmax", params[i]->value, &vmax[i]));

@@ -27,8 +27,8 @@ struct CheckpointExtras {
   std::map<std::string, Mat<float>> buffers;
 };
 
-pipeline::Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params,
-                                Adam<float>* adam, const CheckpointExtras& extras);
+pipeline::Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                                const CheckpointExtras& extras);
 pipeline::Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
                                 CheckpointExtras* extras);
 

@@ -68,7 +68,8 @@ StatusOr<ArtifactInfo> CheckArtifact(const std::string& path, const std::string&
   info.schema_version = ver.value();
   if (info.schema_version != schema_version)
     return Status::DataError(path + ": zsnav_schema_version: expected " + std::to_string(schema_version) + ", got " +
-                             std::to_string(info.schema_version) + ". Hint: re-run stage '" + stage + "' with --force.");
+                             std::to_string(info.schema_version) + ". Hint: re-run stage '" + stage +
+                             "' with --force.");
   auto fp = h.GetAttrString("/", "zsnav_fingerprint");
   if (!fp.ok()) return fp.status();
   info.fingerprint = fp.value();

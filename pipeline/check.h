@@ -37,13 +37,12 @@ struct CheckVoidify {
 
 }  // namespace zsnav::pipeline
 
-#define ZSNAV_CHECK(cond)                         \
-  (cond) ? (void)0                                \
-         : ::zsnav::pipeline::CheckVoidify() &    \
+#define ZSNAV_CHECK(cond)                      \
+  (cond) ? (void)0                             \
+         : ::zsnav::pipeline::CheckVoidify() & \
                ::zsnav::pipeline::CheckFailure(__FILE__, __LINE__, __func__, #cond).stream()
 
-#define ZSNAV_CHECK_OP(a, op, b) \
-  ZSNAV_CHECK((a)op(b)) << "(" << (a) << " vs " << (b) << ") "
+#define ZSNAV_CHECK_OP(a, op, b) ZSNAV_CHECK((a)op(b)) << "(" << (a) << " vs " << (b) << ") "
 #define ZSNAV_CHECK_EQ(a, b) ZSNAV_CHECK_OP(a, ==, b)
 #define ZSNAV_CHECK_NE(a, b) ZSNAV_CHECK_OP(a, !=, b)
 #define ZSNAV_CHECK_LT(a, b) ZSNAV_CHECK_OP(a, <, b)

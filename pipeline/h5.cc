@@ -28,11 +28,16 @@ struct Hid {
 
 const char* ClassName(H5T_class_t c) {
   switch (c) {
-    case H5T_INTEGER: return "integer";
-    case H5T_FLOAT: return "float";
-    case H5T_STRING: return "string";
-    case H5T_COMPOUND: return "compound";
-    default: return "other";
+    case H5T_INTEGER:
+      return "integer";
+    case H5T_FLOAT:
+      return "float";
+    case H5T_STRING:
+      return "string";
+    case H5T_COMPOUND:
+      return "compound";
+    default:
+      return "other";
   }
 }
 
@@ -304,7 +309,8 @@ Status H5File::CheckShape(const std::string& name, const Dims& got, const std::v
   for (size_t i = 0; ok && i < got.size(); ++i) ok = expect[i] < 0 || static_cast<long long>(got[i]) == expect[i];
   if (ok) return Status::Ok();
   std::string e = "(";
-  for (size_t i = 0; i < expect.size(); ++i) e += (i ? "," : "") + (expect[i] < 0 ? std::string("N") : std::to_string(expect[i]));
+  for (size_t i = 0; i < expect.size(); ++i)
+    e += (i ? "," : "") + (expect[i] < 0 ? std::string("N") : std::to_string(expect[i]));
   return Status::DataError(Where(name) + ": expected shape " + e + "), got " + DimsString(got));
 }
 

@@ -16,15 +16,48 @@
 namespace zsnav::pipeline {
 
 // Element type tags and their HDF5 native types.
-template <typename T> struct H5Type;
-template <> struct H5Type<int8_t> { static hid_t id() { return H5T_NATIVE_INT8; } static constexpr const char* name = "int8"; };
-template <> struct H5Type<uint8_t> { static hid_t id() { return H5T_NATIVE_UINT8; } static constexpr const char* name = "uint8"; };
-template <> struct H5Type<uint16_t> { static hid_t id() { return H5T_NATIVE_UINT16; } static constexpr const char* name = "uint16"; };
-template <> struct H5Type<int16_t> { static hid_t id() { return H5T_NATIVE_INT16; } static constexpr const char* name = "int16"; };
-template <> struct H5Type<int32_t> { static hid_t id() { return H5T_NATIVE_INT32; } static constexpr const char* name = "int32"; };
-template <> struct H5Type<int64_t> { static hid_t id() { return H5T_NATIVE_INT64; } static constexpr const char* name = "int64"; };
-template <> struct H5Type<float> { static hid_t id() { return H5T_NATIVE_FLOAT; } static constexpr const char* name = "float32"; };
-template <> struct H5Type<double> { static hid_t id() { return H5T_NATIVE_DOUBLE; } static constexpr const char* name = "float64"; };
+template <typename T>
+struct H5Type;
+template <>
+struct H5Type<int8_t> {
+  static hid_t id() { return H5T_NATIVE_INT8; }
+  static constexpr const char* name = "int8";
+};
+template <>
+struct H5Type<uint8_t> {
+  static hid_t id() { return H5T_NATIVE_UINT8; }
+  static constexpr const char* name = "uint8";
+};
+template <>
+struct H5Type<uint16_t> {
+  static hid_t id() { return H5T_NATIVE_UINT16; }
+  static constexpr const char* name = "uint16";
+};
+template <>
+struct H5Type<int16_t> {
+  static hid_t id() { return H5T_NATIVE_INT16; }
+  static constexpr const char* name = "int16";
+};
+template <>
+struct H5Type<int32_t> {
+  static hid_t id() { return H5T_NATIVE_INT32; }
+  static constexpr const char* name = "int32";
+};
+template <>
+struct H5Type<int64_t> {
+  static hid_t id() { return H5T_NATIVE_INT64; }
+  static constexpr const char* name = "int64";
+};
+template <>
+struct H5Type<float> {
+  static hid_t id() { return H5T_NATIVE_FLOAT; }
+  static constexpr const char* name = "float32";
+};
+template <>
+struct H5Type<double> {
+  static hid_t id() { return H5T_NATIVE_DOUBLE; }
+  static constexpr const char* name = "float64";
+};
 
 using Dims = std::vector<hsize_t>;
 std::string DimsString(const Dims& d);  // "(4,96,128)"

@@ -29,8 +29,10 @@ struct LogConfig {
       if (end == std::string::npos) end = s.size();
       std::string item = s.substr(pos, end - pos);
       size_t eq = item.find('=');
-      if (eq == std::string::npos) global = ParseLevel(item);
-      else per[item.substr(0, eq)] = ParseLevel(item.substr(eq + 1));
+      if (eq == std::string::npos)
+        global = ParseLevel(item);
+      else
+        per[item.substr(0, eq)] = ParseLevel(item.substr(eq + 1));
       pos = end + 1;
     }
   }

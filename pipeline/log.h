@@ -25,10 +25,10 @@ class LogLine {
 
 }  // namespace zsnav::pipeline
 
-#define ZSNAV_LOG_AT(sub, lvl)                                                \
+#define ZSNAV_LOG_AT(sub, lvl)                                               \
   if (!::zsnav::pipeline::LogEnabled(sub, ::zsnav::pipeline::LogLevel::lvl)) \
-    ;                                                                         \
-  else                                                                        \
+    ;                                                                        \
+  else                                                                       \
     ::zsnav::pipeline::LogLine(sub, ::zsnav::pipeline::LogLevel::lvl).stream()
 #define ZSNAV_LOG_INFO(sub) ZSNAV_LOG_AT(sub, kInfo)
 #define ZSNAV_LOG_WARNING(sub) ZSNAV_LOG_AT(sub, kWarning)

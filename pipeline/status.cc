@@ -5,13 +5,20 @@ namespace zsnav::pipeline {
 namespace {
 const char* CodeName(Status::Code c) {
   switch (c) {
-    case Status::Code::kOk: return "OK";
-    case Status::Code::kInvalidArgument: return "InvalidArgument";
-    case Status::Code::kDataError: return "DataError";
-    case Status::Code::kNotFound: return "NotFound";
-    case Status::Code::kIoError: return "IoError";
-    case Status::Code::kEnvironment: return "EnvironmentError";
-    case Status::Code::kInternal: return "InternalError";
+    case Status::Code::kOk:
+      return "OK";
+    case Status::Code::kInvalidArgument:
+      return "InvalidArgument";
+    case Status::Code::kDataError:
+      return "DataError";
+    case Status::Code::kNotFound:
+      return "NotFound";
+    case Status::Code::kIoError:
+      return "IoError";
+    case Status::Code::kEnvironment:
+      return "EnvironmentError";
+    case Status::Code::kInternal:
+      return "InternalError";
   }
   return "Unknown";
 }

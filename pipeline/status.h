@@ -54,8 +54,8 @@ class StatusOr {
 
 }  // namespace zsnav::pipeline
 
-#define ZSNAV_RETURN_IF_ERROR(expr)           \
-  do {                                        \
-    ::zsnav::pipeline::Status _s = (expr);    \
-    if (!_s.ok()) return _s;                  \
+#define ZSNAV_RETURN_IF_ERROR(expr)        \
+  do {                                     \
+    ::zsnav::pipeline::Status _s = (expr); \
+    if (!_s.ok()) return _s;               \
   } while (0)

@@ -10,8 +10,8 @@ namespace {
 struct Material {
   const char* name;
   float rgb[3];
-  float jitter;     // per-instance colour jitter
-  float hue_free;   // 1: hue drawn per instance (plastic, fabric)
+  float jitter;    // per-instance colour jitter
+  float hue_free;  // 1: hue drawn per instance (plastic, fabric)
   Pattern pattern;
   float shininess;
 };
@@ -35,12 +35,18 @@ const Material kMaterials[] = {
 std::array<float, 3> HsvToRgb(float h, float s, float v) {
   float c = v * s, hp = std::fmod(h * 6.f, 6.f), x = c * (1 - std::fabs(std::fmod(hp, 2.f) - 1));
   float r = 0, g = 0, b = 0;
-  if (hp < 1) r = c, g = x;
-  else if (hp < 2) r = x, g = c;
-  else if (hp < 3) g = c, b = x;
-  else if (hp < 4) g = x, b = c;
-  else if (hp < 5) r = x, b = c;
-  else r = c, b = x;
+  if (hp < 1)
+    r = c, g = x;
+  else if (hp < 2)
+    r = x, g = c;
+  else if (hp < 3)
+    g = c, b = x;
+  else if (hp < 4)
+    g = x, b = c;
+  else if (hp < 5)
+    r = x, b = c;
+  else
+    r = c, b = x;
   float m = v - c;
   return {r + m, g + m, b + m};
 }
@@ -83,15 +89,24 @@ Appearance DeriveAppearance(const Catalog& cat, const ClassDef& c, pipeline::Rng
   if (has("light_source")) a.emissive = 0.6f;
   a.screen = has("screen");
   // Geometry from shape and affordance attributes.
-  if (has("seat") && has("has_legs")) a.shape = Shape::kTable;  // chair: legs + seat (+ back in mesh)
-  else if (has("seat")) a.shape = Shape::kSeat;
-  else if (has("has_legs")) a.shape = Shape::kTable;
-  else if (has("open_top") && (has("round") || has("cylindrical"))) a.shape = Shape::kOpenCylinder;
-  else if (has("open_top")) a.shape = Shape::kOpenBox;
-  else if (has("screen") || (has("flat") && has("wall_mounted"))) a.shape = Shape::kFlatPanel;
-  else if (has("round") && !has("flat")) a.shape = Shape::kSphere;
-  else if (has("cylindrical") || (has("round") && has("flat"))) a.shape = Shape::kCylinder;
-  else a.shape = Shape::kBox;
+  if (has("seat") && has("has_legs"))
+    a.shape = Shape::kTable;  // chair: legs + seat (+ back in mesh)
+  else if (has("seat"))
+    a.shape = Shape::kSeat;
+  else if (has("has_legs"))
+    a.shape = Shape::kTable;
+  else if (has("open_top") && (has("round") || has("cylindrical")))
+    a.shape = Shape::kOpenCylinder;
+  else if (has("open_top"))
+    a.shape = Shape::kOpenBox;
+  else if (has("screen") || (has("flat") && has("wall_mounted")))
+    a.shape = Shape::kFlatPanel;
+  else if (has("round") && !has("flat"))
+    a.shape = Shape::kSphere;
+  else if (has("cylindrical") || (has("round") && has("flat")))
+    a.shape = Shape::kCylinder;
+  else
+    a.shape = Shape::kBox;
   for (int k = 0; k < 3; ++k) a.scale[k] = static_cast<float>(rng->Uniform(0.9, 1.1));
   if (a.shape == Shape::kSphere || a.shape == Shape::kCylinder || a.shape == Shape::kOpenCylinder)
     a.scale[1] = a.scale[0];  // keep round things round in plan

@@ -26,7 +26,7 @@ struct Appearance {
   float shininess = 0.f;       // 0 matte .. 1 mirror-like highlight
   float emissive = 0.f;        // light sources glow
   Shape shape = Shape::kBox;
-  bool screen = false;  // a dark panel on the front face
+  bool screen = false;         // a dark panel on the front face
   float scale[3] = {1, 1, 1};  // instance dims = class dims * scale
 };
 

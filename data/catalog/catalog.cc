@@ -12,10 +12,14 @@ extern const char* kEmbeddedCatalogJson;  // catalog_embedded.cc (generated)
 
 const char* TargetKindName(TargetKind k) {
   switch (k) {
-    case TargetKind::kKnown: return "known";
-    case TargetKind::kUnknown: return "unknown";
-    case TargetKind::kUnseen: return "unseen";
-    default: return "none";
+    case TargetKind::kKnown:
+      return "known";
+    case TargetKind::kUnknown:
+      return "unknown";
+    case TargetKind::kUnseen:
+      return "unseen";
+    default:
+      return "none";
   }
 }
 
@@ -65,8 +69,7 @@ StatusOr<Catalog> Catalog::FromJson(const Json& j, const std::string& where) {
   const Json* splits = f.Sub("splits");
   const Json* recipes = f.Sub("room_recipes");
   ZSNAV_RETURN_IF_ERROR(f.Finish());
-  if (version != 1)
-    return Status::DataError(where + ": schema_version: expected 1, got " + std::to_string(version));
+  if (version != 1) return Status::DataError(where + ": schema_version: expected 1, got " + std::to_string(version));
   if (!classes || !classes->is_array())
     return Status::DataError(where + ": field 'classes': expected an array of class objects");
   if (c.attribute_names_.empty()) return Status::DataError(where + ": field 'attributes': expected a non-empty list");
@@ -81,9 +84,8 @@ StatusOr<Catalog> Catalog::FromJson(const Json& j, const std::string& where) {
       return Status::DataError(where + ": classes[" + std::to_string(i) + "]: class '" + name + "' defined twice");
     c.class_index_[name] = static_cast<int>(i);
   }
-  const int size_attrs[] = {c.FindAttribute("size_tiny"), c.FindAttribute("size_small"),
-                            c.FindAttribute("size_medium"), c.FindAttribute("size_large"),
-                            c.FindAttribute("size_huge")};
+  const int size_attrs[] = {c.FindAttribute("size_tiny"), c.FindAttribute("size_small"), c.FindAttribute("size_medium"),
+                            c.FindAttribute("size_large"), c.FindAttribute("size_huge")};
   for (size_t i = 0; i < classes->size(); ++i) {
     const Json& cj = (*classes)[i];
     ClassDef d;

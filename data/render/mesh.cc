@@ -25,10 +25,26 @@ class MeshBuilder {
   }
 
   void Vertex(V3 p, V3 n) {
-    const float v[kVertexFloats] = {p.x, p.y, p.z, n.x, n.y, n.z, p.x - origin_.x, p.y - origin_.y, p.z - origin_.z,
-                                    look_.color_a[0], look_.color_a[1], look_.color_a[2], look_.color_b[0],
-                                    look_.color_b[1], look_.color_b[2], static_cast<float>(look_.pattern),
-                                    look_.pattern_scale, look_.shininess, look_.emissive, id_};
+    const float v[kVertexFloats] = {p.x,
+                                    p.y,
+                                    p.z,
+                                    n.x,
+                                    n.y,
+                                    n.z,
+                                    p.x - origin_.x,
+                                    p.y - origin_.y,
+                                    p.z - origin_.z,
+                                    look_.color_a[0],
+                                    look_.color_a[1],
+                                    look_.color_a[2],
+                                    look_.color_b[0],
+                                    look_.color_b[1],
+                                    look_.color_b[2],
+                                    static_cast<float>(look_.pattern),
+                                    look_.pattern_scale,
+                                    look_.shininess,
+                                    look_.emissive,
+                                    id_};
     out_->insert(out_->end(), v, v + kVertexFloats);
   }
   void Quad(V3 a, V3 b, V3 c, V3 d, V3 n) {
@@ -104,19 +120,39 @@ void AddInstance(MeshBuilder* mb, const Instance& in) {
   // The back of an object is opposite its front (facing).
   auto back_box = [&](float frac, float top) {
     switch (in.facing) {
-      case 0: mb->Box(x0, y0, z0, x1, top, z0 + frac * in.ez); break;
-      case 2: mb->Box(x0, y0, z1 - frac * in.ez, x1, top, z1); break;
-      case 1: mb->Box(x0, y0, z0, x0 + frac * in.ex, top, z1); break;
-      default: mb->Box(x1 - frac * in.ex, y0, z0, x1, top, z1); break;
+      case 0:
+        mb->Box(x0, y0, z0, x1, top, z0 + frac * in.ez);
+        break;
+      case 2:
+        mb->Box(x0, y0, z1 - frac * in.ez, x1, top, z1);
+        break;
+      case 1:
+        mb->Box(x0, y0, z0, x0 + frac * in.ex, top, z1);
+        break;
+      default:
+        mb->Box(x1 - frac * in.ex, y0, z0, x1, top, z1);
+        break;
     }
   };
   switch (a.shape) {
-    case Shape::kBox: mb->Box(x0, y0, z0, x1, y1, z1, false, a.screen ? in.facing : -1); break;
-    case Shape::kFlatPanel: mb->Box(x0, y0, z0, x1, y1, z1, false, a.screen ? in.facing : -1); break;
-    case Shape::kOpenBox: mb->Box(x0, y0, z0, x1, y1, z1, /*skip_top=*/true); break;
-    case Shape::kCylinder: mb->Cylinder(in.cx, in.cz, in.ex / 2, in.ez / 2, y0, y1, false); break;
-    case Shape::kOpenCylinder: mb->Cylinder(in.cx, in.cz, in.ex / 2, in.ez / 2, y0, y1, true); break;
-    case Shape::kSphere: mb->Sphere(in.cx, (y0 + y1) / 2, in.cz, in.ex / 2, in.ey / 2, in.ez / 2); break;
+    case Shape::kBox:
+      mb->Box(x0, y0, z0, x1, y1, z1, false, a.screen ? in.facing : -1);
+      break;
+    case Shape::kFlatPanel:
+      mb->Box(x0, y0, z0, x1, y1, z1, false, a.screen ? in.facing : -1);
+      break;
+    case Shape::kOpenBox:
+      mb->Box(x0, y0, z0, x1, y1, z1, /*skip_top=*/true);
+      break;
+    case Shape::kCylinder:
+      mb->Cylinder(in.cx, in.cz, in.ex / 2, in.ez / 2, y0, y1, false);
+      break;
+    case Shape::kOpenCylinder:
+      mb->Cylinder(in.cx, in.cz, in.ex / 2, in.ez / 2, y0, y1, true);
+      break;
+    case Shape::kSphere:
+      mb->Sphere(in.cx, (y0 + y1) / 2, in.cz, in.ex / 2, in.ey / 2, in.ez / 2);
+      break;
     case Shape::kTable: {
       // A chair (a seat with legs): legs to half height, seat, back rest.
       bool chair = in.ey > 0.8f && std::max(in.ex, in.ez) < 0.6f;

@@ -1,9 +1,9 @@
 #define GL_GLEXT_PROTOTYPES 1
 #include "data/render/renderer.h"
 
-#include <GL/osmesa.h>
 #include <GL/gl.h>
 #include <GL/glext.h>
+#include <GL/osmesa.h>
 
 #include <Eigen/Dense>
 #include <cmath>
@@ -124,8 +124,17 @@ pipeline::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const RenderOptio
   r->opt_ = opt;
   r->impl_ = std::make_unique<Impl>();
   Impl& m = *r->impl_;
-  const int attribs[] = {OSMESA_FORMAT, OSMESA_RGBA, OSMESA_DEPTH_BITS, 0, OSMESA_PROFILE, OSMESA_CORE_PROFILE,
-                         OSMESA_CONTEXT_MAJOR_VERSION, 3, OSMESA_CONTEXT_MINOR_VERSION, 3, 0};
+  const int attribs[] = {OSMESA_FORMAT,
+                         OSMESA_RGBA,
+                         OSMESA_DEPTH_BITS,
+                         0,
+                         OSMESA_PROFILE,
+                         OSMESA_CORE_PROFILE,
+                         OSMESA_CONTEXT_MAJOR_VERSION,
+                         3,
+                         OSMESA_CONTEXT_MINOR_VERSION,
+                         3,
+                         0};
   m.ctx = OSMesaCreateContextAttribs(attribs, nullptr);
   if (!m.ctx)
     return Status::Environment(
@@ -151,7 +160,8 @@ pipeline::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const RenderOptio
   m.u_eye = glGetUniformLocation(m.program, "u_eye");
   m.u_light = glGetUniformLocation(m.program, "u_light");
   if (opt.max_batch < 1 || opt.max_batch > 64)
-    return Status::InvalidArgument("Renderer::Create(): max_batch: expected 1..64, got " + std::to_string(opt.max_batch));
+    return Status::InvalidArgument("Renderer::Create(): max_batch: expected 1..64, got " +
+                                   std::to_string(opt.max_batch));
   m.cols = 1;
   while (m.cols * m.cols < opt.max_batch) ++m.cols;
   m.rows = (opt.max_batch + m.cols - 1) / m.cols;

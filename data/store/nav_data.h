@@ -60,11 +60,11 @@ pipeline::StatusOr<NavData> ReadNavData(const pipeline::H5File& f);
 
 // One evaluation (or training) episode.
 struct Episode {
-  int32_t scene = 0;        // index into the episode file's scene list
-  int32_t start = 0;        // state index
+  int32_t scene = 0;  // index into the episode file's scene list
+  int32_t start = 0;  // state index
   int32_t target_class = 0;
-  int32_t kind = 0;         // TargetKind
-  int32_t lstar = 0;        // shortest path in nodes (moves + the final Done)
+  int32_t kind = 0;   // TargetKind
+  int32_t lstar = 0;  // shortest path in nodes (moves + the final Done)
   int32_t room_type = -1;
   int32_t max_steps = 100;
 };

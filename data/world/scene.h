@@ -27,19 +27,19 @@ struct Room {
 };
 
 struct Wall {
-  Box2 rect;  // footprint (thickness included)
+  Box2 rect;                  // footprint (thickness included)
   float y0 = 0.f, y1 = 2.5f;  // vertical extent
-  int kind = 0;  // 0 wall, 1 door frame
+  int kind = 0;               // 0 wall, 1 door frame
 };
 
 struct Instance {
-  int id = 0;        // 1..N
-  int class_id = 0;  // into the catalog
-  float cx = 0, cz = 0, y = 0;  // footprint centre, bottom height
+  int id = 0;                    // 1..N
+  int class_id = 0;              // into the catalog
+  float cx = 0, cz = 0, y = 0;   // footprint centre, bottom height
   float ex = 0, ey = 0, ez = 0;  // extents along x, y, z (after rotation)
-  int facing = 0;    // front direction: 0 +z, 1 +x, 2 -z, 3 -x
-  int parent = 0;    // instance id it rests on (0: floor or wall)
-  int room = 0;      // room index
+  int facing = 0;                // front direction: 0 +z, 1 +x, 2 -z, 3 -x
+  int parent = 0;                // instance id it rests on (0: floor or wall)
+  int room = 0;                  // room index
   Appearance look;
   Box2 footprint() const { return {cx - ex / 2, cz - ez / 2, cx + ex / 2, cz + ez / 2}; }
 };

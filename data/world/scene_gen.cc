@@ -87,7 +87,7 @@ struct AnchorCost {
 struct Support {
   int instance = 0;  // 0: the floor of `room`
   int room = 0;
-  Box2 area;         // where centres of footprints may go (extent-adjusted later)
+  Box2 area;  // where centres of footprints may go (extent-adjusted later)
   float y = 0;
   std::string kind;  // surface kind ("floor" for the floor)
 };
@@ -108,8 +108,10 @@ class Generator {
     s_.name = spec_.name;
     s_.family = cfg_.family;
     s_.split = spec_.split;
-    if (cfg_.family == "thor") LayoutSingleRoom();
-    else LayoutApartment();
+    if (cfg_.family == "thor")
+      LayoutSingleRoom();
+    else
+      LayoutApartment();
     BuildWalls();
     for (size_t r = 0; r < s_.rooms.size(); ++r) FurnishRoom(static_cast<int>(r));
     for (size_t r = 0; r < s_.rooms.size(); ++r) EnsureTargetKinds(static_cast<int>(r));
@@ -187,19 +189,23 @@ class Generator {
       struct Edge {
         bool vertical;
         float line, lo, hi;
-      } edges[4] = {{false, r.z0, r.x0, r.x1}, {false, r.z1, r.x0, r.x1}, {true, r.x0, r.z0, r.z1}, {true, r.x1, r.z0, r.z1}};
+      } edges[4] = {
+          {false, r.z0, r.x0, r.x1}, {false, r.z1, r.x0, r.x1}, {true, r.x0, r.z0, r.z1}, {true, r.x1, r.z0, r.z1}};
       for (const auto& e : edges) {
         // Split the edge at any door gap lying on it.
         std::vector<std::pair<float, float>> gaps;
         for (const auto& d : doors_)
-          if (d.vertical == e.vertical && std::fabs(d.line - e.line) < 1e-4f && d.g0 >= e.lo - 1e-4f && d.g1 <= e.hi + 1e-4f)
+          if (d.vertical == e.vertical && std::fabs(d.line - e.line) < 1e-4f && d.g0 >= e.lo - 1e-4f &&
+              d.g1 <= e.hi + 1e-4f)
             gaps.push_back({d.g0, d.g1});
         std::sort(gaps.begin(), gaps.end());
         float cur = e.lo;
         auto emit = [&](float a0, float a1, float y0, float y1, int kind) {
           if (a1 - a0 < 1e-3f) return;
-          if (e.vertical) AddWallBox({e.line - t, a0 - t, e.line + t, a1 + t}, y0, y1, kind);
-          else AddWallBox({a0 - t, e.line - t, a1 + t, e.line + t}, y0, y1, kind);
+          if (e.vertical)
+            AddWallBox({e.line - t, a0 - t, e.line + t, a1 + t}, y0, y1, kind);
+          else
+            AddWallBox({a0 - t, e.line - t, a1 + t, e.line + t}, y0, y1, kind);
         };
         for (const auto& g : gaps) {
           emit(cur, g.first, 0, H, 0);
@@ -348,10 +354,18 @@ class Generator {
         sp.y = o.y + 0.5f * o.ey;
         float back = 0.3f;
         switch (o.facing) {
-          case 0: sp.area.z0 = fp.z0 + back * o.ez; break;
-          case 2: sp.area.z1 = fp.z1 - back * o.ez; break;
-          case 1: sp.area.x0 = fp.x0 + back * o.ex; break;
-          default: sp.area.x1 = fp.x1 - back * o.ex; break;
+          case 0:
+            sp.area.z0 = fp.z0 + back * o.ez;
+            break;
+          case 2:
+            sp.area.z1 = fp.z1 - back * o.ez;
+            break;
+          case 1:
+            sp.area.x0 = fp.x0 + back * o.ex;
+            break;
+          default:
+            sp.area.x1 = fp.x1 - back * o.ex;
+            break;
         }
       }
       out.push_back(sp);
@@ -388,10 +402,14 @@ class Generator {
   bool Place(int class_id, int room) {
     switch (cat_.cls(class_id).placement) {
       case Placement::kWall:
-      case Placement::kFree: return PlaceOnFloor(class_id, room);
-      case Placement::kWallMount: return PlaceOnWall(class_id, room);
-      case Placement::kSurface: return PlaceOnSurface(class_id, room);
-      default: return false;
+      case Placement::kFree:
+        return PlaceOnFloor(class_id, room);
+      case Placement::kWallMount:
+        return PlaceOnWall(class_id, room);
+      case Placement::kSurface:
+        return PlaceOnSurface(class_id, room);
+      default:
+        return false;
     }
   }
 
@@ -474,19 +492,20 @@ class Generator {
         problem.AddParameterBlock(pos[i].data(), 2);
         problem.AddResidualBlock(new ceres::AutoDiffCostFunction<AnchorCost, 2, 2>(new AnchorCost{a.cx, a.cz, 0.05}),
                                  nullptr, pos[i].data());
-        problem.AddResidualBlock(new ceres::AutoDiffCostFunction<BoundsCost, 4, 2>(new BoundsCost{
-                                     area.x0 + a.ex / 2, area.z0 + a.ez / 2, area.x1 - a.ex / 2, area.z1 - a.ez / 2, 10}),
-                                 nullptr, pos[i].data());
+        problem.AddResidualBlock(
+            new ceres::AutoDiffCostFunction<BoundsCost, 4, 2>(
+                new BoundsCost{area.x0 + a.ex / 2, area.z0 + a.ez / 2, area.x1 - a.ex / 2, area.z1 - a.ez / 2, 10}),
+            nullptr, pos[i].data());
         if (sup == 0 && cat_.cls(a.class_id).placement == Placement::kWall) {
           int axis = (a.facing == 0 || a.facing == 2) ? 1 : 0;
-          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<AxisCost, 1, 2>(
-                                       new AxisCost{axis, axis ? a.cz : a.cx, 10}),
-                                   nullptr, pos[i].data());
+          problem.AddResidualBlock(
+              new ceres::AutoDiffCostFunction<AxisCost, 1, 2>(new AxisCost{axis, axis ? a.cz : a.cx, 10}), nullptr,
+              pos[i].data());
         }
         for (size_t j = 0; j < i; ++j) {
           const Instance& b = s_.instances[static_cast<size_t>(ids[j] - 1)];
-          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<OverlapCost, 1, 2, 2>(new OverlapCost{
-                                       (a.ex + b.ex) / 2 + 0.05, (a.ez + b.ez) / 2 + 0.05, 10}),
+          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<OverlapCost, 1, 2, 2>(
+                                       new OverlapCost{(a.ex + b.ex) / 2 + 0.05, (a.ez + b.ez) / 2 + 0.05, 10}),
                                    nullptr, pos[i].data(), pos[j].data());
         }
       }

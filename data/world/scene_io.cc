@@ -25,7 +25,8 @@ Status WriteScene(H5File* f, const std::string& g, const Scene& s) {
   ZSNAV_RETURN_IF_ERROR(f->Write(g + "/room_type", rtype));
   ZSNAV_RETURN_IF_ERROR(f->Write(g + "/room_rect", Dims{s.rooms.size(), 4}, rrect.data()));
   std::vector<float> walls;
-  for (const auto& w : s.walls) walls.insert(walls.end(), {w.rect.x0, w.rect.z0, w.rect.x1, w.rect.z1, w.y0, w.y1, float(w.kind)});
+  for (const auto& w : s.walls)
+    walls.insert(walls.end(), {w.rect.x0, w.rect.z0, w.rect.x1, w.rect.z1, w.y0, w.y1, float(w.kind)});
   ZSNAV_RETURN_IF_ERROR(f->Write(g + "/walls", Dims{s.walls.size(), 7}, walls.data()));
   std::vector<int32_t> ints;
   std::vector<float> geom, look;
@@ -76,7 +77,8 @@ pipeline::StatusOr<Scene> ReadScene(const H5File& f, const std::string& g, const
     s.rooms.push_back({rtype[i], {rrect[4 * i], rrect[4 * i + 1], rrect[4 * i + 2], rrect[4 * i + 3]}});
   }
   for (size_t i = 0; i + 7 <= walls.size(); i += 7)
-    s.walls.push_back({{walls[i], walls[i + 1], walls[i + 2], walls[i + 3]}, walls[i + 4], walls[i + 5], int(walls[i + 6])});
+    s.walls.push_back(
+        {{walls[i], walls[i + 1], walls[i + 2], walls[i + 3]}, walls[i + 4], walls[i + 5], int(walls[i + 6])});
   for (long long i = 0; i < n; ++i) {
     Instance in;
     const int32_t* p = &ints[static_cast<size_t>(5 * i)];

@@ -155,10 +155,14 @@ bool SceneSpecFromName(const std::string& name, SceneSpec* sp) {
   sp->name = name;
   if (name.rfind("FloorPlan_", 0) == 0) {
     sp->room_type = -1;
-    if (name.rfind("FloorPlan_Train", 0) == 0) sp->split = 0;
-    else if (name.rfind("FloorPlan_Val1_", 0) == 0) sp->split = 1;
-    else if (name.rfind("FloorPlan_Val", 0) == 0) sp->split = 2;
-    else return false;
+    if (name.rfind("FloorPlan_Train", 0) == 0)
+      sp->split = 0;
+    else if (name.rfind("FloorPlan_Val1_", 0) == 0)
+      sp->split = 1;
+    else if (name.rfind("FloorPlan_Val", 0) == 0)
+      sp->split = 2;
+    else
+      return false;
     return true;
   }
   if (name.rfind("FloorPlan", 0) != 0 || name.size() <= 9) return false;
@@ -205,9 +209,12 @@ std::vector<SceneSpec> ListScenes(const WorldConfig& cfg) {
       for (int i = 0; i < counts[s]; ++i) {
         SceneSpec sp;
         int block = i / 5 + 1, sub = i % 5 + 1;
-        if (s == 0) sp.name = "FloorPlan_Train" + std::to_string(block) + "_" + std::to_string(sub);
-        else if (s == 1) sp.name = "FloorPlan_Val1_" + std::to_string(sub);
-        else sp.name = "FloorPlan_Val" + std::to_string(block + 1) + "_" + std::to_string(sub);
+        if (s == 0)
+          sp.name = "FloorPlan_Train" + std::to_string(block) + "_" + std::to_string(sub);
+        else if (s == 1)
+          sp.name = "FloorPlan_Val1_" + std::to_string(sub);
+        else
+          sp.name = "FloorPlan_Val" + std::to_string(block + 1) + "_" + std::to_string(sub);
         sp.split = s, sp.room_type = -1;
         sp.seed = pipeline::SplitSeed(cfg.seed, "scene", pipeline::Fnv1a(sp.name));
         out.push_back(sp);

@@ -12,7 +12,7 @@
 namespace zsnav::data {
 
 struct WorldConfig {
-  std::string family = "thor";     // thor | robothor
+  std::string family = "thor";      // thor | robothor
   std::string profile = "default";  // tiny | default | paper
   uint64_t seed = 1;
   // Scenes per split: per room type for thor, apartments for robothor.

@@ -18,7 +18,8 @@ template <typename S>
 class Mcfm {
  public:
   Mcfm() = default;
-  Mcfm(int feat, int pos, pipeline::Rng* rng) : w1_(feat, feat, rng, false), w2_(pos, feat, rng, false), w3_(feat, feat, rng, false) {}
+  Mcfm(int feat, int pos, pipeline::Rng* rng)
+      : w1_(feat, feat, rng, false), w2_(pos, feat, rng, false), w3_(feat, feat, rng, false) {}
 
   // f_t' = f_t + f_t W3.
   void Modify(const Mat<S>& ft, Mat<S>* out) const {
@@ -51,7 +52,7 @@ class Mcfm {
       return m / S(rows.size());
     };
     const S z = mean_s(absent) - mean_s(present);
-    const S loss = std::log1p(std::exp(-z));  // −ln σ(z), stably for z >> 0
+    const S loss = std::log1p(std::exp(-z));    // −ln σ(z), stably for z >> 0
     const S dz = -S(1) / (S(1) + std::exp(z));  // d loss / d z
     // dS_i/dr_i = 2 r_i; weights +1/|Ô| for absent rows, −1/|O| for present.
     Mat<S> dr = Mat<S>::Zero(r.rows(), r.cols());

@@ -14,8 +14,8 @@ class MultiHeadAttention {
  public:
   struct Cache {
     typename Linear<S>::Cache cq, ck, cv, co;
-    Mat<S> q, k, v;          // projections (L, d)
-    std::vector<Mat<S>> p;   // per head attention weights (Lq, Lk)
+    Mat<S> q, k, v;         // projections (L, d)
+    std::vector<Mat<S>> p;  // per head attention weights (Lq, Lk)
   };
   MultiHeadAttention() = default;
   MultiHeadAttention(int d, int heads, pipeline::Rng* rng)

@@ -50,7 +50,8 @@ class BatchNorm2d {
       const S var = (blk.array() - mean).square().sum() / S(M);
       rstd(c) = S(1) / std::sqrt(var + S(eps_));
       xhat.middleCols(c * hw_, hw_) = ((blk.array() - mean) * rstd(c)).matrix();
-      y->middleCols(c * hw_, hw_) = (xhat.middleCols(c * hw_, hw_).array() * gamma.Eff()(0, c) + beta.Eff()(0, c)).matrix();
+      y->middleCols(c * hw_, hw_) =
+          (xhat.middleCols(c * hw_, hw_).array() * gamma.Eff()(0, c) + beta.Eff()(0, c)).matrix();
       if (cache) {
         running_mean(c) = S(1 - momentum_) * running_mean(c) + S(momentum_) * mean;
         running_var(c) = S(1 - momentum_) * running_var(c) + S(momentum_) * var * S(M / std::max(1.0, M - 1));

@@ -14,8 +14,8 @@
 namespace zsnav::models {
 
 struct ConvShape {
-  int c = 1, h = 1, w = 1;                                 // input channels, height, width
-  int oc = 1, kh = 1, kw = 1, stride = 1, pad = 0;          // output channels, kernel, stride, padding
+  int c = 1, h = 1, w = 1;                          // input channels, height, width
+  int oc = 1, kh = 1, kw = 1, stride = 1, pad = 0;  // output channels, kernel, stride, padding
   int oh() const { return (h + 2 * pad - kh) / stride + 1; }
   int ow() const { return (w + 2 * pad - kw) / stride + 1; }
   int in_size() const { return c * h * w; }

@@ -63,8 +63,10 @@ std::vector<int> HungarianMatch(const Mat<double>& cost) {
         if (minv[size_t(j)] < delta) delta = minv[size_t(j)], j1 = j;
       }
       for (int j = 0; j <= m; ++j) {
-        if (used[size_t(j)]) u[size_t(p[size_t(j)])] += delta, v[size_t(j)] -= delta;
-        else minv[size_t(j)] -= delta;
+        if (used[size_t(j)])
+          u[size_t(p[size_t(j)])] += delta, v[size_t(j)] -= delta;
+        else
+          minv[size_t(j)] -= delta;
       }
       j0 = j1;
     } while (p[size_t(j0)] != 0);

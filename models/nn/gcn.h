@@ -28,8 +28,10 @@ class GcnLayer {
     lin_.Forward(v, &vw, nullptr);
     Mat<S> pre;
     A(vw, &pre);
-    if (activate_) act_.Forward(pre, f, nullptr);
-    else *f = pre;
+    if (activate_)
+      act_.Forward(pre, f, nullptr);
+    else
+      *f = pre;
     if (cache) cache->v = v, cache->pre = std::move(pre);
   }
   // AT applies Âᵀ (the same callable for a symmetric Â).

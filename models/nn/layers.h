@@ -77,18 +77,25 @@ class Activation {
 
   S F(S v) const {
     switch (a_) {
-      case Act::kReLU: return v > 0 ? v : S(0);
-      case Act::kLeakyReLU: return v > 0 ? v : slope_ * v;
-      case Act::kSigmoid: return S(1) / (S(1) + std::exp(-v));
-      case Act::kTanh: return std::tanh(v);
-      case Act::kGELU: return S(0.5) * v * (S(1) + std::erf(v / std::sqrt(S(2))));  // exact GELU
+      case Act::kReLU:
+        return v > 0 ? v : S(0);
+      case Act::kLeakyReLU:
+        return v > 0 ? v : slope_ * v;
+      case Act::kSigmoid:
+        return S(1) / (S(1) + std::exp(-v));
+      case Act::kTanh:
+        return std::tanh(v);
+      case Act::kGELU:
+        return S(0.5) * v * (S(1) + std::erf(v / std::sqrt(S(2))));  // exact GELU
     }
     return v;
   }
   S dF(S v) const {
     switch (a_) {
-      case Act::kReLU: return v > 0 ? S(1) : S(0);
-      case Act::kLeakyReLU: return v > 0 ? S(1) : slope_;
+      case Act::kReLU:
+        return v > 0 ? S(1) : S(0);
+      case Act::kLeakyReLU:
+        return v > 0 ? S(1) : slope_;
       case Act::kSigmoid: {
         S s = F(v);
         return s * (S(1) - s);

@@ -152,8 +152,7 @@ class SharedAdam {
         st.vmax = st.vmax.cwiseMax(st.v);
         v = &st.vmax;
       }
-      shared_[i]->value.array() -=
-          S(o_.lr / bc1) * st.m.array() / (v->array().sqrt() / S(std::sqrt(bc2)) + S(o_.eps));
+      shared_[i]->value.array() -= S(o_.lr / bc1) * st.m.array() / (v->array().sqrt() / S(std::sqrt(bc2)) + S(o_.eps));
     }
   }
   int64_t steps(size_t i) const { return steps_[i]; }

@@ -148,7 +148,8 @@ class ResNet18 {
     conv1_.VisitParameters(v, Join(p, "conv1"));
     bn1_.VisitParameters(v, Join(p, "bn1"));
     for (size_t i = 0; i < blocks_.size(); ++i)
-      blocks_[i].VisitParameters(v, Join(p, ("layer" + std::to_string(i / 2 + 1) + "." + std::to_string(i % 2)).c_str()));
+      blocks_[i].VisitParameters(v,
+                                 Join(p, ("layer" + std::to_string(i / 2 + 1) + "." + std::to_string(i % 2)).c_str()));
   }
 
  private:

@@ -1,8 +1,8 @@
 #include "stages/bench/bench.h"
 
 #include <chrono>
-#include <cstdlib>
 #include <cstdio>
+#include <cstdlib>
 #include <thread>
 
 #include "data/env/offline_env.h"
@@ -14,9 +14,7 @@
 namespace zsnav::stages {
 
 namespace {
-double Now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double Now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 // One paper-profile scene of the family: thor's first test kitchen
 // (FloorPlan26), robothor's first test apartment.
@@ -81,8 +79,8 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
   std::printf("scene: %s (%s, %zu instances, %d triangles)\n", scene.name.c_str(), family.c_str(),
               scene.instances.size(), tris[0]);
   std::printf("gl_renderer: %s\n", gl[0].c_str());
-  std::printf("frames: %d at %dx%d, contexts: %d, batch: %d, LP_NUM_THREADS=%s, seconds: %.3f\n", S, size, size, threads, batch,
-              std::getenv("LP_NUM_THREADS") ? std::getenv("LP_NUM_THREADS") : "unset", t1 - t0);
+  std::printf("frames: %d at %dx%d, contexts: %d, batch: %d, LP_NUM_THREADS=%s, seconds: %.3f\n", S, size, size,
+              threads, batch, std::getenv("LP_NUM_THREADS") ? std::getenv("LP_NUM_THREADS") : "unset", t1 - t0);
   std::printf("render_fps: %.1f\n", S / (t1 - t0));
   return pipeline::Status::Ok();
 }
@@ -125,8 +123,7 @@ pipeline::Status BenchEnv(int64_t steps) {
   }
   double t1 = Now();
   std::printf("scene: %s, states: %d, steps: %lld, episodes: %lld, successes: %lld, seconds: %.3f\n",
-              scene.name.c_str(), d.num_states(), (long long)steps, (long long)done_eps, (long long)successes,
-              t1 - t0);
+              scene.name.c_str(), d.num_states(), (long long)steps, (long long)done_eps, (long long)successes, t1 - t0);
   std::printf("env_steps_per_s: %.0f\n", steps / (t1 - t0));
   return pipeline::Status::Ok();
 }

@@ -21,9 +21,7 @@ namespace {
 using models::Mat;
 using F = Mat<float>;
 
-double Now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double Now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 // Median of `reps` timings of f, in seconds, after a warm-up call.
 template <typename Fn>
@@ -67,7 +65,8 @@ struct BaselineCompute {
     std::vector<models::LSTMCell<float>::Cache> lc(static_cast<size_t>(T));
     std::vector<models::Conv2d<float>::Cache> c1(static_cast<size_t>(T)), c2(static_cast<size_t>(T));
     std::vector<models::Activation<float>::Cache> r1(static_cast<size_t>(T)), r2(static_cast<size_t>(T));
-    std::vector<models::Linear<float>::Cache> ac(static_cast<size_t>(T)), cc(static_cast<size_t>(T)), tc(static_cast<size_t>(T)), pc(static_cast<size_t>(T));
+    std::vector<models::Linear<float>::Cache> ac(static_cast<size_t>(T)), cc(static_cast<size_t>(T)),
+        tc(static_cast<size_t>(T)), pc(static_cast<size_t>(T));
     F h = F::Zero(B, 512), c = F::Zero(B, 512), hn, cn, prev = F::Zero(B, 6);
     std::vector<F> hs(static_cast<size_t>(T));
     F logits(T * B, 6), values(T * B, 1);
@@ -188,10 +187,12 @@ pipeline::Status BenchNn() {
     models::TransformerEncoderLayer<float>::Cache ce;
     t = Time([&] { enc.Forward(src, pos, &out, nullptr); }, 21);
     std::printf("transformer_encoder_fwd_us: %.1f\n", t * 1e6);
-    t = Time([&] {
-      enc.Forward(src, pos, &out, &ce);
-      enc.Backward(out, ce, &grad);
-    }, 11);
+    t = Time(
+        [&] {
+          enc.Forward(src, pos, &out, &ce);
+          enc.Backward(out, ce, &grad);
+        },
+        11);
     std::printf("transformer_encoder_fwd_bwd_us: %.1f\n", t * 1e6);
     t = Time([&] { dec.Forward(q, src, pos, qp, &out, nullptr); }, 21);
     std::printf("transformer_decoder_fwd_us: %.1f\n", t * 1e6);

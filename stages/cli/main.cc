@@ -122,9 +122,8 @@ int CmdWorld(int argc, char** argv, bool plan_only) {
 int CmdStage(int argc, char** argv) {
   po::options_description d("zsnav stage <scenes|render|graph|episodes>");
   d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
-      "world", po::value<std::string>(), "world folder (holds world.json)")("scene", po::value<std::string>(),
-                                                                            "scene name, e.g. FloorPlan1")(
-      "force", "rerun even if up to date");
+      "world", po::value<std::string>(), "world folder (holds world.json)")(
+      "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date");
   po::positional_options_description pos;
   pos.add("stage", 1);
   po::variables_map vm;
@@ -149,14 +148,20 @@ int CmdStage(int argc, char** argv) {
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
     if (!spec.ok()) return Fail(spec.status());
     what += " " + spec.value().name;
-    if (stage == "scenes") s = stages::RunScenesStage(dir, cfg.value(), spec.value(), opt, &skipped);
-    else if (stage == "render") s = stages::RunRenderStage(dir, cfg.value(), spec.value(), opt, &skipped);
-    else if (stage == "graph") s = stages::RunGraphStage(dir, cfg.value(), spec.value(), opt, &skipped);
-    else return Fail(Status::InvalidArgument("zsnav stage: expected scenes|render|graph|episodes, got '" + stage + "'"));
+    if (stage == "scenes")
+      s = stages::RunScenesStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else if (stage == "render")
+      s = stages::RunRenderStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else if (stage == "graph")
+      s = stages::RunGraphStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else
+      return Fail(Status::InvalidArgument("zsnav stage: expected scenes|render|graph|episodes, got '" + stage + "'"));
   }
   if (!s.ok()) return Fail(s);
-  if (skipped) std::fprintf(stderr, "[%s] up to date\n", what.c_str());
-  else progress.Finish(what);
+  if (skipped)
+    std::fprintf(stderr, "[%s] up to date\n", what.c_str());
+  else
+    progress.Finish(what);
   return 0;
 }
 
@@ -183,8 +188,10 @@ int CmdFormat(int argc, char** argv, bool do_export) {
   po::options_description d(do_export ? "zsnav export ai2thor" : "zsnav import ai2thor");
   std::string format, world, in, out;
   d.add_options()("help,h", "show this help")("format", po::value<std::string>(&format), "ai2thor");
-  if (do_export) d.add_options()("world", po::value<std::string>(&world)->required(), "zsnav world folder");
-  else d.add_options()("in", po::value<std::string>(&in)->required(), "folder of AI2-THOR offline scene folders");
+  if (do_export)
+    d.add_options()("world", po::value<std::string>(&world)->required(), "zsnav world folder");
+  else
+    d.add_options()("in", po::value<std::string>(&in)->required(), "folder of AI2-THOR offline scene folders");
   d.add_options()("out", po::value<std::string>(&out)->required(),
                   do_export ? "output folder (one folder per scene)" : "zsnav world folder to create");
   po::positional_options_description pos;
@@ -240,10 +247,14 @@ int CmdBench(int argc, char** argv) {
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code, &pos)) return code;
   Status s;
-  if (what == "render") s = stages::BenchRender(family, size, threads, max_frames, batch);
-  else if (what == "env") s = stages::BenchEnv(steps);
-  else if (what == "nn") s = stages::BenchNn();
-  else s = Status::InvalidArgument("zsnav bench: expected render|env|nn, got '" + what + "'");
+  if (what == "render")
+    s = stages::BenchRender(family, size, threads, max_frames, batch);
+  else if (what == "env")
+    s = stages::BenchEnv(steps);
+  else if (what == "nn")
+    s = stages::BenchNn();
+  else
+    s = Status::InvalidArgument("zsnav bench: expected render|env|nn, got '" + what + "'");
   return s.ok() ? 0 : Fail(s);
 }
 

@@ -140,8 +140,13 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
   j["profile"] = cfg.value().profile;
   j["rows"] = Json::array();
   for (const auto& r : rows)
-    j["rows"].push_back({{"kind", r.kind}, {"bucket", r.bucket}, {"sr", r.sr}, {"spl", r.spl}, {"sr_std", r.sr_std},
-                         {"spl_std", r.spl_std}, {"episodes", r.episodes}});
+    j["rows"].push_back({{"kind", r.kind},
+                         {"bucket", r.bucket},
+                         {"sr", r.sr},
+                         {"spl", r.spl},
+                         {"sr_std", r.sr_std},
+                         {"spl_std", r.spl_std},
+                         {"episodes", r.episodes}});
   if (!opt.out.empty()) ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(opt.out, j.dump(2) + "\n"));
   if (markdown) *markdown = MarkdownTable(opt.agent, rows);
   return j;

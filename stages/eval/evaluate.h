@@ -37,8 +37,7 @@ std::vector<MetricRow> Aggregate(const std::vector<std::vector<EpisodeResult>>& 
 
 // Runs `agent` on the episodes: seed k draws from SplitSeed(k, "eval", i).
 std::vector<EpisodeResult> RunEpisodes(const std::vector<data::NavData>& scenes,
-                                       const std::vector<data::Episode>& episodes, models::Agent* agent,
-                                       uint64_t seed);
+                                       const std::vector<data::Episode>& episodes, models::Agent* agent, uint64_t seed);
 
 struct EvalOptions {
   std::string world, agent = "random", split = "test", out;

@@ -41,7 +41,8 @@ Json VisibleMap(const data::NavData& d, const std::vector<std::string>& keys, co
                 const std::vector<int32_t>& inst) {
   std::map<std::string, std::vector<std::string>> m;
   for (int s = 0; s < d.num_states(); ++s)
-    for (int k = off[size_t(s)]; k < off[size_t(s) + 1]; ++k) m[d.object_ids[size_t(inst[size_t(k)])]].push_back(keys[size_t(s)]);
+    for (int k = off[size_t(s)]; k < off[size_t(s) + 1]; ++k)
+      m[d.object_ids[size_t(inst[size_t(k)])]].push_back(keys[size_t(s)]);
   Json j = Json::object();
   for (auto& [id, states] : m) j[id] = states;
   return j;
@@ -110,7 +111,8 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
       std::vector<int> order;
       for (int k = d.visible_offsets[size_t(s)]; k < d.visible_offsets[size_t(s) + 1]; ++k) order.push_back(k);
       std::sort(order.begin(), order.end(), [&](int a, int b) {
-        return d.object_ids[size_t(d.visible_instances[size_t(a)])] < d.object_ids[size_t(d.visible_instances[size_t(b)])];
+        return d.object_ids[size_t(d.visible_instances[size_t(a)])] <
+               d.object_ids[size_t(d.visible_instances[size_t(b)])];
       });
       Json objs = Json::array();
       for (int k : order) {
@@ -134,8 +136,8 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
   }
 
   // images.hdf5 and depth.hdf5 from the frames, one dataset per state key.
-  std::vector<std::string> made = {"grid.json", "graph.json", "visible_object_map.json",
-                                   "visible_object_map_1.5.json", "optimal_action.json"};
+  std::vector<std::string> made = {"grid.json", "graph.json", "visible_object_map.json", "visible_object_map_1.5.json",
+                                   "optimal_action.json"};
   if (have_meta) made.push_back("metadata.json");
   if (pipeline::FileExists(w.frames(spec.name))) {
     auto ff = H5File::Open(w.frames(spec.name));
@@ -171,19 +173,22 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
     }
   }
 
-  Json files = {
-      {"grid.json", "reachable agent positions {x, y, z} on the 0.25 m grid (y: the agent's base height)"},
-      {"graph.json", "networkx node_link_data of the directed state graph: an edge per successful MoveAhead "
-                     "(8-connected), RotateLeft/Right (45 deg), LookUp/LookDown (horizons 0, 30)"},
-      {"visible_object_map.json", "objectId -> states where at least min_visible_pixels of it are in the frame and "
-                                  "its nearest visible point is within visibility_distance"},
-      {"visible_object_map_1.5.json", "the same with a 1.5 m distance"},
-      {"optimal_action.json", "state -> target class -> first action (0..4 in index order) of a shortest path "
-                              "to a state where the class is visible; 5 (Done) there"},
-      {"metadata.json", "state -> agent pose and the visible objects (objectId, objectType, distance in metres, "
-                        "bbox x1,y1,x2,y2 inclusive pixel coordinates)"},
-      {"images.hdf5", "state -> uint8 (H, W, 3) RGB rendered with OSMesa (llvmpipe)"},
-      {"depth.hdf5", "state -> float32 (H, W) planar depth in metres (1 mm resolution), 0 = nothing"}};
+  Json files = {{"grid.json", "reachable agent positions {x, y, z} on the 0.25 m grid (y: the agent's base height)"},
+                {"graph.json",
+                 "networkx node_link_data of the directed state graph: an edge per successful MoveAhead "
+                 "(8-connected), RotateLeft/Right (45 deg), LookUp/LookDown (horizons 0, 30)"},
+                {"visible_object_map.json",
+                 "objectId -> states where at least min_visible_pixels of it are in the frame and "
+                 "its nearest visible point is within visibility_distance"},
+                {"visible_object_map_1.5.json", "the same with a 1.5 m distance"},
+                {"optimal_action.json",
+                 "state -> target class -> first action (0..4 in index order) of a shortest path "
+                 "to a state where the class is visible; 5 (Done) there"},
+                {"metadata.json",
+                 "state -> agent pose and the visible objects (objectId, objectType, distance in metres, "
+                 "bbox x1,y1,x2,y2 inclusive pixel coordinates)"},
+                {"images.hdf5", "state -> uint8 (H, W, 3) RGB rendered with OSMesa (llvmpipe)"},
+                {"depth.hdf5", "state -> float32 (H, W) planar depth in metres (1 mm resolution), 0 = nothing"}};
   Json made_j = Json::object();
   for (const auto& m : made) made_j[m] = files[m];
   Json prov = {{"zsnav_version", pipeline::kZsnavVersion},
@@ -191,11 +196,12 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
                {"scene", spec.name},
                {"split", data::kSplits[spec.split]},
                {"world", cfg.ToJson()},
-               {"renderer", {{"library", "OSMesa (Mesa llvmpipe), OpenGL 3.3 core"},
-                             {"image_width", d.image_width},
-                             {"image_height", d.image_height},
-                             {"fov_deg", cfg.fov_deg},
-                             {"camera_height", cfg.camera_height}}},
+               {"renderer",
+                {{"library", "OSMesa (Mesa llvmpipe), OpenGL 3.3 core"},
+                 {"image_width", d.image_width},
+                 {"image_height", d.image_height},
+                 {"fov_deg", cfg.fov_deg},
+                 {"camera_height", cfg.camera_height}}},
                {"visibility_distance", d.visibility_distance},
                {"min_visible_pixels", d.min_visible_pixels},
                {"graph_fingerprint", info.value().fingerprint},

@@ -52,8 +52,10 @@ class SceneImport {
   Status Run(data::NavData* out, bool* has_images, bool* has_depth, bool* has_meta) {
     for (const char* req : {"graph.json"})
       if (!fs::exists(dir_ + "/" + req))
-        return Status::DataError(dir_ + ": " + req + " missing; expected the AI2-THOR offline layout (graph.json, "
-                                 "visible_object_map.json or visible_object_map_1.5.json, grid.json, images.hdf5, ...)");
+        return Status::DataError(
+            dir_ + ": " + req +
+            " missing; expected the AI2-THOR offline layout (graph.json, "
+            "visible_object_map.json or visible_object_map_1.5.json, grid.json, images.hdf5, ...)");
     const std::string vis_plain = dir_ + "/visible_object_map.json", vis15 = dir_ + "/visible_object_map_1.5.json";
     if (!fs::exists(vis_plain) && !fs::exists(vis15))
       return Status::DataError(dir_ + ": visible_object_map.json missing (and no visible_object_map_1.5.json)");
@@ -267,8 +269,10 @@ class SceneImport {
       const graph::State &s = states_[size_t(ia->second)], &t = states_[size_t(ib->second)];
       int action = -1;
       if (s.i == t.i && s.j == t.j && s.horizon == t.horizon) {
-        if (t.rotation == (s.rotation + 7) % 8) action = graph::kRotateLeft;
-        else if (t.rotation == (s.rotation + 1) % 8) action = graph::kRotateRight;
+        if (t.rotation == (s.rotation + 7) % 8)
+          action = graph::kRotateLeft;
+        else if (t.rotation == (s.rotation + 1) % 8)
+          action = graph::kRotateRight;
       } else if (s.i == t.i && s.j == t.j && s.rotation == t.rotation) {
         action = t.horizon > s.horizon ? graph::kLookDown : graph::kLookUp;
       } else if (s.rotation == t.rotation && s.horizon == t.horizon && t.i - s.i == kDi[s.rotation] &&
@@ -291,7 +295,8 @@ class SceneImport {
       // has state keys here: not supported, say so.
       ParsedKey pk;
       if (ParseKey(oid, &pk))
-        return Status::DataError(file + ": keys are states, not objectIds (a raw metadata dump); expected the "
+        return Status::DataError(file +
+                                 ": keys are states, not objectIds (a raw metadata dump); expected the "
                                  "inverted map objectId -> [states]");
       if (!it.value().is_array()) return Status::DataError(file + ": '" + oid + "': expected a list of state keys");
       std::array<float, 3> p{0, 0, 0};
@@ -393,7 +398,8 @@ Status ImportAi2thor(const std::string& in_dir, const std::string& world_dir, st
   }
   std::sort(scenes.begin(), scenes.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
   if (scenes.empty())
-    return Status::DataError(in_dir + ": no scene folder (FloorPlan<N>, FloorPlan<N>_physics, FloorPlan_Train*_*, "
+    return Status::DataError(in_dir +
+                             ": no scene folder (FloorPlan<N>, FloorPlan<N>_physics, FloorPlan_Train*_*, "
                              "FloorPlan_Val*_*) found");
   bool robo = scenes[0].second.rfind("FloorPlan_", 0) == 0;
   for (const auto& s : scenes)

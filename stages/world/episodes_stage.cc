@@ -11,10 +11,10 @@ namespace zsnav::stages {
 namespace {
 
 struct Candidate {
-  int scene;      // index into the episode set's scenes
-  int target;     // class
+  int scene;   // index into the episode set's scenes
+  int target;  // class
   int kind;
-  int row;        // target row in the scene's NavData
+  int row;  // target row in the scene's NavData
 };
 
 }  // namespace
@@ -66,7 +66,8 @@ Status RunEpisodesStage(const std::string& dir, const data::WorldConfig& cfg, co
           bool reachable = false;
           for (int s = 0; s < d.num_states() && !reachable; ++s) reachable = dist[s] >= 1 && d.Horizon(s) == 0;
           if (reachable)
-            by_kind[d.targets[size_t(2 * t + 1)]].push_back({int(si), d.targets[size_t(2 * t)], d.targets[size_t(2 * t + 1)], t});
+            by_kind[d.targets[size_t(2 * t + 1)]].push_back(
+                {int(si), d.targets[size_t(2 * t)], d.targets[size_t(2 * t + 1)], t});
         }
       }
       std::vector<int> kinds;

@@ -57,8 +57,8 @@ Status RunGraphStage(const std::string& dir, const data::WorldConfig& cfg, const
     const graph::State& st = g.states()[size_t(s)];
     const int32_t* q = &stats.value().states[size_t(4 * s)];
     if (q[0] != st.i || q[1] != st.j || q[2] != st.rotation || q[3] != st.horizon)
-      return Status::DataError(paths.frames(spec.name) + ":/states[" + std::to_string(s) + "]: expected " +
-                               g.Key(s) + ", found another state. Hint: re-run 'zsnav stage render --force'.");
+      return Status::DataError(paths.frames(spec.name) + ":/states[" + std::to_string(s) + "]: expected " + g.Key(s) +
+                               ", found another state. Hint: re-run 'zsnav stage render --force'.");
   }
   const data::Scene& sc = scene.value();
   data::NavData d;

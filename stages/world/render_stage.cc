@@ -141,11 +141,12 @@ Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, cons
     poses.clear();
     for (int k = 0; k < n; ++k) {
       const graph::State& sv = g.states()[size_t(s0 + k)];
-      poses.push_back({static_cast<float>(g.X(sv)), static_cast<float>(g.Z(sv)), sv.rotation * 45,
-                       graph::kHorizonDeg[sv.horizon]});
+      poses.push_back(
+          {static_cast<float>(g.X(sv)), static_cast<float>(g.Z(sv)), sv.rotation * 45, graph::kHorizonDeg[sv.horizon]});
       stats.states.insert(stats.states.end(), {sv.i, sv.j, sv.rotation, sv.horizon});
     }
-    for (int k0 = 0; k0 < n; k0 += batch) r->RenderBatch(&poses[size_t(k0)], std::min(batch, n - k0), &frames[size_t(k0)]);
+    for (int k0 = 0; k0 < n; k0 += batch)
+      r->RenderBatch(&poses[size_t(k0)], std::min(batch, n - k0), &frames[size_t(k0)]);
     for (int k = 0; k < n; ++k) {
       const data::Frame& fr = frames[size_t(k)];
       std::copy(fr.rgb.begin(), fr.rgb.end(), rgb.begin() + long(k) * H * W * 3);

@@ -17,9 +17,10 @@ Status InitWorld(const std::string& dir, const WorldConfig& cfg, bool force) {
   if (pipeline::FileExists(p.config()) && !force) {
     auto old = LoadWorld(dir);
     if (old.ok() && old.value().Canonical() == cfg.Canonical()) return Status::Ok();
-    return Status::InvalidArgument(p.config() + ": this world was made with other settings (" +
-                                   (old.ok() ? old.value().Canonical() : old.status().message()) +
-                                   "). Hint: pass --force to rebuild it with the new settings, or choose another --out.");
+    return Status::InvalidArgument(
+        p.config() + ": this world was made with other settings (" +
+        (old.ok() ? old.value().Canonical() : old.status().message()) +
+        "). Hint: pass --force to rebuild it with the new settings, or choose another --out.");
   }
   return pipeline::WriteFileAtomic(p.config(), text);
 }
@@ -49,18 +50,23 @@ StatusOr<data::SceneSpec> FindScene(const WorldConfig& cfg, const std::string& n
 Status RefuseImported(const WorldConfig& cfg, const std::string& stage) {
   if (cfg.source.empty()) return Status::Ok();
   return Status::InvalidArgument("stage '" + stage + "': this world was imported from AI2-THOR offline data (" +
-                                 cfg.source + "), which holds no scene geometry and no instance masks; expected a "
+                                 cfg.source +
+                                 "), which holds no scene geometry and no instance masks; expected a "
                                  "generated world. Hint: evaluate and export run on imported worlds.");
 }
 
 std::string ScenesConfigJson(const WorldConfig& c) {
-  return Json{{"family", c.family}, {"seed", c.seed},          {"room_min", c.room_min},
+  return Json{{"family", c.family},     {"seed", c.seed},           {"room_min", c.room_min},
               {"room_max", c.room_max}, {"rooms_min", c.rooms_min}, {"rooms_max", c.rooms_max}}
       .dump();
 }
 std::string RenderConfigJson(const WorldConfig& c) {
-  return Json{{"image_width", c.image_width}, {"image_height", c.image_height}, {"fov_deg", c.fov_deg},
-              {"camera_height", c.camera_height}, {"grid", c.grid}, {"agent_radius", c.agent_radius},
+  return Json{{"image_width", c.image_width},
+              {"image_height", c.image_height},
+              {"fov_deg", c.fov_deg},
+              {"camera_height", c.camera_height},
+              {"grid", c.grid},
+              {"agent_radius", c.agent_radius},
               {"gzip_level", c.gzip_level},
               {"render_batch", kRenderBatch}}
       .dump();

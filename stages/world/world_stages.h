@@ -63,8 +63,7 @@ Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, cons
                       const StageOptions& opt, bool* skipped);
 Status RunGraphStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                      const StageOptions& opt, bool* skipped);
-Status RunEpisodesStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt,
-                        bool* skipped);
+Status RunEpisodesStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
 
 // Everything, scene by scene; renders `threads` scenes at once (one OSMesa
 // context each). Prints one line per stage summary to stderr.

@@ -1,13 +1,14 @@
 // The catalog: the paper's class splits exactly, the attribute vocabulary,
 // validation of bad catalogs, and that attributes carry appearance (so an
 // unseen class is findable from its attributes alone).
+#include "data/catalog/catalog.h"
+
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
 #include <fstream>
 
 #include "data/catalog/appearance.h"
-#include "data/catalog/catalog.h"
 #include "test_paths.h"
 #include "tests/support/tiny_world.h"
 
@@ -24,19 +25,20 @@ std::vector<std::string> Names(const Catalog& c, const std::string& fam, TargetK
 TEST(Catalog, SplitsAreThePapersTable) {
   const Catalog& c = Catalog::Embedded();
   EXPECT_EQ(Names(c, "thor", TargetKind::kKnown),
-            (std::vector<std::string>{"AlarmClock", "BasketBall", "Bowl", "Bread", "Chair", "CreditCard", "DeskLamp",
-                                      "Faucet", "Fridge", "GarbageCan", "HousePlant", "LightSwitch", "Kettle",
-                                      "Laptop", "Pillow", "RemoteControl", "SoapBottle", "Sink", "Toilet",
-                                      "ToiletPaper"}));
+            (std::vector<std::string>{"AlarmClock",    "BasketBall",  "Bowl",   "Bread",  "Chair",
+                                      "CreditCard",    "DeskLamp",    "Faucet", "Fridge", "GarbageCan",
+                                      "HousePlant",    "LightSwitch", "Kettle", "Laptop", "Pillow",
+                                      "RemoteControl", "SoapBottle",  "Sink",   "Toilet", "ToiletPaper"}));
   EXPECT_EQ(Names(c, "thor", TargetKind::kUnknown),
-            (std::vector<std::string>{"Bathtub", "Book", "FloorLamp", "Microwave", "Television", "Toaster",
-                                      "CellPhone", "CoffeeMachine", "Sofa", "TeddyBear"}));
+            (std::vector<std::string>{"Bathtub", "Book", "FloorLamp", "Microwave", "Television", "Toaster", "CellPhone",
+                                      "CoffeeMachine", "Sofa", "TeddyBear"}));
   EXPECT_EQ(Names(c, "thor", TargetKind::kUnseen),
             (std::vector<std::string>{"Apple", "BaseballBat", "KeyChain", "Knife", "Boots", "Cup", "Pot", "SoapBar"}));
   EXPECT_EQ(Names(c, "robothor", TargetKind::kKnown),
             (std::vector<std::string>{"Book", "Bowl", "Chair", "Mug", "SideTable", "Laptop", "Box", "Shelf",
                                       "Television", "Sofa"}));
-  EXPECT_EQ(Names(c, "robothor", TargetKind::kUnknown), (std::vector<std::string>{"CellPhone", "DeskLamp", "Newspaper"}));
+  EXPECT_EQ(Names(c, "robothor", TargetKind::kUnknown),
+            (std::vector<std::string>{"CellPhone", "DeskLamp", "Newspaper"}));
   EXPECT_EQ(Names(c, "robothor", TargetKind::kUnseen),
             (std::vector<std::string>{"ArmChair", "Plate", "Pot", "Drawer"}));
 }
@@ -159,7 +161,8 @@ TEST(Catalog, AttributesPredictUnseenAppearance) {
       X(long(i), A) = 1;
       Y.row(long(i)) = ClassStats(c, c.cls(train[i]), 30).transpose();
     }
-    Eigen::MatrixXd W = (X.transpose() * X + 0.3 * Eigen::MatrixXd::Identity(A + 1, A + 1)).ldlt().solve(X.transpose() * Y);
+    Eigen::MatrixXd W =
+        (X.transpose() * X + 0.3 * Eigen::MatrixXd::Identity(A + 1, A + 1)).ldlt().solve(X.transpose() * Y);
     double err = 0, chance = 0;
     for (int id : test) {
       Eigen::VectorXd x(A + 1);

@@ -1,6 +1,6 @@
-#include <gtest/gtest.h>
-
 #include "data/world/world_config.h"
+
+#include <gtest/gtest.h>
 
 namespace zsnav::data {
 namespace {

@@ -1,12 +1,13 @@
 // Graph kernels: Â from Boost.Graph against its formula, its spectrum, the
 // three sparse x dense backends against the dense oracle (one graph and a
 // block-diagonal stack), GCN permutation equivariance, seeded augmentations.
+#include "graph/sparse_ops.h"
+
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
 #include <numeric>
 
-#include "graph/sparse_ops.h"
 #include "models/nn/gcn.h"
 
 namespace zsnav::graph {
@@ -35,7 +36,8 @@ TEST(NormalizedAdjacency, MatchesTheFormulaIsSymmetricSpectralRadiusAtMostOne) {
     boost::add_edge(0, 1, g);  // a duplicate edge counts once
     Eigen::MatrixXd A = Eigen::MatrixXd::Identity(23, 23);
     for (auto [e, end] = boost::edges(g); e != end; ++e)
-      A(long(boost::source(*e, g)), long(boost::target(*e, g))) = A(long(boost::target(*e, g)), long(boost::source(*e, g))) = 1;
+      A(long(boost::source(*e, g)), long(boost::target(*e, g))) =
+          A(long(boost::target(*e, g)), long(boost::source(*e, g))) = 1;
     Eigen::VectorXd d = A.rowwise().sum().cwiseSqrt().cwiseInverse();
     Eigen::MatrixXd ref = d.asDiagonal() * A * d.asDiagonal();
     Eigen::MatrixXd got = Eigen::MatrixXd(SpMat(NormalizedAdjacency(g)).cast<double>());

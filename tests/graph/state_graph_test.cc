@@ -1,10 +1,11 @@
 // The state graph: key format, action semantics, BFS against a plain
 // reference BFS, and the invariants of the issue.
+#include "graph/state_graph.h"
+
 #include <gtest/gtest.h>
 
 #include <deque>
 
-#include "graph/state_graph.h"
 #include "pipeline/rng.h"
 
 namespace zsnav::graph {
@@ -48,8 +49,8 @@ TEST(StateGraph, RotationsAndLooksAreReversible) {
         EXPECT_EQ(t.horizon, st.horizon);
         EXPECT_EQ(std::max(std::abs(t.i - st.i), std::abs(t.j - st.j)), 1);
         // Turning around and moving comes back.
-        int back = g.Next(g.Next(g.Next(g.Next(g.Next(m, kRotateLeft), kRotateLeft), kRotateLeft), kRotateLeft),
-                          kMoveAhead);
+        int back =
+            g.Next(g.Next(g.Next(g.Next(g.Next(m, kRotateLeft), kRotateLeft), kRotateLeft), kRotateLeft), kMoveAhead);
         ASSERT_GE(back, 0);
         EXPECT_EQ(g.states()[size_t(back)].i, st.i);
         EXPECT_EQ(g.states()[size_t(back)].j, st.j);

@@ -3,14 +3,14 @@
 // pre-norm) and SAVN's temporal convolution; the sine embedding's values.
 #include <gtest/gtest.h>
 
+#include <set>
+#include <thread>
+
 #include "models/nn/attention.h"
 #include "models/nn/batchnorm.h"
 #include "models/nn/conv1d.h"
 #include "models/nn/optim.h"
 #include "models/nn/resnet.h"
-
-#include <set>
-#include <thread>
 #include "tests/support/grad_check.h"
 
 namespace zsnav::models {
@@ -26,8 +26,7 @@ double Dot(const M& a, const M& b) { return (a.array() * b.array()).sum(); }
 // Generic: inputs xs, f(xs) -> y; back(r) fills dxs and parameter grads.
 template <typename Module>
 void Check(Module* m, std::vector<M*> xs, std::vector<M>* dxs, const std::function<M()>& fwd,
-           const std::function<void(const M&)>& back, const char* what,
-           testing::GradCheckOptions opt = {}) {
+           const std::function<void(const M&)>& back, const char* what, testing::GradCheckOptions opt = {}) {
   M y0 = fwd();
   const M r = RandomMat(int(y0.rows()), int(y0.cols()), 77);
   dxs->resize(xs.size());
@@ -50,19 +49,20 @@ TEST(GradCheck, BatchNorm2dTrainingAndFoldedInference) {
   bn.beta.value = RandomMat(1, 3, 2);
   M x = RandomMat(5, 12, 3, 2.0);
   std::vector<M> dx;
-  Check(&bn, {&x}, &dx,
-        [&] {
-          M y;
-          bn.Forward(x, &y, nullptr, true);
-          return y;
-        },
-        [&](const M& r) {
-          BatchNorm2d<double>::Cache c;
-          M y;
-          bn.Forward(x, &y, &c, true);
-          bn.Backward(r, c, &dx[0]);
-        },
-        "BatchNorm2d");
+  Check(
+      &bn, {&x}, &dx,
+      [&] {
+        M y;
+        bn.Forward(x, &y, nullptr, true);
+        return y;
+      },
+      [&](const M& r) {
+        BatchNorm2d<double>::Cache c;
+        M y;
+        bn.Forward(x, &y, &c, true);
+        bn.Backward(r, c, &dx[0]);
+      },
+      "BatchNorm2d");
   // Inference: (x - running_mean) / sqrt(running_var + eps) * gamma + beta.
   bn.running_mean << 0.1, -0.2, 0.3;
   bn.running_var << 0.5, 1.5, 2.0;
@@ -78,19 +78,20 @@ TEST(GradCheck, ResNetBasicBlockIdentityAndDownsample) {
     BasicBlock<double> b(c, 6, 6, oc, stride, &rng);
     M x = RandomMat(2, c * 36, 5);
     std::vector<M> dx;
-    Check(&b, {&x}, &dx,
-          [&] {
-            M y;
-            b.Forward(x, &y, nullptr, true);
-            return y;
-          },
-          [&](const M& r) {
-            BasicBlock<double>::Cache k;
-            M y;
-            b.Forward(x, &y, &k, true);
-            b.Backward(r, k, &dx[0]);
-          },
-          stride == 1 ? "BasicBlock" : "BasicBlock/2");
+    Check(
+        &b, {&x}, &dx,
+        [&] {
+          M y;
+          b.Forward(x, &y, nullptr, true);
+          return y;
+        },
+        [&](const M& r) {
+          BasicBlock<double>::Cache k;
+          M y;
+          b.Forward(x, &y, &k, true);
+          b.Backward(r, k, &dx[0]);
+        },
+        stride == 1 ? "BasicBlock" : "BasicBlock/2");
     int names = 0;
     for (auto* p : CollectParams<double>(&b)) names += p->name.find("downsample.0.weight") != std::string::npos;
     EXPECT_EQ(names, stride == 1 ? 0 : 1);
@@ -102,19 +103,20 @@ TEST(GradCheck, MultiHeadAttention) {
   MultiHeadAttention<double> att(8, 2, &rng);
   M q = RandomMat(3, 8, 7), k = RandomMat(5, 8, 8), v = RandomMat(5, 8, 9);
   std::vector<M> d;
-  Check(&att, {&q, &k, &v}, &d,
-        [&] {
-          M o;
-          att.Forward(q, k, v, &o, nullptr);
-          return o;
-        },
-        [&](const M& r) {
-          MultiHeadAttention<double>::Cache c;
-          M o;
-          att.Forward(q, k, v, &o, &c);
-          att.Backward(r, c, &d[0], &d[1], &d[2]);
-        },
-        "MHA");
+  Check(
+      &att, {&q, &k, &v}, &d,
+      [&] {
+        M o;
+        att.Forward(q, k, v, &o, nullptr);
+        return o;
+      },
+      [&](const M& r) {
+        MultiHeadAttention<double>::Cache c;
+        M o;
+        att.Forward(q, k, v, &o, &c);
+        att.Backward(r, c, &d[0], &d[1], &d[2]);
+      },
+      "MHA");
   // A mask of -inf hides keys: the output ignores them.
   M mask = M::Zero(3, 5);
   mask.col(4).setConstant(-std::numeric_limits<double>::infinity());
@@ -131,35 +133,37 @@ TEST(GradCheck, TransformerEncoderAndDecoderLayers) {
     TransformerEncoderLayer<double> enc(8, 2, 16, &rng, pre);
     M src = RandomMat(5, 8, 11), pos = RandomMat(5, 8, 12);
     std::vector<M> d;
-    Check(&enc, {&src}, &d,
-          [&] {
-            M o;
-            enc.Forward(src, pos, &o, nullptr);
-            return o;
-          },
-          [&](const M& r) {
-            TransformerEncoderLayer<double>::Cache c;
-            M o;
-            enc.Forward(src, pos, &o, &c);
-            enc.Backward(r, c, &d[0]);
-          },
-          pre ? "encoder pre-norm" : "encoder post-norm");
+    Check(
+        &enc, {&src}, &d,
+        [&] {
+          M o;
+          enc.Forward(src, pos, &o, nullptr);
+          return o;
+        },
+        [&](const M& r) {
+          TransformerEncoderLayer<double>::Cache c;
+          M o;
+          enc.Forward(src, pos, &o, &c);
+          enc.Backward(r, c, &d[0]);
+        },
+        pre ? "encoder pre-norm" : "encoder post-norm");
     TransformerDecoderLayer<double> dec(8, 2, 16, &rng, pre);
     M tgt = RandomMat(3, 8, 13), mem = RandomMat(5, 8, 14), qpos = RandomMat(3, 8, 15);
     std::vector<M> dd;
-    Check(&dec, {&tgt, &mem}, &dd,
-          [&] {
-            M o;
-            dec.Forward(tgt, mem, pos, qpos, &o, nullptr);
-            return o;
-          },
-          [&](const M& r) {
-            TransformerDecoderLayer<double>::Cache c;
-            M o;
-            dec.Forward(tgt, mem, pos, qpos, &o, &c);
-            dec.Backward(r, c, &dd[0], &dd[1]);
-          },
-          pre ? "decoder pre-norm" : "decoder post-norm");
+    Check(
+        &dec, {&tgt, &mem}, &dd,
+        [&] {
+          M o;
+          dec.Forward(tgt, mem, pos, qpos, &o, nullptr);
+          return o;
+        },
+        [&](const M& r) {
+          TransformerDecoderLayer<double>::Cache c;
+          M o;
+          dec.Forward(tgt, mem, pos, qpos, &o, &c);
+          dec.Backward(r, c, &dd[0], &dd[1]);
+        },
+        pre ? "decoder pre-norm" : "decoder post-norm");
   }
 }
 
@@ -169,19 +173,20 @@ TEST(GradCheck, TemporalConv1dOfSavnsLearnedLoss) {
   TemporalConv1d<double> tc(6, 4, 20, 2, 2, &rng);
   M x = RandomMat(2, 120, 17);
   std::vector<M> d;
-  Check(&tc, {&x}, &d,
-        [&] {
-          M y;
-          tc.Forward(x, &y, nullptr);
-          return y;
-        },
-        [&](const M& r) {
-          TemporalConv1d<double>::Cache c;
-          M y;
-          tc.Forward(x, &y, &c);
-          tc.Backward(r, c, &d[0]);
-        },
-        "TemporalConv1d");
+  Check(
+      &tc, {&x}, &d,
+      [&] {
+        M y;
+        tc.Forward(x, &y, nullptr);
+        return y;
+      },
+      [&](const M& r) {
+        TemporalConv1d<double>::Cache c;
+        M y;
+        tc.Forward(x, &y, &c);
+        tc.Backward(r, c, &d[0]);
+      },
+      "TemporalConv1d");
   // Causal: output t depends on no input after t.
   M y1, y2, x2 = x;
   x2(0, 15) += 1;
@@ -197,28 +202,30 @@ TEST(GradCheck, ResNet18FamilyMemberAndTorchvisionNames) {
   EXPECT_EQ(net.out_hw(), 1);
   M x = RandomMat(2, 3 * 32 * 32, 19);
   std::vector<M> d;
-  Check(&net, {&x}, &d,
-        [&] {
-          M y;
-          net.Forward(x, &y, nullptr, true);
-          return y;
-        },
-        [&](const M& r) {
-          ResNet18<double>::Cache k;
-          M y;
-          net.Forward(x, &y, &k, true);
-          net.Backward(r, k, &d[0]);
-        },
-        "ResNet18/4", [] {
-          // A deep composite: sample 40 entries per tensor; a larger step
-          // and floor keep round-off (~|L| 1e-16 / eps) below the tolerance.
-          testing::GradCheckOptions o;
-          o.max_elements = 40;
-          o.eps = 1e-5;
-          o.abs_floor = 1e-7;
-          o.tolerance = 1e-5;  // measured 2e-6 over 1,426 entries; each module alone passes 1e-6
-          return o;
-        }());
+  Check(
+      &net, {&x}, &d,
+      [&] {
+        M y;
+        net.Forward(x, &y, nullptr, true);
+        return y;
+      },
+      [&](const M& r) {
+        ResNet18<double>::Cache k;
+        M y;
+        net.Forward(x, &y, &k, true);
+        net.Backward(r, k, &d[0]);
+      },
+      "ResNet18/4",
+      [] {
+        // A deep composite: sample 40 entries per tensor; a larger step
+        // and floor keep round-off (~|L| 1e-16 / eps) below the tolerance.
+        testing::GradCheckOptions o;
+        o.max_elements = 40;
+        o.eps = 1e-5;
+        o.abs_floor = 1e-7;
+        o.tolerance = 1e-5;  // measured 2e-6 over 1,426 entries; each module alone passes 1e-6
+        return o;
+      }());
   // ResNet-18 itself: torchvision's parameter names and count (no fc).
   pipeline::Rng r2(20);
   ResNet18<float> full(224, 64, &r2);

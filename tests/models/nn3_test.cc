@@ -34,12 +34,10 @@ TEST(GradCheck, McfmLossAndModifier) {
     const double z = (s(1, 0) + s(2, 0) + s(4, 0)) / 3 - (s(0, 0) + s(3, 0)) / 2;
     return std::log1p(std::exp(-z));
   };
-  auto rep = GradCheck().Check(
-      entries, pure,
-      [&] {
-        ZeroGrad<double>(&m);
-        m.Loss(fk, p, ft, present, absent, &dft, &dfk, &dp);
-      });
+  auto rep = GradCheck().Check(entries, pure, [&] {
+    ZeroGrad<double>(&m);
+    m.Loss(fk, p, ft, present, absent, &dft, &dfk, &dp);
+  });
   EXPECT_TRUE(rep.ok) << rep.table;
   // The loss is -ln σ(mean S(absent) - mean S(present)).
   M s = m.Scores(fk, p, ft);
@@ -52,7 +50,12 @@ TEST(GradCheck, McfmLossAndModifier) {
   std::vector<GradCheckEntry> e2{{"ft", &ft, &dft2}};
   for (auto* q : CollectParams<double>(&m)) e2.push_back({q->name, &q->value, &q->grad});
   auto rep2 = GradCheck().Check(
-      e2, [&] { M o; m.Modify(ft, &o); return (o.array() * r.array()).sum(); },
+      e2,
+      [&] {
+        M o;
+        m.Modify(ft, &o);
+        return (o.array() * r.array()).sum();
+      },
       [&] {
         ZeroGrad<double>(&m);
         m.ModifyBackward(ft, r, &dft2);

@@ -52,8 +52,8 @@ void CheckModule(Module* m, M x, const char* what, GradCheckOptions o = {}) {
   auto rep = GradCheck(o).Check(entries, loss, grads);
   EXPECT_TRUE(rep.ok) << what << "\n" << rep.table;
   EXPECT_GT(rep.checked, 10) << what;
-  std::printf("%-14s checked %4d entries, %d kinks skipped, mean asymmetry %.2e, max abs err %.2e\n", what,
-              rep.checked, rep.kinks, rep.mean_asymmetry, rep.max_abs_err);
+  std::printf("%-14s checked %4d entries, %d kinks skipped, mean asymmetry %.2e, max abs err %.2e\n", what, rep.checked,
+              rep.kinks, rep.mean_asymmetry, rep.max_abs_err);
 }
 
 TEST(GradCheck, Linear) {
@@ -133,7 +133,8 @@ TEST(GradCheck, Conv2dGeneralAndPointwise) {
 // The pointwise fast path against a direct convolution (the oracle).
 TEST(Conv2d, FastPathsMatchDirectConvolution) {
   pipeline::Rng rng(4);
-  for (ConvShape s : {ConvShape{8, 4, 4, 5, 1, 1, 1, 0}, ConvShape{3, 7, 6, 4, 3, 3, 2, 1}, ConvShape{2, 5, 5, 3, 5, 5, 1, 2}}) {
+  for (ConvShape s :
+       {ConvShape{8, 4, 4, 5, 1, 1, 1, 0}, ConvShape{3, 7, 6, 4, 3, 3, 2, 1}, ConvShape{2, 5, 5, 3, 5, 5, 1, 2}}) {
     Conv2d<double> c(s, &rng);
     c.bias.value = RandomMat(1, s.oc, 6);
     M x = RandomMat(2, s.in_size(), 7), y;
@@ -173,7 +174,8 @@ TEST(GradCheck, Pooling) {
 TEST(GradCheck, LstmCellRollout) {
   pipeline::Rng rng(5);
   LSTMCell<double> cell(4, 3, &rng);
-  for (auto* p : CollectParams<double>(&cell)) p->value += RandomMat(int(p->value.rows()), int(p->value.cols()), 11, 0.3);
+  for (auto* p : CollectParams<double>(&cell))
+    p->value += RandomMat(int(p->value.rows()), int(p->value.cols()), 11, 0.3);
   const int T = 4, B = 2;
   std::vector<M> xs;
   for (int t = 0; t < T; ++t) xs.push_back(RandomMat(B, 4, 20 + t));
@@ -266,28 +268,43 @@ void CheckLoss(M x, const std::function<double(const M&, M*)>& f, const char* wh
   M g;
   std::vector<GradCheckEntry> entries{{"x", &x, &g}};
   auto rep = GradCheck().Check(
-      entries, [&] { M tmp; return f(x, &tmp); }, [&] { f(x, &g); });
+      entries,
+      [&] {
+        M tmp;
+        return f(x, &tmp);
+      },
+      [&] { f(x, &g); });
   EXPECT_TRUE(rep.ok) << what << "\n" << rep.table;
 }
 
 TEST(GradCheck, Losses) {
   std::vector<int> t{2, 0, 1};
-  CheckLoss(RandomMat(3, 4, 14, 3.0), [&](const M& x, M* g) { return SoftmaxCrossEntropy(x, t, g); }, "CE");
+  CheckLoss(
+      RandomMat(3, 4, 14, 3.0), [&](const M& x, M* g) { return SoftmaxCrossEntropy(x, t, g); }, "CE");
   M y = (RandomMat(3, 4, 15).array() > 0).cast<double>();
-  CheckLoss(RandomMat(3, 4, 16, 3.0), [&](const M& x, M* g) { return BceWithLogits(x, y, g); }, "BCE");
+  CheckLoss(
+      RandomMat(3, 4, 16, 3.0), [&](const M& x, M* g) { return BceWithLogits(x, y, g); }, "BCE");
   M tgt = RandomMat(3, 4, 17);
-  CheckLoss(RandomMat(3, 4, 18), [&](const M& x, M* g) { return MseLoss(x, tgt, g); }, "MSE");
-  CheckLoss(RandomMat(3, 4, 19), [&](const M& x, M* g) { return L1Loss(x, tgt, g); }, "L1");
+  CheckLoss(
+      RandomMat(3, 4, 18), [&](const M& x, M* g) { return MseLoss(x, tgt, g); }, "MSE");
+  CheckLoss(
+      RandomMat(3, 4, 19), [&](const M& x, M* g) { return L1Loss(x, tgt, g); }, "L1");
   M hb = RandomMat(7, 3, 20);
-  CheckLoss(RandomMat(7, 3, 21), [&](const M& x, M* g) {
-    M gb;
-    return CcaSsgLoss(x, hb, 0.05, g, &gb);
-  }, "CCA-SSG view A");
+  CheckLoss(
+      RandomMat(7, 3, 21),
+      [&](const M& x, M* g) {
+        M gb;
+        return CcaSsgLoss(x, hb, 0.05, g, &gb);
+      },
+      "CCA-SSG view A");
   M ha = RandomMat(7, 3, 22);
-  CheckLoss(RandomMat(7, 3, 23), [&](const M& x, M* g) {
-    M ga;
-    return CcaSsgLoss(ha, x, 0.05, &ga, g);
-  }, "CCA-SSG view B");
+  CheckLoss(
+      RandomMat(7, 3, 23),
+      [&](const M& x, M* g) {
+        M ga;
+        return CcaSsgLoss(ha, x, 0.05, &ga, g);
+      },
+      "CCA-SSG view B");
 }
 
 TEST(GradCheck, A3cLossPolicyAndValue) {
@@ -297,15 +314,21 @@ TEST(GradCheck, A3cLossPolicyAndValue) {
   M values = RandomMat(T, 1, 24), logits = RandomMat(T, 6, 25, 2.0);
   A3cOptions o;
   // Policy gradient with the advantages held fixed (they are detached).
-  CheckLoss(logits, [&](const M& x, M* g) {
-    M dv;
-    return A3cLoss(x, values, actions, rewards, 0.3, o, g, &dv).policy;
-  }, "A3C policy");
-  CheckLoss(values, [&](const M& v, M* g) {
-    M dl;
-    auto terms = A3cLoss(logits, v, actions, rewards, 0.3, o, &dl, g);
-    return 0.5 * terms.value;
-  }, "A3C value");
+  CheckLoss(
+      logits,
+      [&](const M& x, M* g) {
+        M dv;
+        return A3cLoss(x, values, actions, rewards, 0.3, o, g, &dv).policy;
+      },
+      "A3C policy");
+  CheckLoss(
+      values,
+      [&](const M& v, M* g) {
+        M dl;
+        auto terms = A3cLoss(logits, v, actions, rewards, 0.3, o, &dl, g);
+        return 0.5 * terms.value;
+      },
+      "A3C value");
   // Against a hand computation of the returns: γ = 0.99, bootstrap 0.3.
   M dl, dv;
   auto terms = A3cLoss(logits, values, actions, rewards, 0.3, o, &dl, &dv);
@@ -375,7 +398,10 @@ TEST(Optim, AdamAmsgradMatchesTheFormulaAndConverges) {
   // Step 1: m = 0.1 g, v = 0.001 g², m̂ = g, v̂ = g²: Δ = lr g / (|g| + eps·sqrt(bc2)) · ... (PyTorch form)
   for (int k = 0; k < 3; ++k) {
     const double g = p.grad(0, k), m = 0.1 * g, v = 0.001 * g * g;
-    const double expect = (k == 0 ? 1.0 : k == 1 ? -2.0 : 3.0) - 0.1 / 0.1 * m / (std::sqrt(v) / std::sqrt(0.001) + 1e-3);
+    const double expect = (k == 0   ? 1.0
+                           : k == 1 ? -2.0
+                                    : 3.0) -
+                          0.1 / 0.1 * m / (std::sqrt(v) / std::sqrt(0.001) + 1e-3);
     EXPECT_NEAR(p.value(0, k), expect, 1e-12);
   }
   // A convex problem: minimise ||w - t||².
@@ -512,8 +538,7 @@ TEST(Checkpoint, AnotherArchitectureIsAClearErrorAndChangesNothing) {
   other.VisitParameters(&v, "l1");
   auto s = LoadCheckpoint(dir + "/ck.h5", ps, nullptr, nullptr);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("/params/l1.weight: shape (8,4) in the checkpoint, (8,5) in the model"),
-            std::string::npos)
+  EXPECT_NE(s.message().find("/params/l1.weight: shape (8,4) in the checkpoint, (8,5) in the model"), std::string::npos)
       << s.message();
   EXPECT_EQ(other.weight.value, before);
   ps[0]->name = "l9.weight";

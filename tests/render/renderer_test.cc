@@ -1,5 +1,7 @@
 // The OSMesa renderer: depth against geometry, ids in range, batched vs
 // single-view rendering, same bytes twice, golden images of a tiny scene.
+#include "data/render/renderer.h"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -9,7 +11,6 @@
 #include <opencv2/imgproc.hpp>
 #include <set>
 
-#include "data/render/renderer.h"
 #include "data/world/scene.h"
 #include "test_paths.h"
 #include "tests/support/osmesa_skip.h"

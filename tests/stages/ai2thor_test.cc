@@ -1,6 +1,8 @@
 // The AI2-THOR offline format: export -> import -> evaluate and export again,
 // Python (h5py + networkx) reading our export, a hand-made SAVN folder, and
 // every bad-input case.
+#include "stages/formats/ai2thor.h"
+
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
@@ -11,7 +13,6 @@
 #include "pipeline/artifact.h"
 #include "pipeline/h5.h"
 #include "stages/eval/evaluate.h"
-#include "stages/formats/ai2thor.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
 #include "tests/support/osmesa_skip.h"
@@ -25,9 +26,7 @@ using pipeline::Json;
 
 class Ai2thorTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    ZSNAV_SKIP_WITHOUT_OSMESA();
-  }
+  void SetUp() override { ZSNAV_SKIP_WITHOUT_OSMESA(); }
 };
 
 void ExpectOracleFull(const std::string& world, const std::string& split) {
@@ -49,8 +48,7 @@ void ExpectOracleFull(const std::string& world, const std::string& split) {
 std::map<std::string, std::string> ExportFiles(const std::string& dir) {
   std::map<std::string, std::string> out;
   for (const auto& e : fs::recursive_directory_iterator(dir))
-    if (e.is_regular_file())
-      out[fs::relative(e.path(), dir).string()] = testing::ReadBytes(e.path().string());
+    if (e.is_regular_file()) out[fs::relative(e.path(), dir).string()] = testing::ReadBytes(e.path().string());
   return out;
 }
 
@@ -117,8 +115,12 @@ void WriteSavnFolder(const std::string& root, const std::string& folder) {
             links.push_back({{"source", key(i, j, r, h)}, {"target", key(ti, tj, r, h)}});
         }
     }
-  std::ofstream(d + "/graph.json") << Json{{"directed", true}, {"multigraph", false}, {"graph", Json::object()},
-                                           {"nodes", nodes}, {"links", links}}.dump();
+  std::ofstream(d + "/graph.json") << Json{
+      {"directed", true},
+      {"multigraph", false},
+      {"graph", Json::object()},
+      {"nodes", nodes},
+      {"links", links}}.dump();
   std::ofstream(d + "/grid.json") << grid.dump();
   // The Bowl on a counter east of the room: seen from the east column facing east.
   std::ofstream(d + "/visible_object_map.json")
@@ -186,7 +188,8 @@ TEST_F(Ai2thorTest, BadInputsAreOneLineErrorsAndWriteNothing) {
   }
   {  // a visible map naming a state the graph lacks
     WriteSavnFolder(dir + "/e", "FloorPlan1");
-    std::ofstream(dir + "/e/FloorPlan1/visible_object_map.json") << R"({"Bowl|+00.85|+00.92|-00.40": ["9.00|9.00|0|0"]})";
+    std::ofstream(dir + "/e/FloorPlan1/visible_object_map.json")
+        << R"({"Bowl|+00.85|+00.92|-00.40": ["9.00|9.00|0|0"]})";
     ExpectImportError(dir + "/e", dir + "/we", {"visible_object_map.json", "'9.00|9.00|0|0'"});
   }
   // No scene folder at all.

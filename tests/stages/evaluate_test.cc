@@ -1,8 +1,9 @@
 // Metrics and the environment on hand-made data.
+#include "stages/eval/evaluate.h"
+
 #include <gtest/gtest.h>
 
 #include "data/env/offline_env.h"
-#include "stages/eval/evaluate.h"
 
 namespace zsnav::stages {
 namespace {

@@ -28,9 +28,7 @@ namespace {
 
 class WorldTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    ZSNAV_SKIP_WITHOUT_OSMESA();
-  }
+  void SetUp() override { ZSNAV_SKIP_WITHOUT_OSMESA(); }
 };
 
 std::vector<std::string> ArtifactPaths(const std::string& dir, const data::WorldConfig& cfg) {
@@ -184,8 +182,7 @@ TEST_F(WorldTest, ResumeAfterKillEqualsAFullRun) {
   { std::ofstream(p.frames(specs.back().name) + ".partial", std::ios::binary) << half.substr(0, half.size() / 2); }
   ASSERT_TRUE(RunWorld(dir, cfg, false, 2).ok());
   auto pa = ArtifactPaths(full, cfg), pb = ArtifactPaths(dir, cfg);
-  for (size_t i = 0; i < pa.size(); ++i)
-    EXPECT_TRUE(testing::ReadBytes(pa[i]) == testing::ReadBytes(pb[i])) << pb[i];
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(testing::ReadBytes(pa[i]) == testing::ReadBytes(pb[i])) << pb[i];
   EXPECT_FALSE(pipeline::FileExists(p.frames(specs.back().name) + ".partial"));
 }
 
@@ -328,8 +325,7 @@ TEST_F(WorldTest, KilledWorldRunResumesToTheSameBytes) {
   std::string err;
   ASSERT_EQ(RunZsnav(args, &err), 0) << err;
   auto pa = ArtifactPaths(full, cfg), pb = ArtifactPaths(dir + "/w", cfg);
-  for (size_t i = 0; i < pa.size(); ++i)
-    EXPECT_TRUE(testing::ReadBytes(pa[i]) == testing::ReadBytes(pb[i])) << pb[i];
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(testing::ReadBytes(pa[i]) == testing::ReadBytes(pb[i])) << pb[i];
 }
 
 }  // namespace

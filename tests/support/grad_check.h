@@ -24,12 +24,12 @@ namespace zsnav::testing {
 using models::Mat;
 
 struct GradCheckOptions {
-  double eps = 1e-6;         // relative to max(1, |x|)
-  bool precise = false;      // 4-point stencil
-  int max_elements = 400;    // per entry; sampled above this
-  double tolerance = 1e-6;   // mean asymmetry |a-b|/(|a|+|b|)
-  double abs_floor = 1e-8;   // |a|,|b| below this agree: central-difference noise is ~1e-10
-  bool skip_kinks = true;    // drop entries whose one-sided slopes disagree
+  double eps = 1e-6;        // relative to max(1, |x|)
+  bool precise = false;     // 4-point stencil
+  int max_elements = 400;   // per entry; sampled above this
+  double tolerance = 1e-6;  // mean asymmetry |a-b|/(|a|+|b|)
+  double abs_floor = 1e-8;  // |a|,|b| below this agree: central-difference noise is ~1e-10
+  bool skip_kinks = true;   // drop entries whose one-sided slopes disagree
   double kink_ratio = 0.1;
   uint64_t seed = 1;
 };
@@ -97,8 +97,8 @@ class GradCheck {
         r.max_abs_err = std::max(r.max_abs_err, err);
         ++r.checked;
         if (asym > 100 * o_.tolerance && err > 1e-7) {
-          std::snprintf(line, sizeof(line), "%-24s %6ld %14.8g %14.8g %10.3g %10.3g\n", e.name.c_str(), long(k), a,
-                        num, err, asym);
+          std::snprintf(line, sizeof(line), "%-24s %6ld %14.8g %14.8g %10.3g %10.3g\n", e.name.c_str(), long(k), a, num,
+                        err, asym);
           r.table += line;
         }
       }

@@ -7,9 +7,8 @@
 
 #include "tests/support/tiny_world.h"
 
-#define ZSNAV_SKIP_WITHOUT_OSMESA()                                                  \
-  do {                                                                               \
-    std::string zsnav_why;                                                           \
-    if (!::zsnav::testing::OsmesaAvailable(&zsnav_why))                              \
-      GTEST_SKIP() << "OSMesa context unavailable: " << zsnav_why;                   \
+#define ZSNAV_SKIP_WITHOUT_OSMESA()                                                                                  \
+  do {                                                                                                               \
+    std::string zsnav_why;                                                                                           \
+    if (!::zsnav::testing::OsmesaAvailable(&zsnav_why)) GTEST_SKIP() << "OSMesa context unavailable: " << zsnav_why; \
   } while (0)
