@@ -35,13 +35,10 @@ Status ReadMat(const H5File& f, const std::string& name, const Mat<float>& like,
 }
 }  // namespace
 
-Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
-                      const CheckpointExtras& extras) {
-  const std::string partial = path + ".partial";
+Status WriteCheckpoint(H5File* file, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                       const CheckpointExtras& extras) {
+  H5File& h = *file;
   {
-    auto f = H5File::Create(partial);
-    if (!f.ok()) return f.status();
-    H5File& h = f.value();
     std::map<std::string, int> seen;
     for (size_t i = 0; i < params.size(); ++i) {
       const Param<float>* p = params[i];
@@ -60,8 +57,19 @@ Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>&
     ZSNAV_RETURN_IF_ERROR(h.SetAttr("/", "adam_step", int64_t{adam ? adam->step() : -1}));
     ZSNAV_RETURN_IF_ERROR(h.SetAttr("/", "counters", Json(extras.counters).dump()));
     ZSNAV_RETURN_IF_ERROR(h.SetAttr("/", "rng", Json(extras.rng_state).dump()));
-    ZSNAV_RETURN_IF_ERROR(h.SetAttr("/", "zsnav_complete", int64_t{1}));
-    ZSNAV_RETURN_IF_ERROR(h.Close());
+  }
+  return Status::Ok();
+}
+
+Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                      const CheckpointExtras& extras) {
+  const std::string partial = path + ".partial";
+  {
+    auto f = H5File::Create(partial);
+    if (!f.ok()) return f.status();
+    ZSNAV_RETURN_IF_ERROR(WriteCheckpoint(&f.value(), params, adam, extras));
+    ZSNAV_RETURN_IF_ERROR(f.value().SetAttr("/", "zsnav_complete", int64_t{1}));
+    ZSNAV_RETURN_IF_ERROR(f.value().Close());
   }
   if (std::rename(partial.c_str(), path.c_str()) != 0)
     return Status::IoError("SaveCheckpoint(): cannot rename '" + partial + "' to '" + path + "'");
@@ -72,7 +80,12 @@ Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>&
                       CheckpointExtras* extras) {
   auto f = H5File::Open(path);
   if (!f.ok()) return f.status();
-  const H5File& h = f.value();
+  return ReadCheckpoint(f.value(), params, adam, extras);
+}
+
+Status ReadCheckpoint(const H5File& h, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                      CheckpointExtras* extras) {
+  const std::string& path = h.path();
   auto schema = h.GetAttrInt("/", "zsnav_checkpoint_schema");
   if (!schema.ok()) return Status::DataError(path + ": not a zsnav checkpoint (no zsnav_checkpoint_schema)");
   if (schema.value() != kSchema)

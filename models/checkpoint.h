@@ -14,6 +14,7 @@
 #include <string>
 
 #include "models/nn/optim.h"
+#include "pipeline/h5.h"
 #include "pipeline/status.h"
 
 namespace zsnav::models {
@@ -31,5 +32,11 @@ pipeline::Status SaveCheckpoint(const std::string& path, const std::vector<Param
                                 const CheckpointExtras& extras);
 pipeline::Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
                                 CheckpointExtras* extras);
+// The same inside a file someone else owns (a stage's artifact: the caller
+// writes zsnav_complete and renames).
+pipeline::Status WriteCheckpoint(pipeline::H5File* file, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                                 const CheckpointExtras& extras);
+pipeline::Status ReadCheckpoint(const pipeline::H5File& file, const std::vector<Param<float>*>& params,
+                                Adam<float>* adam, CheckpointExtras* extras);
 
 }  // namespace zsnav::models

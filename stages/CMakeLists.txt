@@ -4,6 +4,7 @@ add_library(zsnav_stages STATIC
   eval/evaluate.cc
   formats/ai2thor_export.cc
   formats/ai2thor_import.cc
+  perception/perception_stages.cc
   world/episodes_stage.cc
   world/graph_stage.cc
   world/render_stage.cc
@@ -12,7 +13,7 @@ add_library(zsnav_stages STATIC
   world/world_runner.cc
 )
 target_include_directories(zsnav_stages PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(zsnav_stages PUBLIC zsnav_data zsnav_graph zsnav_models zsnav_pipeline)
+target_link_libraries(zsnav_stages PUBLIC zsnav_data zsnav_graph zsnav_models zsnav_pipeline PRIVATE zsnav_opencv)
 
 add_executable(zsnav cli/main.cc)
 target_link_libraries(zsnav PRIVATE zsnav_stages Boost::program_options)

@@ -68,6 +68,16 @@ class BasicBlock {
       *dx = dx1 + ds;
     }
   }
+  void ExportBuffers(const std::string& p, std::map<std::string, Mat<S>>* out) const {
+    bn1_.ExportBuffers(Join(p, "bn1"), out);
+    bn2_.ExportBuffers(Join(p, "bn2"), out);
+    if (down_) bnd_.ExportBuffers(Join(p, "downsample.1"), out);
+  }
+  void ImportBuffers(const std::string& p, const std::map<std::string, Mat<S>>& in) {
+    bn1_.ImportBuffers(Join(p, "bn1"), in);
+    bn2_.ImportBuffers(Join(p, "bn2"), in);
+    if (down_) bnd_.ImportBuffers(Join(p, "downsample.1"), in);
+  }
   void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
     conv1_.VisitParameters(v, Join(p, "conv1"));
     bn1_.VisitParameters(v, Join(p, "bn1"));
@@ -144,6 +154,16 @@ class ResNet18 {
     bn1_.Backward(da, k.b1, &dt);
     conv1_.Backward(dt, k.c1, dx);
   }
+  // BatchNorm running statistics by torchvision name ("layer1.0.bn1.running_mean").
+  void ExportBuffers(std::map<std::string, Mat<S>>* out) const {
+    bn1_.ExportBuffers("bn1", out);
+    for (size_t i = 0; i < blocks_.size(); ++i) blocks_[i].ExportBuffers(BlockName(i), out);
+  }
+  void ImportBuffers(const std::map<std::string, Mat<S>>& in) {
+    bn1_.ImportBuffers("bn1", in);
+    for (size_t i = 0; i < blocks_.size(); ++i) blocks_[i].ImportBuffers(BlockName(i), in);
+  }
+  static std::string BlockName(size_t i) { return "layer" + std::to_string(i / 2 + 1) + "." + std::to_string(i % 2); }
   void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
     conv1_.VisitParameters(v, Join(p, "conv1"));
     bn1_.VisitParameters(v, Join(p, "bn1"));

@@ -13,6 +13,7 @@
 #include "stages/bench/bench.h"
 #include "stages/eval/evaluate.h"
 #include "stages/formats/ai2thor.h"
+#include "stages/perception/perception_stages.h"
 #include "stages/world/world_stages.h"
 
 namespace po = boost::program_options;
@@ -25,7 +26,8 @@ const char* kUsage =
     "usage: zsnav <command> [options]   (zsnav <command> --help)\n"
     "  world     build a world: scenes, render, graph, episodes (resumable)\n"
     "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
-    "  stage     run one stage: scenes|render|graph --scene NAME, or episodes\n"
+    "  stage     run one stage: scenes|render|graph|features --scene NAME, or episodes|backbone\n"
+    "  perception  pretrain the backbone on known classes and write feature maps (--world DIR)\n"
     "  evaluate  SR/SPL of an agent (random|oracle) on a world's val or test episodes\n"
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
@@ -143,6 +145,8 @@ int CmdStage(int argc, char** argv) {
   std::string what = stage;
   if (stage == "episodes") {
     s = stages::RunEpisodesStage(dir, cfg.value(), opt, &skipped);
+  } else if (stage == "backbone") {
+    s = stages::RunBackboneStage(dir, cfg.value(), opt, &skipped);
   } else {
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
@@ -155,7 +159,8 @@ int CmdStage(int argc, char** argv) {
     else if (stage == "graph")
       s = stages::RunGraphStage(dir, cfg.value(), spec.value(), opt, &skipped);
     else
-      return Fail(Status::InvalidArgument("zsnav stage: expected scenes|render|graph|episodes, got '" + stage + "'"));
+      return Fail(Status::InvalidArgument(
+          "zsnav stage: expected scenes|render|graph|episodes|backbone|features, got '" + stage + "'"));
   }
   if (!s.ok()) return Fail(s);
   if (skipped)
@@ -213,6 +218,20 @@ int CmdFormat(int argc, char** argv, bool do_export) {
   std::fprintf(stderr, "[import] %s\n[import] %s: a %s world of %zu scenes\n", lost.c_str(), out.c_str(),
                stages::LoadWorld(out).value().family.c_str(), stages::LoadWorld(out).value().scene_names.size());
   return 0;
+}
+
+int CmdPerception(int argc, char** argv) {
+  po::options_description d("zsnav perception");
+  std::string world;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
+      "force", "rerun even if up to date");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  auto cfg = stages::LoadWorld(world);
+  if (!cfg.ok()) return Fail(cfg.status());
+  Status s = stages::RunPerception(world, cfg.value(), vm.count("force"));
+  return s.ok() ? 0 : Fail(s);
 }
 
 int CmdCatalog(int argc, char** argv) {
@@ -280,6 +299,7 @@ int main(int argc, char** argv) {
   if (cmd == "evaluate") return CmdEvaluate(argc - 1, argv + 1);
   if (cmd == "catalog") return CmdCatalog(argc - 1, argv + 1);
   if (cmd == "export") return CmdFormat(argc - 1, argv + 1, true);
+  if (cmd == "perception") return CmdPerception(argc - 1, argv + 1);
   if (cmd == "import") return CmdFormat(argc - 1, argv + 1, false);
   if (cmd == "bench") return CmdBench(argc - 1, argv + 1);
   if (cmd == "--help" || cmd == "-h" || cmd == "help") {

@@ -1,0 +1,243 @@
+#include "stages/perception/perception_stages.h"
+
+#include <cstdio>
+#include <opencv2/imgproc.hpp>
+
+#include "data/catalog/catalog.h"
+#include "data/store/frames.h"
+#include "data/world/scene.h"
+#include "models/checkpoint.h"
+#include "models/nn/optim.h"
+#include "models/perception/backbone.h"
+#include "pipeline/artifact.h"
+#include "pipeline/json_config.h"
+#include "pipeline/rng.h"
+#include "stages/world/render_context.h"
+
+namespace zsnav::stages {
+
+using pipeline::Dims;
+using pipeline::H5File;
+using pipeline::Json;
+
+std::string BackbonePath(const std::string& dir) { return dir + "/backbone.h5"; }
+std::string FeaturesPath(const std::string& dir, const std::string& scene) {
+  return dir + "/features/" + scene + ".h5";
+}
+
+BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
+  BackboneSettings s;
+  if (cfg.profile == "paper") s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32;
+  else if (cfg.profile == "default") s.input = 96, s.width = 16, s.steps = 400, s.batch = 16;
+  else s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
+  return s;
+}
+
+namespace {
+
+std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
+  return Json{{"input", s.input}, {"width", s.width}, {"steps", s.steps}, {"batch", s.batch}, {"lr", s.lr},
+              {"classes", classes}, {"normalise", "(v/255-0.5)/0.25"}}
+      .dump();
+}
+
+// One frame, resized to the backbone's input, as a normalised row.
+Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row) {
+  std::vector<uint8_t> rgb(size_t(H) * W * 3);
+  ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/rgb", hsize_t(state), Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
+  if (H == side && W == side) {
+    models::Backbone::Preprocess(rgb.data(), side, row);
+    return Status::Ok();
+  }
+  cv::Mat in(H, W, CV_8UC3, rgb.data()), out;
+  cv::resize(in, out, cv::Size(side, side), 0, 0, cv::INTER_AREA);
+  models::Backbone::Preprocess(out.data, side, row);
+  return Status::Ok();
+}
+
+}  // namespace
+
+StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& dir, const data::WorldConfig& cfg,
+                                                           std::vector<std::string>* scenes) {
+  const data::Catalog& cat = data::Catalog::Embedded();
+  const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
+  std::vector<BackboneSample> out;
+  WorldPaths w{dir};
+  for (const auto& spec : data::ListScenes(cfg)) {
+    if (spec.split != 0) continue;  // training scenes only
+    auto scene = LoadSceneArtifact(dir, spec.name, nullptr);
+    if (!scene.ok()) return scene.status();
+    auto ff = H5File::Open(w.frames(spec.name));
+    if (!ff.ok()) return ff.status();
+    auto st = data::ReadFrameStats(ff.value());
+    if (!st.ok()) return st.status();
+    const int si = static_cast<int>(scenes->size());
+    scenes->push_back(spec.name);
+    for (int s = 0; s < st.value().num_states(); ++s) {
+      BackboneSample b;
+      b.scene = si, b.state = s;
+      b.labels.assign(known.size(), 0.f);
+      for (int k = st.value().inst_offsets[size_t(s)]; k < st.value().inst_offsets[size_t(s) + 1]; ++k) {
+        if (st.value().inst_pixels[size_t(k)] < cfg.min_visible_pixels) continue;
+        const int cls = scene.value().instances[size_t(st.value().inst_ids[size_t(k)] - 1)].class_id;
+        for (size_t c = 0; c < known.size(); ++c)
+          if (known[c] == cls) b.labels[c] = 1.f;
+      }
+      out.push_back(std::move(b));
+    }
+  }
+  if (out.empty()) return Status::DataError(dir + ": no training-scene frames for the backbone");
+  return out;
+}
+
+Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt,
+                        bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "backbone"));
+  const data::Catalog& cat = data::Catalog::Embedded();
+  const BackboneSettings bs = BackboneFor(cfg);
+  const int K = static_cast<int>(cat.Targets(cfg.family, data::TargetKind::kKnown).size());
+  WorldPaths w{dir};
+  pipeline::Provenance p;
+  p.stage = "backbone";
+  p.schema_version = kBackboneSchema;
+  p.config_json = BackboneConfigJson(bs, K);
+  p.inputs["seed"] = std::to_string(cfg.seed);
+  for (const auto& spec : data::ListScenes(cfg)) {
+    if (spec.split != 0) continue;
+    auto fi = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
+    if (!fi.ok()) return fi.status();
+    p.inputs["frames/" + spec.name] = fi.value().fingerprint;
+  }
+  *skipped = !opt.force && pipeline::IsUpToDate(BackbonePath(dir), p);
+  if (*skipped) return Status::Ok();
+
+  std::vector<std::string> names;
+  auto samples = BuildBackboneSamples(dir, cfg, &names);
+  if (!samples.ok()) return samples.status();
+  std::vector<H5File> frames;
+  for (const auto& n : names) {
+    auto f = H5File::Open(w.frames(n));
+    if (!f.ok()) return f.status();
+    frames.push_back(std::move(f.value()));
+  }
+  pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "backbone/init", 0));
+  models::Backbone net({bs.input, bs.width, K}, &init);
+  auto params = models::CollectParams<float>(&net);
+  models::AdamOptions ao;
+  ao.lr = bs.lr;
+  ao.eps = 1e-8;
+  ao.amsgrad = false;
+  models::Adam<float> adam(params, ao);
+  const int side = bs.input, row = 3 * side * side;
+  models::Mat<float> x(bs.batch, row), y(bs.batch, K);
+  std::vector<float> losses;
+  for (int step = 0; step < bs.steps; ++step) {
+    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "backbone/batch", uint64_t(step)));
+    for (int b = 0; b < bs.batch; ++b) {
+      const auto& s = samples.value()[rng.Below(samples.value().size())];
+      ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
+                                      x.row(b).data()));
+      for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
+    }
+    models::ZeroGrad<float>(&net);
+    const float loss = net.TrainLoss(x, y);
+    if (!std::isfinite(loss)) return Status::DataError("backbone: non-finite loss at step " + std::to_string(step));
+    ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
+    adam.Step();
+    losses.push_back(loss);
+    if (opt.progress) opt.progress->Update(step + 1, bs.steps);
+  }
+  pipeline::ArtifactWriter aw;
+  ZSNAV_RETURN_IF_ERROR(aw.Open(BackbonePath(dir), p));
+  models::CheckpointExtras ex;
+  net.ExportBuffers(&ex.buffers);
+  ex.counters["steps"] = bs.steps;
+  ZSNAV_RETURN_IF_ERROR(models::WriteCheckpoint(&aw.file(), params, nullptr, ex));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss", losses));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "input", int64_t{bs.input}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "width", int64_t{bs.width}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "classes", int64_t{K}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "samples", int64_t(samples.value().size())));
+  return aw.Commit();
+}
+
+Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
+                        const StageOptions& opt, bool* skipped) {
+  WorldPaths w{dir};
+  auto bi = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema);
+  if (!bi.ok()) return bi.status();
+  auto fi = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
+  if (!fi.ok()) return fi.status();
+  pipeline::Provenance p;
+  p.stage = "features";
+  p.schema_version = kFeaturesSchema;
+  p.config_json = bi.value().config_json;
+  p.inputs["backbone"] = bi.value().fingerprint;
+  p.inputs["frames"] = fi.value().fingerprint;
+  const std::string out = FeaturesPath(dir, spec.name);
+  *skipped = !opt.force && pipeline::IsUpToDate(out, p);
+  if (*skipped) return Status::Ok();
+
+  auto bf = H5File::Open(BackbonePath(dir));
+  if (!bf.ok()) return bf.status();
+  auto input = bf.value().GetAttrInt("/", "input");
+  auto width = bf.value().GetAttrInt("/", "width");
+  auto classes = bf.value().GetAttrInt("/", "classes");
+  for (const Status* s : {&input.status(), &width.status(), &classes.status()})
+    if (!s->ok()) return *s;
+  pipeline::Rng init(0);
+  models::Backbone net({int(input.value()), int(width.value()), int(classes.value())}, &init);
+  models::CheckpointExtras ex;
+  net.ExportBuffers(&ex.buffers);  // names and shapes to read back
+  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(bf.value(), models::CollectParams<float>(&net), nullptr, &ex));
+  net.ImportBuffers(ex.buffers);
+
+  auto ff = H5File::Open(w.frames(spec.name));
+  if (!ff.ok()) return ff.status();
+  auto shape = ff.value().Shape<uint8_t>("/rgb");
+  if (!shape.ok()) return shape.status();
+  const int S = int(shape.value()[0]), H = int(shape.value()[1]), W = int(shape.value()[2]);
+  const int side = int(input.value()), C = net.channels(), hw = net.map_side();
+  pipeline::ArtifactWriter aw;
+  ZSNAV_RETURN_IF_ERROR(aw.Open(out, p));
+  pipeline::DatasetOptions o;
+  o.chunk = {1, hsize_t(C) * hw * hw};
+  ZSNAV_RETURN_IF_ERROR(aw.file().Create<float>("/features", Dims{hsize_t(S), hsize_t(C) * hw * hw}, o));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/features", "layout", std::string("(S, C*h*w) channel-major")));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "channels", int64_t{C}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "map_side", int64_t{hw}));
+  const int kBlock = 16;
+  models::Mat<float> x, maps;
+  for (int s0 = 0; s0 < S; s0 += kBlock) {
+    const int n = std::min(kBlock, S - s0);
+    x.resize(n, 3 * side * side);
+    for (int k = 0; k < n; ++k) ZSNAV_RETURN_IF_ERROR(LoadFrame(ff.value(), s0 + k, H, W, side, x.row(k).data()));
+    net.Features(x, &maps);
+    ZSNAV_RETURN_IF_ERROR(aw.file().WriteBlock("/features", hsize_t(s0), Dims{hsize_t(n), hsize_t(maps.cols())},
+                                               maps.data()));
+    if (opt.progress) opt.progress->Update(s0 + n, S);
+  }
+  return aw.Commit();
+}
+
+Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool force) {
+  pipeline::StderrProgress bp("backbone", "steps");
+  StageOptions opt;
+  opt.force = force;
+  opt.progress = &bp;
+  bool skipped = false;
+  ZSNAV_RETURN_IF_ERROR(RunBackboneStage(dir, cfg, opt, &skipped));
+  bp.Finish(skipped ? "up to date" : "trained");
+  pipeline::StderrProgress fp("features", "scenes");
+  const auto specs = data::ListScenes(cfg);
+  for (size_t i = 0; i < specs.size(); ++i) {
+    StageOptions o2;
+    o2.force = force;
+    ZSNAV_RETURN_IF_ERROR(RunFeaturesStage(dir, cfg, specs[i], o2, &skipped));
+    fp.Update(int64_t(i + 1), int64_t(specs.size()));
+  }
+  fp.Finish(std::to_string(specs.size()) + " scenes");
+  return Status::Ok();
+}
+
+}  // namespace zsnav::stages

@@ -1,0 +1,102 @@
+// Perception stages on the tiny world: the backbone's training set is
+// strictly zero-shot, its loss falls, features are deterministic and
+// up-to-date checks hold.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+
+#include "data/catalog/catalog.h"
+#include "data/store/frames.h"
+#include "data/world/scene.h"
+#include "pipeline/artifact.h"
+#include "pipeline/h5.h"
+#include "stages/perception/perception_stages.h"
+#include "stages/world/render_context.h"
+#include "tests/support/osmesa_skip.h"
+#include "tests/support/tiny_world.h"
+
+namespace zsnav::stages {
+namespace {
+
+class PerceptionTest : public ::testing::Test {
+ protected:
+  void SetUp() override { ZSNAV_SKIP_WITHOUT_OSMESA(); }
+  // A private copy of the shared tiny world (stages write into it).
+  static std::string CopyOfTinyWorld(const std::string& name) {
+    std::string src = testing::TinyWorld("thor"), dst = testing::FreshDir(name);
+    std::string cmd = "cp -r '" + src + "/.' '" + dst + "'";
+    EXPECT_EQ(std::system(cmd.c_str()), 0);
+    return dst;
+  }
+};
+
+TEST_F(PerceptionTest, BackboneTrainingSetIsStrictlyZeroShot) {
+  std::string dir = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(dir).value();
+  const auto& cat = data::Catalog::Embedded();
+  std::vector<std::string> names;
+  auto samples = BuildBackboneSamples(dir, cfg, &names);
+  ASSERT_TRUE(samples.ok()) << samples.status().ToString();
+  EXPECT_EQ(samples.value()[0].labels.size(), cat.Targets("thor", data::TargetKind::kKnown).size());
+  for (const auto& n : names) {
+    auto spec = FindScene(cfg, n).value();
+    EXPECT_EQ(spec.split, 0) << n << " is not a training scene";
+    // No pixel of an unseen (or, as labels, unknown) class in its frames'
+    // instance statistics.
+    auto scene = LoadSceneArtifact(dir, n, nullptr).take();
+    auto ff = pipeline::H5File::Open(WorldPaths{dir}.frames(n));
+    auto st = data::ReadFrameStats(ff.value()).take();
+    for (int32_t id : st.inst_ids)
+      EXPECT_NE(cat.Kind("thor", scene.instances[size_t(id - 1)].class_id), data::TargetKind::kUnseen) << n;
+  }
+  int positives = 0;
+  for (const auto& s : samples.value())
+    for (float l : s.labels) positives += l > 0;
+  EXPECT_GT(positives, 100);
+}
+
+TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
+  std::string dir = CopyOfTinyWorld("perception_run");
+  auto cfg = LoadWorld(dir).value();
+  ASSERT_TRUE(RunPerception(dir, cfg, false).ok());
+  auto bf = pipeline::H5File::Open(BackbonePath(dir));
+  std::vector<float> loss;
+  ASSERT_TRUE(bf.value().Read("/loss", &loss).ok());
+  ASSERT_EQ(loss.size(), size_t(BackboneFor(cfg).steps));
+  double first = 0, last = 0;
+  for (int i = 0; i < 10; ++i) first += loss[size_t(i)], last += loss[loss.size() - 1 - size_t(i)];
+  EXPECT_LT(last, 0.8 * first) << "loss " << first / 10 << " -> " << last / 10;
+  bf.value().Close();
+  // Features: (S, C*h*w); rerun -> up to date; forced rerun -> same bytes.
+  auto spec = data::ListScenes(cfg)[0];
+  auto ff = pipeline::H5File::Open(FeaturesPath(dir, spec.name));
+  auto shape = ff.value().Shape<float>("/features");
+  ASSERT_TRUE(shape.ok());
+  auto fr = pipeline::H5File::Open(WorldPaths{dir}.frames(spec.name));
+  EXPECT_EQ(shape.value()[0], fr.value().Shape<uint8_t>("/rgb").value()[0]);
+  EXPECT_EQ(shape.value()[1], 64u * 2 * 2);  // tiny: width 8 -> 64 channels at 2x2
+  ff.value().Close();
+  const std::string before = testing::ReadBytes(FeaturesPath(dir, spec.name));
+  bool skipped = false;
+  ASSERT_TRUE(RunFeaturesStage(dir, cfg, spec, {}, &skipped).ok());
+  EXPECT_TRUE(skipped);
+  StageOptions force;
+  force.force = true;
+  ASSERT_TRUE(RunFeaturesStage(dir, cfg, spec, force, &skipped).ok());
+  EXPECT_FALSE(skipped);
+  EXPECT_TRUE(testing::ReadBytes(FeaturesPath(dir, spec.name)) == before);
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, {}, &skipped).ok());
+  EXPECT_TRUE(skipped);
+}
+
+TEST_F(PerceptionTest, FeaturesNeedABackbone) {
+  std::string dir = CopyOfTinyWorld("perception_nobackbone");
+  auto cfg = LoadWorld(dir).value();
+  bool skipped = false;
+  Status s = RunFeaturesStage(dir, cfg, data::ListScenes(cfg)[0], {}, &skipped);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("backbone.h5: file does not exist"), std::string::npos) << s.message();
+}
+
+}  // namespace
+}  // namespace zsnav::stages
