@@ -2,6 +2,7 @@ add_library(zsnav_models STATIC
   baselines/simple_agents.cc
   checkpoint.cc
   nn/detection.cc
+  perception/torchvision_io.cc
 )
 target_include_directories(zsnav_models PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(zsnav_models PUBLIC zsnav_pipeline Eigen3::Eigen)

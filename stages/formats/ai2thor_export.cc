@@ -9,6 +9,7 @@
 #include "pipeline/artifact.h"
 #include "pipeline/json_config.h"
 #include "stages/formats/ai2thor.h"
+#include "stages/perception/perception_stages.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
@@ -173,22 +174,52 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
     }
   }
 
-  Json files = {{"grid.json", "reachable agent positions {x, y, z} on the 0.25 m grid (y: the agent's base height)"},
-                {"graph.json",
-                 "networkx node_link_data of the directed state graph: an edge per successful MoveAhead "
-                 "(8-connected), RotateLeft/Right (45 deg), LookUp/LookDown (horizons 0, 30)"},
-                {"visible_object_map.json",
-                 "objectId -> states where at least min_visible_pixels of it are in the frame and "
-                 "its nearest visible point is within visibility_distance"},
-                {"visible_object_map_1.5.json", "the same with a 1.5 m distance"},
-                {"optimal_action.json",
-                 "state -> target class -> first action (0..4 in index order) of a shortest path "
-                 "to a state where the class is visible; 5 (Done) there"},
-                {"metadata.json",
-                 "state -> agent pose and the visible objects (objectId, objectType, distance in metres, "
-                 "bbox x1,y1,x2,y2 inclusive pixel coordinates)"},
-                {"images.hdf5", "state -> uint8 (H, W, 3) RGB rendered with OSMesa (llvmpipe)"},
-                {"depth.hdf5", "state -> float32 (H, W) planar depth in metres (1 mm resolution), 0 = nothing"}};
+  // Feature maps, when the perception stages ran: SAVN's name for a real
+  // ResNet-18 (512x7x7), zsnav's for the smaller members.
+  const std::string feat = FeaturesPath(w.dir, spec.name);
+  if (pipeline::FileExists(feat)) {
+    auto fi = pipeline::CheckArtifact(feat, "features", kFeaturesSchema);
+    if (!fi.ok()) return fi.status();
+    auto fh = H5File::Open(feat);
+    if (!fh.ok()) return fh.status();
+    auto c = fh.value().GetAttrInt("/", "channels");
+    auto side = fh.value().GetAttrInt("/", "map_side");
+    if (!c.ok() || !side.ok()) return Status::DataError(feat + ": attributes channels/map_side missing");
+    const hsize_t C = hsize_t(c.value()), hw = hsize_t(side.value());
+    const std::string name = (C == 512 && hw == 7) ? "resnet18_featuremap.hdf5" : "zsnav_featuremap.hdf5";
+    auto out = H5File::Create(dir + "/" + name);
+    if (!out.ok()) return out.status();
+    std::vector<float> row(C * hw * hw);
+    for (int s = 0; s < S; ++s) {
+      ZSNAV_RETURN_IF_ERROR(fh.value().ReadBlock("/features", hsize_t(s), Dims{1, C * hw * hw}, row.data()));
+      ZSNAV_RETURN_IF_ERROR(out.value().Write("/" + keys[size_t(s)], Dims{1, C, hw, hw}, row.data()));
+    }
+    ZSNAV_RETURN_IF_ERROR(out.value().Close());
+    made.push_back(name);
+  }
+
+  Json files = {
+      {"grid.json", "reachable agent positions {x, y, z} on the 0.25 m grid (y: the agent's base height)"},
+      {"graph.json",
+       "networkx node_link_data of the directed state graph: an edge per successful MoveAhead "
+       "(8-connected), RotateLeft/Right (45 deg), LookUp/LookDown (horizons 0, 30)"},
+      {"visible_object_map.json",
+       "objectId -> states where at least min_visible_pixels of it are in the frame and "
+       "its nearest visible point is within visibility_distance"},
+      {"visible_object_map_1.5.json", "the same with a 1.5 m distance"},
+      {"optimal_action.json",
+       "state -> target class -> first action (0..4 in index order) of a shortest path "
+       "to a state where the class is visible; 5 (Done) there"},
+      {"metadata.json",
+       "state -> agent pose and the visible objects (objectId, objectType, distance in metres, "
+       "bbox x1,y1,x2,y2 inclusive pixel coordinates)"},
+      {"images.hdf5", "state -> uint8 (H, W, 3) RGB rendered with OSMesa (llvmpipe)"},
+      {"depth.hdf5", "state -> float32 (H, W) planar depth in metres (1 mm resolution), 0 = nothing"},
+      {"resnet18_featuremap.hdf5",
+       "state -> float32 (1, 512, 7, 7): zsnav's ResNet-18, pretrained on the known "
+       "classes of the training scenes (multi-label BCE), frames resized to 224, "
+       "normalised (v/255-0.5)/0.25, BatchNorm in inference mode"},
+      {"zsnav_featuremap.hdf5", "state -> float32 (1, C, h, w): the same for a smaller ResNet-18-family member"}};
   Json made_j = Json::object();
   for (const auto& m : made) made_j[m] = files[m];
   Json prov = {{"zsnav_version", pipeline::kZsnavVersion},

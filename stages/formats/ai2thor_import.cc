@@ -15,6 +15,7 @@
 #include "pipeline/hash.h"
 #include "pipeline/json_config.h"
 #include "stages/formats/ai2thor.h"
+#include "stages/perception/perception_stages.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
@@ -202,6 +203,34 @@ class SceneImport {
     for (const auto& x : states_) st.states.insert(st.states.end(), {x.i, x.j, x.rotation, x.horizon});
     st.inst_offsets.assign(states_.size() + 1, 0);  // no instance masks in this format
     return data::WriteFrameStats(f, st);
+  }
+
+  // A feature-map file (resnet18_featuremap.hdf5 or ours) into the
+  // features artifact: (S, C*h*w) in zsnav's state order.
+  Status WriteFeatures(H5File* f, const std::string& file) {
+    auto in = H5File::Open(file);
+    if (!in.ok()) return in.status();
+    const int S = static_cast<int>(states_.size());
+    auto shape = in.value().Shape<float>("/" + keys_[0]);
+    if (!shape.ok()) return shape.status();
+    const Dims d0 = shape.value();
+    if (d0.size() != 4 || d0[0] != 1)
+      return Status::DataError(file + ":/" + keys_[0] + ": expected float32 (1, C, h, w), got " +
+                               pipeline::DimsString(d0));
+    const hsize_t n = d0[1] * d0[2] * d0[3];
+    ZSNAV_RETURN_IF_ERROR(f->Create<float>("/features", Dims{hsize_t(S), n}, {{1, n}, 0, false}));
+    ZSNAV_RETURN_IF_ERROR(f->SetAttr("/features", "layout", std::string("(S, C*h*w) channel-major")));
+    ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "channels", int64_t(d0[1])));
+    ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "map_side", int64_t(d0[2])));
+    std::vector<float> v;
+    for (int s = 0; s < S; ++s) {
+      if (!in.value().Exists("/" + keys_[size_t(s)]))
+        return Status::DataError(file + ": state '" + keys_[size_t(s)] + "' of graph.json has no feature map");
+      ZSNAV_RETURN_IF_ERROR(in.value().Read("/" + keys_[size_t(s)], &v, nullptr,
+                                            {1, (long long)d0[1], (long long)d0[2], (long long)d0[3]}));
+      ZSNAV_RETURN_IF_ERROR(f->WriteBlock("/features", hsize_t(s), Dims{1, n}, v.data()));
+    }
+    return Status::Ok();
   }
 
  private:
@@ -441,6 +470,17 @@ Status ImportAi2thor(const std::string& in_dir, const std::string& world_dir, st
       if (!(s = fw.Open(w.frames(name), pf)).ok()) return fail(s);
       if (!(s = imp.WriteFrames(&fw.file(), has_depth, &d.image_width, &d.image_height)).ok()) return fail(s);
       if (!(s = fw.Commit()).ok()) return fail(s);
+    }
+    for (const char* fm : {"resnet18_featuremap.hdf5", "zsnav_featuremap.hdf5"}) {
+      if (!fs::exists(dir + "/" + fm)) continue;
+      pipeline::Provenance pe = pf;
+      pe.stage = "features";
+      pe.schema_version = kFeaturesSchema;
+      pipeline::ArtifactWriter ew;
+      if (!(s = ew.Open(FeaturesPath(partial, name), pe)).ok()) return fail(s);
+      if (!(s = imp.WriteFeatures(&ew.file(), dir + "/" + fm)).ok()) return fail(s);
+      if (!(s = ew.Commit()).ok()) return fail(s);
+      break;
     }
     pipeline::Provenance pg = pf;
     pg.stage = "graph";

@@ -27,17 +27,25 @@ std::string FeaturesPath(const std::string& dir, const std::string& scene) {
 
 BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
   BackboneSettings s;
-  if (cfg.profile == "paper") s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32;
-  else if (cfg.profile == "default") s.input = 96, s.width = 16, s.steps = 400, s.batch = 16;
-  else s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
+  if (cfg.profile == "paper")
+    s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32;
+  else if (cfg.profile == "default")
+    s.input = 96, s.width = 16, s.steps = 400, s.batch = 16;
+  else
+    s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;
 }
 
 namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
-  return Json{{"input", s.input}, {"width", s.width}, {"steps", s.steps}, {"batch", s.batch}, {"lr", s.lr},
-              {"classes", classes}, {"normalise", "(v/255-0.5)/0.25"}}
+  return Json{{"input", s.input},
+              {"width", s.width},
+              {"steps", s.steps},
+              {"batch", s.batch},
+              {"lr", s.lr},
+              {"classes", classes},
+              {"normalise", "(v/255-0.5)/0.25"}}
       .dump();
 }
 
@@ -90,8 +98,7 @@ StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& di
   return out;
 }
 
-Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt,
-                        bool* skipped) {
+Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped) {
   ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "backbone"));
   const data::Catalog& cat = data::Catalog::Embedded();
   const BackboneSettings bs = BackboneFor(cfg);
@@ -135,8 +142,8 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "backbone/batch", uint64_t(step)));
     for (int b = 0; b < bs.batch; ++b) {
       const auto& s = samples.value()[rng.Below(samples.value().size())];
-      ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
-                                      x.row(b).data()));
+      ZSNAV_RETURN_IF_ERROR(
+          LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side, x.row(b).data()));
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
     }
     models::ZeroGrad<float>(&net);
@@ -213,8 +220,8 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
     x.resize(n, 3 * side * side);
     for (int k = 0; k < n; ++k) ZSNAV_RETURN_IF_ERROR(LoadFrame(ff.value(), s0 + k, H, W, side, x.row(k).data()));
     net.Features(x, &maps);
-    ZSNAV_RETURN_IF_ERROR(aw.file().WriteBlock("/features", hsize_t(s0), Dims{hsize_t(n), hsize_t(maps.cols())},
-                                               maps.data()));
+    ZSNAV_RETURN_IF_ERROR(
+        aw.file().WriteBlock("/features", hsize_t(s0), Dims{hsize_t(n), hsize_t(maps.cols())}, maps.data()));
     if (opt.progress) opt.progress->Update(s0 + n, S);
   }
   return aw.Commit();

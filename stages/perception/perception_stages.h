@@ -38,8 +38,7 @@ struct BackboneSample {
 StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& dir, const data::WorldConfig& cfg,
                                                            std::vector<std::string>* scenes);
 
-Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt,
-                        bool* skipped);
+Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
 Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                         const StageOptions& opt, bool* skipped);
 // Both, for every scene.

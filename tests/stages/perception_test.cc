@@ -10,6 +10,7 @@
 #include "data/world/scene.h"
 #include "pipeline/artifact.h"
 #include "pipeline/h5.h"
+#include "stages/formats/ai2thor.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/world/render_context.h"
 #include "tests/support/osmesa_skip.h"
@@ -87,6 +88,20 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
   EXPECT_TRUE(testing::ReadBytes(FeaturesPath(dir, spec.name)) == before);
   ASSERT_TRUE(RunBackboneStage(dir, cfg, {}, &skipped).ok());
   EXPECT_TRUE(skipped);
+  // The export carries the feature maps (a smaller member: zsnav's name),
+  // one (1, C, h, w) per state key, and export -> import -> export keeps them.
+  ASSERT_TRUE(ExportAi2thor(dir, dir + "/e1", nullptr).ok());
+  auto fm = pipeline::H5File::Open(dir + "/e1/" + spec.name + "/zsnav_featuremap.hdf5");
+  ASSERT_TRUE(fm.ok());
+  auto keys = fm.value().List("/").value();
+  EXPECT_EQ(keys.size(), shape.value()[0]);
+  EXPECT_EQ(fm.value().Shape<float>("/" + keys[0]).value(), (pipeline::Dims{1, 64, 2, 2}));
+  fm.value().Close();
+  std::string lost;
+  ASSERT_TRUE(ImportAi2thor(dir + "/e1", dir + "/imported", &lost).ok());
+  ASSERT_TRUE(ExportAi2thor(dir + "/imported", dir + "/e2", nullptr).ok());
+  EXPECT_TRUE(testing::ReadBytes(dir + "/e1/" + spec.name + "/zsnav_featuremap.hdf5") ==
+              testing::ReadBytes(dir + "/e2/" + spec.name + "/zsnav_featuremap.hdf5"));
 }
 
 TEST_F(PerceptionTest, FeaturesNeedABackbone) {

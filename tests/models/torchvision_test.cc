@@ -1,0 +1,47 @@
+// ResNet weights in torchvision's layout: a file zsnav writes loads back
+// into a fresh network with identical outputs; shapes are torchvision's;
+// another width is a clear error that changes nothing.
+#include <gtest/gtest.h>
+
+#include "models/perception/torchvision_io.h"
+#include "pipeline/h5.h"
+#include "tests/support/grad_check.h"
+#include "tests/support/tiny_world.h"
+
+namespace zsnav::models {
+namespace {
+
+TEST(TorchvisionResNet, WriteLoadRoundTripAndShapes) {
+  std::string dir = testing::FreshDir("torchvision");
+  pipeline::Rng a(1), b(2);
+  ResNet18<float> src(64, 8, &a), dst(64, 8, &b);
+  // Give the BatchNorms non-trivial running statistics.
+  Mat<float> x = testing::RandomMat(4, 3 * 64 * 64, 3).cast<float>(), y;
+  ResNet18<float>::Cache k;
+  src.Forward(x, &y, &k, true);
+  ASSERT_TRUE(WriteTorchvisionResNet(dir + "/r.h5", &src).ok());
+  auto f = pipeline::H5File::Open(dir + "/r.h5");
+  ASSERT_TRUE(f.ok());
+  EXPECT_EQ(f.value().Shape<float>("/conv1.weight").value(), (pipeline::Dims{8, 3, 7, 7}));
+  EXPECT_EQ(f.value().Shape<float>("/layer2.0.conv1.weight").value(), (pipeline::Dims{16, 8, 3, 3}));
+  EXPECT_EQ(f.value().Shape<float>("/layer2.0.downsample.0.weight").value(), (pipeline::Dims{16, 8, 1, 1}));
+  EXPECT_EQ(f.value().Shape<float>("/layer4.1.bn2.running_var").value(), (pipeline::Dims{64}));
+  f.value().Close();
+  ASSERT_TRUE(LoadTorchvisionResNet(dir + "/r.h5", &dst).ok());
+  Mat<float> ys, yd;
+  src.Forward(x, &ys, nullptr, false);
+  dst.Forward(x, &yd, nullptr, false);
+  EXPECT_EQ(ys, yd);
+  // A ResNet of another width: the error names the key and both shapes.
+  pipeline::Rng c(4);
+  ResNet18<float> wide(64, 16, &c);
+  auto before = CollectParams<float>(&wide)[0]->value;
+  auto s = LoadTorchvisionResNet(dir + "/r.h5", &wide);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("/conv1.weight: shape (8,3,7,7) in the file, (16,3,7,7) in the model"), std::string::npos)
+      << s.message();
+  EXPECT_EQ(CollectParams<float>(&wide)[0]->value, before);
+}
+
+}  // namespace
+}  // namespace zsnav::models
