@@ -32,7 +32,7 @@ const char* kUsage =
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
-    "  bench     render | env throughput figures\n";
+    "  bench     render | env | nn: throughput figures\n";
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "zsnav: %s\n", s.ToString().c_str());
@@ -122,7 +122,7 @@ int CmdWorld(int argc, char** argv, bool plan_only) {
 }
 
 int CmdStage(int argc, char** argv) {
-  po::options_description d("zsnav stage <scenes|render|graph|episodes>");
+  po::options_description d("zsnav stage <scenes|render|graph|features|episodes|backbone>");
   d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
       "world", po::value<std::string>(), "world folder (holds world.json)")(
       "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date");
