@@ -8,7 +8,7 @@ FAMILY  ?= thor
 SEED    ?= 1
 WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 
-.PHONY: deps build test test-unit smoke demo world world-plan bench clean golden-update asan lint format
+.PHONY: deps build test test-unit smoke demo world world-plan perception bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
@@ -34,6 +34,9 @@ world-plan: build
 world: world-plan
 	@$(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) all
 
+perception: world
+	@$(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) perception
+
 demo: world
 	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $(WORLD)/eval_random_test.json
 	@$(ZSNAV) evaluate --world $(WORLD) --agent oracle --split test --seeds 1 --out $(WORLD)/eval_oracle_test.json
@@ -41,6 +44,7 @@ demo: world
 bench: build
 	$(ZSNAV) bench render --family thor --size 300
 	$(ZSNAV) bench env
+	$(ZSNAV) bench nn
 
 golden-update: build
 	ZSNAV_GOLDEN_UPDATE=1 $(BUILD)/bin/render_renderer_test --gtest_filter='*Golden*'

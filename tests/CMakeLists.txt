@@ -35,4 +35,5 @@ zsnav_add_test(render/renderer render)
 zsnav_add_test(stages/world e2e)
 zsnav_add_test(stages/ai2thor e2e)
 zsnav_add_test(stages/perception e2e)
+add_dependencies(stages_perception_test zsnav)
 add_dependencies(stages_world_test zsnav)  # the CLI tests run the binary

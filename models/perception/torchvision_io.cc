@@ -43,7 +43,8 @@ Status WriteTorchvisionResNet(const std::string& path, ResNet18<float>* net) {
       ZSNAV_RETURN_IF_ERROR(f.value().Write("/" + p->name, NativeShape(p->name, p->value, convs), p->value.data()));
     std::map<std::string, Mat<float>> buffers;
     net->ExportBuffers(&buffers);
-    for (const auto& [name, m] : buffers) ZSNAV_RETURN_IF_ERROR(f.value().Write("/" + name, Dims{hsize_t(m.size())}, m.data()));
+    for (const auto& [name, m] : buffers)
+      ZSNAV_RETURN_IF_ERROR(f.value().Write("/" + name, Dims{hsize_t(m.size())}, m.data()));
     ZSNAV_RETURN_IF_ERROR(f.value().Close());
   }
   if (std::rename(partial.c_str(), path.c_str()) != 0)
@@ -67,9 +68,8 @@ Status LoadTorchvisionResNet(const std::string& path, ResNet18<float>* net) {
     if (!shape.ok()) return shape.status();
     const Dims want = NativeShape(name, like, convs);
     if (shape.value() != want)
-      return Status::DataError(path + ":" + key + ": shape " + pipeline::DimsString(shape.value()) +
-                               " in the file, " + pipeline::DimsString(want) +
-                               " in the model. Hint: another width, or not a ResNet-18?");
+      return Status::DataError(path + ":" + key + ": shape " + pipeline::DimsString(shape.value()) + " in the file, " +
+                               pipeline::DimsString(want) + " in the model. Hint: another width, or not a ResNet-18?");
     std::vector<float> v;
     ZSNAV_RETURN_IF_ERROR(f.value().Read(key, &v));
     *out = Eigen::Map<Mat<float>>(v.data(), like.rows(), like.cols());

@@ -158,6 +158,8 @@ int CmdStage(int argc, char** argv) {
       s = stages::RunRenderStage(dir, cfg.value(), spec.value(), opt, &skipped);
     else if (stage == "graph")
       s = stages::RunGraphStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else if (stage == "features")
+      s = stages::RunFeaturesStage(dir, cfg.value(), spec.value(), opt, &skipped);
     else
       return Fail(Status::InvalidArgument(
           "zsnav stage: expected scenes|render|graph|episodes|backbone|features, got '" + stage + "'"));

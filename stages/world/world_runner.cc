@@ -65,7 +65,19 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
     graphs += " $(W)/graph/" + n + ".h5";
   }
   mk += "$(W)/episodes.h5:" + graphs + "\n\t@$(Z) stage episodes --world $(W)\n";
-  mk += "all: $(W)/episodes.h5\n";
+  mk += "all: $(W)/episodes.h5\n\n";
+  // Perception: the backbone needs the training scenes' frames; features
+  // need it and their scene's frames.
+  std::string train_frames, features;
+  for (const auto& s : data::ListScenes(cfg))
+    if (s.split == 0) train_frames += " $(W)/frames/" + s.name + ".h5";
+  mk += "$(W)/backbone.h5:" + train_frames + "\n\t@$(Z) stage backbone --world $(W)\n";
+  for (const auto& s : data::ListScenes(cfg)) {
+    mk += "$(W)/features/" + s.name + ".h5: $(W)/backbone.h5 $(W)/frames/" + s.name +
+          ".h5\n\t@$(Z) stage features --world $(W) --scene " + s.name + "\n";
+    features += " $(W)/features/" + s.name + ".h5";
+  }
+  mk += ".PHONY: perception\nperception:" + features + "\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

@@ -13,6 +13,7 @@
 #include "stages/formats/ai2thor.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/world/render_context.h"
+#include "test_paths.h"
 #include "tests/support/osmesa_skip.h"
 #include "tests/support/tiny_world.h"
 
@@ -102,6 +103,17 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
   ASSERT_TRUE(ExportAi2thor(dir + "/imported", dir + "/e2", nullptr).ok());
   EXPECT_TRUE(testing::ReadBytes(dir + "/e1/" + spec.name + "/zsnav_featuremap.hdf5") ==
               testing::ReadBytes(dir + "/e2/" + spec.name + "/zsnav_featuremap.hdf5"));
+}
+
+// The CLI reaches both stages (the Makefile's targets call these).
+TEST_F(PerceptionTest, CliRunsBackboneAndFeatureStages) {
+  std::string dir = CopyOfTinyWorld("perception_cli");
+  auto cfg = LoadWorld(dir).value();
+  const std::string scene = data::ListScenes(cfg)[0].name;
+  const std::string bin = std::string(ZSNAV_BINARY);
+  EXPECT_EQ(std::system((bin + " stage backbone --world " + dir + " 2>/dev/null").c_str()), 0);
+  EXPECT_EQ(std::system((bin + " stage features --world " + dir + " --scene " + scene + " 2>/dev/null").c_str()), 0);
+  EXPECT_TRUE(pipeline::FileExists(FeaturesPath(dir, scene)));
 }
 
 TEST_F(PerceptionTest, FeaturesNeedABackbone) {
