@@ -52,7 +52,7 @@ golden-update: build
 
 asan: deps
 	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Debug -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
-	cmake --build build-asan -j$(JOBS) && cd build-asan && ctest --output-on-failure -L unit
+	cmake --build build-asan -j$(JOBS) && cd build-asan && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp ctest --output-on-failure -j$(JOBS)
 
 lint:
 	clang-format --dry-run --Werror $$(git ls-files '*.h' '*.cc')
