@@ -157,12 +157,7 @@ class Conv2d {
     }
   }
   void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {
-    weight.name = Join(prefix, "weight");
-    v->Visit(&weight);
-    if (has_bias_) {
-      bias.name = Join(prefix, "bias");
-      v->Visit(&bias);
-    }
+    VisitWeightBias(v, prefix, &weight, has_bias_ ? &bias : nullptr);
   }
   Param<S> weight, bias;
 

@@ -57,12 +57,7 @@ class TemporalConv1d {
             }
         }
   }
-  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
-    weight.name = Join(p, "weight");
-    bias.name = Join(p, "bias");
-    v->Visit(&weight);
-    v->Visit(&bias);
-  }
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) { VisitWeightBias(v, p, &weight, &bias); }
   Param<S> weight, bias;
 
  private:

@@ -86,4 +86,15 @@ inline std::string Join(const std::string& prefix, const char* name) {
   return prefix.empty() ? name : prefix + "." + name;
 }
 
+// Names and visits a layer's weight and (when non-null) bias.
+template <typename S>
+void VisitWeightBias(ParameterVisitor<S>* v, const std::string& prefix, Param<S>* weight, Param<S>* bias) {
+  weight->name = Join(prefix, "weight");
+  v->Visit(weight);
+  if (bias) {
+    bias->name = Join(prefix, "bias");
+    v->Visit(bias);
+  }
+}
+
 }  // namespace zsnav::models
