@@ -2,6 +2,7 @@ add_library(zsnav_models STATIC
   baselines/simple_agents.cc
   checkpoint.cc
   nn/detection.cc
+  perception/darknet_export.cc
   perception/torchvision_io.cc
 )
 target_include_directories(zsnav_models PUBLIC ${PROJECT_SOURCE_DIR})

@@ -1,5 +1,6 @@
 add_library(zsnav_stages STATIC
   bench/bench.cc
+  bench/bench_backbone.cc
   bench/bench_nn.cc
   eval/evaluate.cc
   formats/ai2thor_export.cc

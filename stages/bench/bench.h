@@ -16,5 +16,8 @@ pipeline::Status BenchEnv(int64_t steps);
 // The NN core on one core; prints gemm_gflops, conv_fwd_efficiency,
 // baseline_train_steps_per_s, LSTM and GCN timings per backend.
 pipeline::Status BenchNn();
+// ResNet-18 in zsnav and in OpenCV's dnn (same weights, via Darknet files):
+// prints backbone_ms, opencv_dnn_ms and last backbone_vs_opencv.
+pipeline::Status BenchBackbone(int reps);
 
 }  // namespace zsnav::stages

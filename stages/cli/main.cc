@@ -252,7 +252,7 @@ int CmdCatalog(int argc, char** argv) {
 
 int CmdBench(int argc, char** argv) {
   po::options_description d("zsnav bench <render|env>");
-  std::string what, family;
+  std::string what, family, vs = "opencv";
   int size = 300, threads = 1, max_frames = 4000, batch = 16;
   int64_t steps = 20000000;
   d.add_options()("help,h", "show this help")("what", po::value<std::string>(&what), "render | env | nn")(
@@ -261,7 +261,8 @@ int CmdBench(int argc, char** argv) {
       "threads", po::value<int>(&threads)->default_value(1), "renderers (one OSMesa context each)")(
       "batch", po::value<int>(&batch)->default_value(16), "views per pass (tile atlas)")(
       "max-frames", po::value<int>(&max_frames)->default_value(4000), "frames to render at most")(
-      "steps", po::value<int64_t>(&steps)->default_value(20000000), "environment steps");
+      "steps", po::value<int64_t>(&steps)->default_value(20000000), "environment steps")(
+      "vs", po::value<std::string>(&vs)->default_value("opencv"), "backbone: what to compare with (opencv)");
   po::positional_options_description pos;
   pos.add("what", 1);
   po::variables_map vm;
@@ -274,8 +275,11 @@ int CmdBench(int argc, char** argv) {
     s = stages::BenchEnv(steps);
   else if (what == "nn")
     s = stages::BenchNn();
+  else if (what == "backbone")
+    s = vs == "opencv" ? stages::BenchBackbone(7)
+                       : Status::InvalidArgument("zsnav bench backbone: expected --vs opencv, got '" + vs + "'");
   else
-    s = Status::InvalidArgument("zsnav bench: expected render|env|nn, got '" + what + "'");
+    s = Status::InvalidArgument("zsnav bench: expected render|env|nn|backbone, got '" + what + "'");
   return s.ok() ? 0 : Fail(s);
 }
 

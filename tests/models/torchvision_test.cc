@@ -3,6 +3,9 @@
 // another width is a clear error that changes nothing.
 #include <gtest/gtest.h>
 
+#include <opencv2/dnn.hpp>
+
+#include "models/perception/darknet_export.h"
 #include "models/perception/torchvision_io.h"
 #include "pipeline/h5.h"
 #include "tests/support/grad_check.h"
@@ -41,6 +44,33 @@ TEST(TorchvisionResNet, WriteLoadRoundTripAndShapes) {
   EXPECT_NE(s.message().find("/conv1.weight: shape (8,3,7,7) in the file, (16,3,7,7) in the model"), std::string::npos)
       << s.message();
   EXPECT_EQ(CollectParams<float>(&wide)[0]->value, before);
+}
+
+// The Darknet export (what `bench backbone --vs opencv` runs): OpenCV's dnn
+// reads it and computes the same maps as zsnav, for a small member too.
+TEST(DarknetResNet, OpenCvDnnComputesTheSameMaps) {
+  std::string dir = testing::FreshDir("darknet");
+  pipeline::Rng a(5);
+  ResNet18<float> net(64, 8, &a);
+  Mat<float> x = testing::RandomMat(2, 3 * 64 * 64, 6).cast<float>(), y;
+  ResNet18<float>::Cache k;
+  net.Forward(x, &y, &k, true);  // non-trivial running statistics
+  ASSERT_TRUE(WriteDarknetResNet(&net, 64, 8, dir + "/r.cfg", dir + "/r.weights").ok());
+  cv::dnn::Net cvnet = cv::dnn::readNetFromDarknet(dir + "/r.cfg", dir + "/r.weights");
+  Mat<float> frame = x.topRows(1), ours;
+  net.Forward(frame, &ours, nullptr, false);
+  const int dims[4] = {1, 3, 64, 64};
+  cv::Mat blob(4, dims, CV_32F, frame.data());
+  cvnet.setInput(blob);
+  cv::Mat theirs = cvnet.forward();
+  ASSERT_EQ(size_t(theirs.total()), size_t(ours.size()));
+  const float* tv = theirs.ptr<float>();
+  double max_diff = 0, max_ref = 0;
+  for (Eigen::Index i = 0; i < ours.size(); ++i) {
+    max_diff = std::max(max_diff, double(std::fabs(ours.data()[i] - tv[i])));
+    max_ref = std::max(max_ref, double(std::fabs(ours.data()[i])));
+  }
+  EXPECT_LT(max_diff, 1e-3 * std::max(1.0, max_ref)) << "max |zsnav - opencv| " << max_diff;
 }
 
 }  // namespace
