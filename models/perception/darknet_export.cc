@@ -29,8 +29,8 @@ struct Writer {
   void Append(const Mat<float>& m) { weights.insert(weights.end(), m.data(), m.data() + m.size()); }
   // A convolution with BatchNorm: Darknet stores beta, gamma, mean, var, then weights.
   void Conv(const std::string& conv, const std::string& bn, int filters, int size, int stride, const char* act) {
-    cfg += "[convolutional]\nbatch_normalize=1\nfilters=" + std::to_string(filters) + "\nsize=" +
-           std::to_string(size) + "\nstride=" + std::to_string(stride) + "\npad=1\nactivation=" + act + "\n\n";
+    cfg += "[convolutional]\nbatch_normalize=1\nfilters=" + std::to_string(filters) + "\nsize=" + std::to_string(size) +
+           "\nstride=" + std::to_string(stride) + "\npad=1\nactivation=" + act + "\n\n";
     Append(Get(bn + ".bias"));
     Append(Get(bn + ".weight"));
     Append(Get(bn + ".running_mean"));

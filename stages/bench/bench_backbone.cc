@@ -16,9 +16,7 @@
 namespace zsnav::stages {
 
 namespace {
-double Seconds() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double Seconds() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 template <typename Fn>
 double Median(Fn&& f, int reps) {
   f();

@@ -302,6 +302,36 @@ TEST_F(WorldTest, CliBadInputIsOneLineAndExitCodeTwo) {
   EXPECT_EQ(RunZsnav("frobnicate", &err), 1);
 }
 
+// The generated makefile: a second `make` changes nothing, and an artifact
+// of an older schema is rebuilt although its file time is newer than its
+// inputs' (the stages decide, not make's timestamps).
+TEST_F(WorldTest, WorldMakefileRebuildsStaleSchemasAndOtherwiseNothing) {
+  std::string full = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(full).value();
+  std::string dir = testing::FreshDir("world_make");
+  Copy(full, dir + "/w");
+  std::string err;
+  ASSERT_EQ(RunZsnav("plan --family thor --profile tiny --seed 1 --out " + dir + "/w", &err), 0) << err;
+  const std::string make = "make --no-print-directory -s -j2 -f " + dir + "/w/world.mk all >/dev/null 2>&1";
+  ASSERT_EQ(std::system(make.c_str()), 0);
+  auto paths = ArtifactPaths(dir + "/w", cfg);
+  std::vector<std::string> bytes;
+  for (const auto& p : paths) bytes.push_back(testing::ReadBytes(p));
+  std::vector<double> times;
+  for (const auto& p : paths) times.push_back(MTime(p));
+  ASSERT_EQ(std::system(make.c_str()), 0);
+  for (size_t i = 0; i < paths.size(); ++i) EXPECT_EQ(MTime(paths[i]), times[i]) << paths[i];
+  // Age one frames artifact's schema: make reruns render (and what follows).
+  const std::string frames = WorldPaths{dir + "/w"}.frames(data::ListScenes(cfg)[0].name);
+  {
+    auto f = pipeline::H5File::Open(frames, true);
+    ASSERT_TRUE(f.value().SetAttr("/", "zsnav_schema_version", int64_t{1}).ok());
+  }
+  ASSERT_EQ(std::system(make.c_str()), 0);
+  EXPECT_TRUE(pipeline::CheckArtifact(frames, "render", kFramesSchema).ok());
+  for (size_t i = 0; i < paths.size(); ++i) EXPECT_TRUE(testing::ReadBytes(paths[i]) == bytes[i]) << paths[i];
+}
+
 // A real kill: SIGKILL a `zsnav world` run part-way, run it again, and get
 // the bytes of an uninterrupted run.
 TEST_F(WorldTest, KilledWorldRunResumesToTheSameBytes) {
