@@ -102,8 +102,6 @@ struct Renderer::Impl {
   std::vector<uint8_t> rgb;
   std::vector<uint16_t> ids;
   std::vector<float> depth;
-  Eigen::Vector3f light{0, 2.4f, 0};
-  std::vector<std::vector<Eigen::Vector3f>> room_lights;
   std::vector<Box2> room_rects;
   ~Impl() {
     if (ctx) {

@@ -96,10 +96,6 @@ class Generator {
  public:
   Generator(const WorldConfig& cfg, const Catalog& cat, const SceneSpec& spec)
       : cfg_(cfg), cat_(cat), spec_(spec), rng_(spec.seed) {
-    for (int k = 0; k < 3; ++k) {
-      if (k == 2 && spec.split == 0) continue;
-      for (int c : cat.Targets(cfg.family, TargetKind(k))) allowed_targets_.insert(c);
-    }
     if (spec.split == 0)
       for (int c : cat.Targets(cfg.family, TargetKind::kUnseen)) excluded_.insert(c);
   }
@@ -563,7 +559,7 @@ class Generator {
   Scene s_;
   SceneGenStats stats_;
   std::vector<Door> doors_;
-  std::set<int> allowed_targets_, excluded_;
+  std::set<int> excluded_;  // unseen classes, in training scenes
 };
 
 }  // namespace

@@ -9,12 +9,12 @@
 #include "data/render/renderer.h"
 #include "data/world/scene.h"
 #include "pipeline/rng.h"
+#include "stages/bench/timing.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
 
 namespace {
-double Now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 // One paper-profile scene of the family: thor's first test kitchen
 // (FloorPlan26), robothor's first test apartment.
@@ -57,7 +57,7 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
     gl[size_t(t)] = r.value()->gl_renderer();
     data::Frame fr;
     r.value()->Render({0, 0, 0, 0}, &fr);  // warm-up (shader JIT)
-    t_start[size_t(t)] = Now();
+    t_start[size_t(t)] = NowSeconds();
     // This thread's share of the states, rendered in batches.
     std::vector<data::CameraPose> poses;
     for (int s = t; s < S; s += threads) {
@@ -68,7 +68,7 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
     std::vector<data::Frame> frames(static_cast<size_t>(b));
     for (size_t k = 0; k < poses.size(); k += size_t(b))
       r.value()->RenderBatch(&poses[k], static_cast<int>(std::min(poses.size() - k, size_t(b))), frames.data());
-    t_end[size_t(t)] = Now();
+    t_end[size_t(t)] = NowSeconds();
   };
   std::vector<std::thread> pool;
   for (int t = 0; t < threads; ++t) pool.emplace_back(work, t);
@@ -110,7 +110,7 @@ pipeline::Status BenchEnv(int64_t steps) {
   std::vector<uint8_t> actions(1 << 16);
   for (auto& a : actions) a = static_cast<uint8_t>(rng.Below(6));
   int64_t done_eps = 0, successes = 0;
-  double t0 = Now();
+  double t0 = NowSeconds();
   env.Reset(ep);
   for (int64_t i = 0; i < steps; ++i) {
     data::StepResult r = env.Step(actions[size_t(i) & 0xffff]);
@@ -121,7 +121,7 @@ pipeline::Status BenchEnv(int64_t steps) {
       env.Reset(ep);
     }
   }
-  double t1 = Now();
+  double t1 = NowSeconds();
   std::printf("scene: %s, states: %d, steps: %lld, episodes: %lld, successes: %lld, seconds: %.3f\n",
               scene.name.c_str(), d.num_states(), (long long)steps, (long long)done_eps, (long long)successes, t1 - t0);
   std::printf("env_steps_per_s: %.0f\n", steps / (t1 - t0));

@@ -12,24 +12,9 @@
 
 #include "models/perception/darknet_export.h"
 #include "stages/bench/bench.h"
+#include "stages/bench/timing.h"
 
 namespace zsnav::stages {
-
-namespace {
-double Seconds() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-template <typename Fn>
-double Median(Fn&& f, int reps) {
-  f();
-  std::vector<double> t;
-  for (int i = 0; i < reps; ++i) {
-    const double t0 = Seconds();
-    f();
-    t.push_back(Seconds() - t0);
-  }
-  std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
-}
-}  // namespace
 
 pipeline::Status BenchBackbone(int reps) {
   mallopt(M_MMAP_THRESHOLD, 64 << 20);
@@ -61,8 +46,8 @@ pipeline::Status BenchBackbone(int reps) {
   const int dims[4] = {1, 3, side, side};
   cv::Mat blob(4, dims, CV_32F, frame.data());
   cv::Mat theirs;
-  const double t_ours = Median([&] { net.Forward(frame, &ours, nullptr, false); }, reps);
-  const double t_cv = Median(
+  const double t_ours = MedianSeconds([&] { net.Forward(frame, &ours, nullptr, false); }, reps);
+  const double t_cv = MedianSeconds(
       [&] {
         cvnet.setInput(blob);
         theirs = cvnet.forward();

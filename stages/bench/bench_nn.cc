@@ -14,28 +14,13 @@
 #include "models/nn/lstm.h"
 #include "models/nn/resnet.h"
 #include "stages/bench/bench.h"
+#include "stages/bench/timing.h"
 
 namespace zsnav::stages {
 
 namespace {
 using models::Mat;
 using F = Mat<float>;
-
-double Now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-
-// Median of `reps` timings of f, in seconds, after a warm-up call.
-template <typename Fn>
-double Time(Fn&& f, int reps) {
-  f();
-  std::vector<double> t;
-  for (int i = 0; i < reps; ++i) {
-    double t0 = Now();
-    f();
-    t.push_back(Now() - t0);
-  }
-  std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
-}
 
 F Random(int r, int c, uint64_t seed) {
   pipeline::Rng g(seed);
@@ -148,7 +133,7 @@ pipeline::Status BenchNn() {
 #endif
   // GEMM peak, 512^3 float.
   F a = Random(512, 512, 1), b = Random(512, 512, 2), c(512, 512);
-  double t = Time([&] { c.noalias() = a * b; }, 9);
+  double t = MedianSeconds([&] { c.noalias() = a * b; }, 9);
   const double gemm = 2.0 * 512 * 512 * 512 / t / 1e9;
   std::printf("gemm_gflops: %.1f\n", gemm);
   // 3x3 64->64 convolution at 56x56, forward.
@@ -156,7 +141,7 @@ pipeline::Status BenchNn() {
   models::ConvShape cs{64, 56, 56, 64, 3, 3, 1, 1};
   models::Conv2d<float> conv(cs, &rng);
   F x = Random(1, cs.in_size(), 4), y;
-  t = Time([&] { conv.Forward(x, &y, nullptr); }, 9);
+  t = MedianSeconds([&] { conv.Forward(x, &y, nullptr); }, 9);
   const double conv_gflops = 2.0 * 64 * 9 * 64 * 56 * 56 / t / 1e9;
   std::printf("conv3x3_64_56_ms: %.3f\n", t * 1e3);
   std::printf("conv3x3_64_56_gflops: %.1f\n", conv_gflops);
@@ -166,14 +151,14 @@ pipeline::Status BenchNn() {
     pipeline::Rng r18(9);
     models::ResNet18<float> net(224, 64, &r18);
     F img = Random(1, 3 * 224 * 224, 10), feat;
-    t = Time([&] { net.Forward(img, &feat, nullptr, false); }, 5);
+    t = MedianSeconds([&] { net.Forward(img, &feat, nullptr, false); }, 5);
     std::printf("resnet18_224_ms: %.1f\n", t * 1e3);
   }
   // LSTM step at the Baseline's size, batch 1 and 8.
   models::LSTMCell<float> lstm(3136, 512, &rng);
   for (int B : {1, 8}) {
     F xi = Random(B, 3136, 5), h = F::Zero(B, 512), cc = F::Zero(B, 512), hn, cn;
-    t = Time([&] { lstm.Forward(xi, h, cc, &hn, &cn, nullptr); }, 21);
+    t = MedianSeconds([&] { lstm.Forward(xi, h, cc, &hn, &cn, nullptr); }, 21);
     std::printf("lstm_step_b%d_us: %.1f\n", B, t * 1e6);
   }
   // DETR-size transformer layers (d 256, 8 heads, FFN 2048): encoder over
@@ -185,16 +170,16 @@ pipeline::Status BenchNn() {
     F src = Random(49, 256, 12), pos = Random(49, 256, 13), q = Random(100, 256, 14), qp = Random(100, 256, 15);
     F out, grad;
     models::TransformerEncoderLayer<float>::Cache ce;
-    t = Time([&] { enc.Forward(src, pos, &out, nullptr); }, 21);
+    t = MedianSeconds([&] { enc.Forward(src, pos, &out, nullptr); }, 21);
     std::printf("transformer_encoder_fwd_us: %.1f\n", t * 1e6);
-    t = Time(
+    t = MedianSeconds(
         [&] {
           enc.Forward(src, pos, &out, &ce);
           enc.Backward(out, ce, &grad);
         },
         11);
     std::printf("transformer_encoder_fwd_bwd_us: %.1f\n", t * 1e6);
-    t = Time([&] { dec.Forward(q, src, pos, qp, &out, nullptr); }, 21);
+    t = MedianSeconds([&] { dec.Forward(q, src, pos, qp, &out, nullptr); }, 21);
     std::printf("transformer_decoder_fwd_us: %.1f\n", t * 1e6);
   }
   // The Baseline's training step, counted in environment steps.
@@ -202,7 +187,7 @@ pipeline::Status BenchNn() {
   for (int B : {1, 8}) {
     const int T = 20;
     F maps = Random(B, 512 * 49, 6), tgt = Random(B, 61, 7);
-    t = Time([&] { net.Rollout(T, B, maps, tgt); }, 5);
+    t = MedianSeconds([&] { net.Rollout(T, B, maps, tgt); }, 5);
     std::printf("baseline_train_b%d_steps_per_s: %.0f\n", B, T * B / t);
     if (B == 8) std::printf("baseline_train_steps_per_s: %.0f\n", T * B / t);
   }
@@ -222,7 +207,7 @@ pipeline::Status BenchNn() {
     F v = Random(int(A.rows()), 256, 8), out;
     for (auto be : {graph::SpmmBackend::kSuiteSparse, graph::SpmmBackend::kEigenSparse, graph::SpmmBackend::kDense}) {
       graph::Spmm op(A, be);
-      t = Time([&] { op.Apply(v, &out); }, graphs == 1 ? 201 : 11);
+      t = MedianSeconds([&] { op.Apply(v, &out); }, graphs == 1 ? 201 : 11);
       std::printf("gcn_%s_%d_nodes_us: %.1f\n", graph::BackendName(be), int(A.rows()), t * 1e6);
     }
   }
