@@ -3,6 +3,7 @@ add_library(zsnav_models STATIC
   checkpoint.cc
   nn/detection.cc
   perception/darknet_export.cc
+  perception/detector.cc
   perception/torchvision_io.cc
 )
 target_include_directories(zsnav_models PUBLIC ${PROJECT_SOURCE_DIR})

@@ -225,7 +225,9 @@ class TransformerDecoderLayer {
       *out = t2 + f;
     }
   }
-  void Backward(const Mat<S>& dout, const Cache& k, Mat<S>* dtgt, Mat<S>* dmemory) {
+  // `dquery_pos` (may be null) receives the gradient of the query positions
+  // (DETR's learned query embedding).
+  void Backward(const Mat<S>& dout, const Cache& k, Mat<S>* dtgt, Mat<S>* dmemory, Mat<S>* dquery_pos = nullptr) {
     Mat<S> dq, dk, dv, cq, ck, cv;
     if (!pre_) {
       Mat<S> ds3, df, dt2, ds2, dt1, ds1;
@@ -239,6 +241,7 @@ class TransformerDecoderLayer {
       n1_.Backward(dt1, k.n1, &ds1);
       sa_.Backward(ds1, k.sa, &dq, &dk, &dv);
       *dtgt = ds1 + dq + dk + dv;
+      if (dquery_pos) *dquery_pos = dq + dk + cq;
     } else {
       Mat<S> df, dn3, dn2, dn1;
       ff_.Backward(dout, k.ff, &df);
@@ -252,6 +255,7 @@ class TransformerDecoderLayer {
       Mat<S> ds1 = dq + dk + dv;
       n1_.Backward(ds1, k.n1, &dn1);
       *dtgt = dt1 + dn1;
+      if (dquery_pos) *dquery_pos = dq + dk + cq;
     }
   }
   void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {

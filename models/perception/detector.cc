@@ -1,0 +1,86 @@
+#include "models/perception/detector.h"
+
+#include <limits>
+#include <numeric>
+
+namespace zsnav::models {
+
+double Iou(const Box& a, const Box& b) {
+  const double iw = std::max(0.0, std::min(a[2], b[2]) - std::max(a[0], b[0]));
+  const double ih = std::max(0.0, std::min(a[3], b[3]) - std::max(a[1], b[1]));
+  const double inter = iw * ih;
+  const double uni = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
+  return uni > 0 ? inter / uni : 0.0;
+}
+
+ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
+                          const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou) {
+  ZSNAV_CHECK_EQ(dets.size(), gts.size()) << "AveragePrecision(): images";
+  ApResult r;
+  r.ap.assign(size_t(classes), std::numeric_limits<double>::quiet_NaN());
+  r.positives.assign(size_t(classes), 0);
+  int with_gt = 0;
+  double sum = 0;
+  for (int c = 0; c < classes; ++c) {
+    struct Scored {
+      double score;
+      size_t image;
+      Box box;
+    };
+    std::vector<Scored> all;
+    int npos = 0;
+    for (size_t i = 0; i < gts.size(); ++i) {
+      for (const auto& g : gts[i]) npos += g.cls == c && !g.ignore;
+      for (const auto& d : dets[i])
+        if (d.cls == c) all.push_back({d.score, i, d.xyxy});
+    }
+    r.positives[size_t(c)] = npos;
+    if (npos == 0) continue;
+    // Highest score first; ties by image then box for determinism.
+    std::stable_sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.score > b.score; });
+    std::vector<std::vector<char>> used(gts.size());
+    for (size_t i = 0; i < gts.size(); ++i) used[i].assign(gts[i].size(), 0);
+    std::vector<double> prec, rec;
+    int tp = 0, fp = 0;
+    for (const auto& d : all) {
+      // Best unmatched real ground truth first, then any ignored one.
+      int best = -1;
+      double best_iou = iou;
+      bool best_ignore = false;
+      const auto& g = gts[d.image];
+      for (size_t k = 0; k < g.size(); ++k) {
+        if (g[k].cls != c || used[d.image][k]) continue;
+        const double o = Iou(d.box, g[k].xyxy);
+        if (o < best_iou) continue;
+        // A real match beats an ignored one (COCO).
+        if (best >= 0 && !best_ignore && g[k].ignore) continue;
+        best = int(k), best_iou = o, best_ignore = g[k].ignore;
+      }
+      if (best >= 0 && best_ignore) continue;  // neither TP nor FP
+      if (best >= 0) {
+        used[d.image][size_t(best)] = 1;
+        ++tp;
+      } else {
+        ++fp;
+      }
+      prec.push_back(double(tp) / double(tp + fp));
+      rec.push_back(double(tp) / double(npos));
+    }
+    // Precision envelope, then 101 recall points.
+    for (size_t k = prec.size(); k-- > 1;) prec[k - 1] = std::max(prec[k - 1], prec[k]);
+    double ap = 0;
+    size_t k = 0;
+    for (int t = 0; t <= 100; ++t) {
+      const double rt = t / 100.0;
+      while (k < rec.size() && rec[k] < rt - 1e-12) ++k;
+      ap += k < rec.size() ? prec[k] : 0.0;
+    }
+    r.ap[size_t(c)] = ap / 101.0;
+    sum += r.ap[size_t(c)];
+    ++with_gt;
+  }
+  r.mean = with_gt ? sum / with_gt : 0.0;
+  return r;
+}
+
+}  // namespace zsnav::models

@@ -1,0 +1,305 @@
+// The DETR-style detector of known objects (Carion et al. 2020), trained on
+// frozen backbone maps:
+//
+//   map (C, h, w) -> 1x1 projection to d -> + sine position -> encoder x E
+//   Q learned queries -> decoder x D over the memory -> shared LayerNorm
+//   -> class head (known classes + no-object) and box MLP (3 layers, sigmoid
+//      cx, cy, w, h in [0, 1] of the image) at every decoder layer
+//
+// The set loss (DETR's SetCriterion) per decoder layer, summed over layers
+// (the auxiliary losses): Hungarian matching with cost
+// −p(class) + 5·L1 + 2·(−GIoU); cross-entropy with no-object weight 0.1
+// (normalised by the sum of weights, as PyTorch's weighted mean); L1 and
+// 1 − GIoU summed over matched boxes and divided by the number of boxes.
+// Normalisers are batch-wide and known before the forward pass, so images
+// go forward and backward one at a time.
+//
+// The detector has an output for each known class and for no-object, none
+// for unlabeled objects: unknown and unseen classes are background to it.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "models/nn/attention.h"
+#include "models/nn/detection.h"
+#include "models/nn/layers.h"
+
+namespace zsnav::models {
+
+struct DetectorConfig {
+  int channels = 128, map_side = 3;  // the backbone map
+  int classes = 20;                  // known classes; the head has classes + 1
+  int d = 256, heads = 8, ffn = 512, enc_layers = 2, dec_layers = 2, queries = 16;
+};
+
+// A ground-truth box: known-class index and (cx, cy, w, h) in [0, 1].
+struct DetTarget {
+  int cls = 0;
+  Box cxcywh{0, 0, 0, 0};
+};
+
+struct SetLossWeights {
+  double ce = 1, l1 = 5, giou = 2, no_object = 0.1;
+  double cost_class = 1, cost_l1 = 5, cost_giou = 2;
+};
+
+// One image's set loss against one decoder layer's predictions.
+struct SetLossTerms {
+  double ce = 0, l1 = 0, giou = 0;  // already divided by the batch normalisers
+  std::vector<int> match;           // per target, the query it is matched to
+};
+
+inline double Sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
+
+// The matching and loss of one layer: logits (Q, K+1), boxes (Q, 4) cxcywh
+// after the sigmoid; writes dlogits and dboxes (same shapes). `ce_norm` is
+// the batch's sum of class weights, `num_boxes` its number of targets.
+template <typename S>
+SetLossTerms SetLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vector<DetTarget>& targets,
+                     const SetLossWeights& w, double ce_norm, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes) {
+  const int Q = int(logits.rows()), K1 = int(logits.cols()), T = int(targets.size());
+  ZSNAV_CHECK_LE(T, Q) << "SetLoss(): more targets than queries";
+  Mat<double> prob(Q, K1);
+  for (int q = 0; q < Q; ++q) {
+    double m = -1e300, z = 0;
+    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
+    for (int k = 0; k < K1; ++k) z += (prob(q, k) = std::exp(double(logits(q, k)) - m));
+    prob.row(q) /= z;
+  }
+  SetLossTerms out;
+  if (T > 0) {
+    Mat<double> cost(T, Q);
+    for (int t = 0; t < T; ++t) {
+      const Box tb = CxcywhToXyxy(targets[size_t(t)].cxcywh);
+      for (int q = 0; q < Q; ++q) {
+        double l1 = 0;
+        for (int k = 0; k < 4; ++k) l1 += std::fabs(double(boxes(q, k)) - targets[size_t(t)].cxcywh[size_t(k)]);
+        const Box qb = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
+        cost(t, q) = -w.cost_class * prob(q, targets[size_t(t)].cls) + w.cost_l1 * l1 - w.cost_giou * Giou(qb, tb, nullptr);
+      }
+    }
+    out.match = HungarianMatch(cost);
+  }
+  std::vector<int> cls(size_t(Q), K1 - 1);
+  for (int t = 0; t < T; ++t) cls[size_t(out.match[size_t(t)])] = targets[size_t(t)].cls;
+  dlogits->setZero(Q, K1);
+  dboxes->setZero(Q, 4);
+  for (int q = 0; q < Q; ++q) {
+    const double wq = cls[size_t(q)] == K1 - 1 ? w.no_object : 1.0, s = w.ce * wq / ce_norm;
+    out.ce += -s * std::log(std::max(prob(q, cls[size_t(q)]), 1e-300));
+    for (int k = 0; k < K1; ++k) (*dlogits)(q, k) = S(s * (prob(q, k) - (k == cls[size_t(q)] ? 1.0 : 0.0)));
+  }
+  for (int t = 0; t < T; ++t) {
+    const int q = out.match[size_t(t)];
+    const Box& tc = targets[size_t(t)].cxcywh;
+    const Box qc{double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))};
+    for (int k = 0; k < 4; ++k) {
+      const double d = qc[size_t(k)] - tc[size_t(k)];
+      out.l1 += w.l1 * std::fabs(d) / num_boxes;
+      (*dboxes)(q, k) += S(w.l1 * (d > 0 ? 1 : d < 0 ? -1 : 0) / num_boxes);
+    }
+    Box da;
+    const double g = Giou(CxcywhToXyxy(qc), CxcywhToXyxy(tc), &da);
+    out.giou += w.giou * (1 - g) / num_boxes;
+    const double s = -w.giou / num_boxes;  // d(1 − GIoU) = −dGIoU
+    (*dboxes)(q, 0) += S(s * (da[0] + da[2]));
+    (*dboxes)(q, 1) += S(s * (da[1] + da[3]));
+    (*dboxes)(q, 2) += S(s * 0.5 * (da[2] - da[0]));
+    (*dboxes)(q, 3) += S(s * 0.5 * (da[3] - da[1]));
+  }
+  return out;
+}
+
+template <typename S>
+class Detector {
+ public:
+  struct Output {
+    std::vector<Mat<S>> logits, boxes;  // per decoder layer; back() is the prediction
+    Mat<S> features;                    // (Q, d) the last layer's normalised decoder output
+  };
+  struct Cache {
+    typename Linear<S>::Cache proj;
+    std::vector<typename TransformerEncoderLayer<S>::Cache> enc;
+    std::vector<typename TransformerDecoderLayer<S>::Cache> dec;
+    std::vector<typename LayerNorm<S>::Cache> norm;
+    std::vector<typename Linear<S>::Cache> cls, b1, b2, b3;
+    std::vector<Mat<S>> h1, h2;  // box MLP pre-activations
+  };
+
+  Detector() = default;
+  Detector(const DetectorConfig& c, pipeline::Rng* rng)
+      : cfg_(c),
+        proj_(c.channels, c.d, rng),
+        norm_(c.d),
+        cls_(c.d, c.classes + 1, rng),
+        b1_(c.d, c.d, rng),
+        b2_(c.d, c.d, rng),
+        b3_(c.d, 4, rng) {
+    for (int i = 0; i < c.enc_layers; ++i) enc_.emplace_back(c.d, c.heads, c.ffn, rng);
+    for (int i = 0; i < c.dec_layers; ++i) dec_.emplace_back(c.d, c.heads, c.ffn, rng);
+    query_.Init("query_embed.weight", c.queries, c.d);
+    for (Eigen::Index i = 0; i < query_.value.size(); ++i) query_.value.data()[i] = S(rng->Normal());
+    pos_ = SinePositionEmbedding<S>(c.map_side, c.map_side, c.d / 2);
+  }
+  const DetectorConfig& config() const { return cfg_; }
+  int classes() const { return cfg_.classes; }      // known classes
+  int outputs() const { return cls_.out(); }        // classes + 1 (no-object)
+  int tokens() const { return cfg_.map_side * cfg_.map_side; }
+
+  // One image: `map` is its channel-major row of C*h*w values.
+  void Forward(const S* map, Output* out, Cache* c) const {
+    const int C = cfg_.channels, hw = tokens(), L = cfg_.dec_layers;
+    Mat<S> tok = Eigen::Map<const Mat<S>>(map, C, hw).transpose();
+    Mat<S> mem;
+    proj_.Forward(tok, &mem, c ? &c->proj : nullptr);
+    if (c) c->enc.resize(enc_.size()), c->dec.resize(size_t(L)), c->norm.resize(size_t(L));
+    if (c) c->cls.resize(size_t(L)), c->b1.resize(size_t(L)), c->b2.resize(size_t(L)), c->b3.resize(size_t(L));
+    if (c) c->h1.resize(size_t(L)), c->h2.resize(size_t(L));
+    for (size_t i = 0; i < enc_.size(); ++i) {
+      Mat<S> next;
+      enc_[i].Forward(mem, pos_, &next, c ? &c->enc[i] : nullptr);
+      mem = std::move(next);
+    }
+    Mat<S> tgt = Mat<S>::Zero(cfg_.queries, cfg_.d);
+    out->logits.resize(size_t(L));
+    out->boxes.resize(size_t(L));
+    for (int l = 0; l < L; ++l) {
+      const size_t i = size_t(l);
+      Mat<S> next, o, h1, h2, z;
+      dec_[i].Forward(tgt, mem, pos_, query_.Eff(), &next, c ? &c->dec[i] : nullptr);
+      tgt = std::move(next);
+      norm_.Forward(tgt, &o, c ? &c->norm[i] : nullptr);
+      cls_.Forward(o, &out->logits[i], c ? &c->cls[i] : nullptr);
+      b1_.Forward(o, &h1, c ? &c->b1[i] : nullptr);
+      Mat<S> r1 = h1.cwiseMax(S(0));
+      b2_.Forward(r1, &h2, c ? &c->b2[i] : nullptr);
+      Mat<S> r2 = h2.cwiseMax(S(0));
+      b3_.Forward(r2, &z, c ? &c->b3[i] : nullptr);
+      out->boxes[i] = z.unaryExpr([](S v) { return S(1) / (S(1) + std::exp(-v)); });
+      if (c) c->h1[i] = std::move(h1), c->h2[i] = std::move(h2);
+      if (l == L - 1) out->features = std::move(o);
+    }
+  }
+
+  // Gradients of every layer's logits and (post-sigmoid) boxes; accumulates
+  // into the parameters. `out` is the Forward's output.
+  void Backward(const Output& out, const std::vector<Mat<S>>& dlogits, const std::vector<Mat<S>>& dboxes,
+                const Cache& c) {
+    const int L = cfg_.dec_layers;
+    Mat<S> dtgt = Mat<S>::Zero(cfg_.queries, cfg_.d), dmem = Mat<S>::Zero(tokens(), cfg_.d);
+    for (int l = L - 1; l >= 0; --l) {
+      const size_t i = size_t(l);
+      Mat<S> dz = dboxes[i].cwiseProduct(out.boxes[i].cwiseProduct((S(1) - out.boxes[i].array()).matrix()));
+      Mat<S> dr2, dr1, do1, do2, dO, dh;
+      b3_.Backward(dz, c.b3[i], &dr2);
+      dr2 = dr2.cwiseProduct((c.h2[i].array() > S(0)).template cast<S>().matrix());
+      b2_.Backward(dr2, c.b2[i], &dr1);
+      dr1 = dr1.cwiseProduct((c.h1[i].array() > S(0)).template cast<S>().matrix());
+      b1_.Backward(dr1, c.b1[i], &do1);
+      cls_.Backward(dlogits[i], c.cls[i], &do2);
+      dO = do1 + do2;
+      norm_.Backward(dO, c.norm[i], &dh);
+      dtgt += dh;
+      Mat<S> dprev, dm, dqp;
+      dec_[i].Backward(dtgt, c.dec[i], &dprev, &dm, &dqp);
+      dmem += dm;
+      query_.grad += dqp;
+      dtgt = std::move(dprev);  // the first layer's input is the zero target: dropped
+    }
+    for (size_t i = enc_.size(); i-- > 0;) {
+      Mat<S> dprev;
+      enc_[i].Backward(dmem, c.enc[i], &dprev);
+      dmem = std::move(dprev);
+    }
+    proj_.Backward(dmem, c.proj, nullptr);  // the backbone is frozen
+  }
+
+  // Forward, set loss of every layer, backward, for one image of a batch;
+  // returns the last layer's terms (the auxiliary ones are trained too).
+  SetLossTerms TrainImage(const S* map, const std::vector<DetTarget>& targets, const SetLossWeights& w,
+                          double ce_norm, double num_boxes) {
+    Output out;
+    Cache c;
+    Forward(map, &out, &c);
+    std::vector<Mat<S>> dl(out.logits.size()), db(out.boxes.size());
+    SetLossTerms last;
+    for (size_t l = 0; l < out.logits.size(); ++l)
+      last = SetLoss(out.logits[l], out.boxes[l], targets, w, ce_norm, num_boxes, &dl[l], &db[l]);
+    Backward(out, dl, db, c);
+    return last;
+  }
+
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
+    proj_.VisitParameters(v, Join(p, "input_proj"));
+    for (size_t i = 0; i < enc_.size(); ++i)
+      enc_[i].VisitParameters(v, Join(p, ("transformer.encoder.layers." + std::to_string(i)).c_str()));
+    for (size_t i = 0; i < dec_.size(); ++i)
+      dec_[i].VisitParameters(v, Join(p, ("transformer.decoder.layers." + std::to_string(i)).c_str()));
+    norm_.VisitParameters(v, Join(p, "transformer.decoder.norm"));
+    query_.name = Join(p, "query_embed.weight");
+    v->Visit(&query_);
+    cls_.VisitParameters(v, Join(p, "class_embed"));
+    b1_.VisitParameters(v, Join(p, "bbox_embed.layers.0"));
+    b2_.VisitParameters(v, Join(p, "bbox_embed.layers.1"));
+    b3_.VisitParameters(v, Join(p, "bbox_embed.layers.2"));
+  }
+
+ private:
+  DetectorConfig cfg_;
+  Linear<S> proj_;
+  std::vector<TransformerEncoderLayer<S>> enc_;
+  std::vector<TransformerDecoderLayer<S>> dec_;
+  LayerNorm<S> norm_;
+  Linear<S> cls_, b1_, b2_, b3_;
+  Param<S> query_;
+  Mat<S> pos_;
+};
+
+// One image's detections as DETR's PostProcess: per query, the best known
+// class (no-object excluded) and its probability.
+struct Detection {
+  int query = 0, cls = 0;
+  double score = 0;
+  Box xyxy{0, 0, 0, 0};  // [0, 1] of the image
+};
+template <typename S>
+std::vector<Detection> Postprocess(const Mat<S>& logits, const Mat<S>& boxes) {
+  std::vector<Detection> out;
+  const int K1 = int(logits.cols());
+  for (int q = 0; q < logits.rows(); ++q) {
+    double m = -1e300, z = 0;
+    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
+    for (int k = 0; k < K1; ++k) z += std::exp(double(logits(q, k)) - m);
+    Detection d;
+    d.query = q;
+    d.score = -1;
+    for (int k = 0; k + 1 < K1; ++k) {
+      const double p = std::exp(double(logits(q, k)) - m) / z;
+      if (p > d.score) d.score = p, d.cls = k;
+    }
+    d.xyxy = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
+    out.push_back(d);
+  }
+  return out;
+}
+
+// Average precision at one IoU threshold over a set of images, per class
+// (COCO's 101-point interpolation). Ground truths marked `ignore` neither
+// count as misses nor make a detection that overlaps them a false positive.
+struct GroundTruth {
+  int cls = 0;
+  Box xyxy{0, 0, 0, 0};
+  bool ignore = false;
+};
+struct ApResult {
+  std::vector<double> ap;  // per class; NaN when the class has no ground truth
+  std::vector<int> positives;
+  double mean = 0;  // over classes with ground truth
+};
+ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
+                          const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou = 0.5);
+double Iou(const Box& a, const Box& b);
+
+}  // namespace zsnav::models

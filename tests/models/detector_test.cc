@@ -1,0 +1,128 @@
+// The DETR-style detector: its set loss and every parameter against finite
+// differences (label gradcheck), average precision on hand-made cases, and
+// the model learning one small synthetic set in float.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "models/nn/optim.h"
+#include "models/perception/detector.h"
+#include "tests/support/grad_check.h"
+
+namespace zsnav::models {
+namespace {
+
+using testing::GradCheck;
+using testing::GradCheckEntry;
+using testing::RandomMat;
+
+DetectorConfig SmallConfig() {
+  DetectorConfig c;
+  c.channels = 6, c.map_side = 2, c.classes = 3;
+  c.d = 8, c.heads = 2, c.ffn = 12, c.enc_layers = 1, c.dec_layers = 2, c.queries = 4;
+  return c;
+}
+
+TEST(GradCheck, DetectorSetLossAndParameters) {
+  pipeline::Rng rng(3);
+  Detector<double> det(SmallConfig(), &rng);
+  const Mat<double> map = RandomMat(1, 6 * 4, 11);
+  std::vector<DetTarget> t{{0, {0.3, 0.4, 0.2, 0.3}}, {2, {0.7, 0.6, 0.3, 0.2}}};
+  SetLossWeights w;
+  const double ce_norm = 2 + 0.1 * 2, nb = 2;
+  auto loss = [&]() {
+    Detector<double>::Output out;
+    det.Forward(map.data(), &out, nullptr);
+    double L = 0;
+    Mat<double> dl, db;
+    for (size_t l = 0; l < out.logits.size(); ++l) {
+      auto s = SetLoss(out.logits[l], out.boxes[l], t, w, ce_norm, nb, &dl, &db);
+      L += s.ce + s.l1 + s.giou;
+    }
+    return L;
+  };
+  auto params = CollectParams<double>(&det);
+  std::vector<GradCheckEntry> e;
+  for (auto* p : params) e.push_back({p->name, &p->value, &p->grad});
+  GradCheck gc;
+  auto rep = gc.Check(e, loss, [&]() {
+    ZeroGrad<double>(&det);
+    det.TrainImage(map.data(), t, w, ce_norm, nb);
+  });
+  EXPECT_TRUE(rep.ok) << rep.table;
+  EXPECT_GT(rep.checked, 300);
+  // The head has one output per known class and one for no-object.
+  EXPECT_EQ(det.outputs(), 4);
+}
+
+TEST(AveragePrecision, HandCases) {
+  // One image, two ground truths of class 0; three detections: a hit, a
+  // duplicate of it (FP) and a hit on the second, in that score order.
+  std::vector<std::vector<GroundTruth>> g{{{0, {0, 0, 0.5, 0.5}}, {0, {0.5, 0.5, 1, 1}}}};
+  std::vector<std::vector<Detection>> d{{{0, 0, 0.9, {0, 0, 0.5, 0.5}},
+                                         {1, 0, 0.8, {0.01, 0, 0.5, 0.5}},
+                                         {2, 0, 0.7, {0.5, 0.5, 1, 1}}}};
+  auto r = AveragePrecision(d, g, 2, 0.5);
+  // Precision at recall 0.5 is 1, at recall 1 it is 2/3: AP = (51 * 1 + 50 * 2/3) / 101.
+  EXPECT_NEAR(r.ap[0], (51 + 50 * 2.0 / 3) / 101, 1e-12);
+  EXPECT_TRUE(std::isnan(r.ap[1]));
+  EXPECT_NEAR(r.mean, r.ap[0], 1e-12);
+  // Perfect ordering gives 1; an ignored ground truth swallows its detection.
+  d[0].erase(d[0].begin() + 1);
+  EXPECT_NEAR(AveragePrecision(d, g, 2).ap[0], 1.0, 1e-12);
+  g[0].push_back({0, {0.2, 0.6, 0.4, 0.9}, true});
+  d[0].push_back({3, 0, 0.95, {0.2, 0.6, 0.4, 0.9}});
+  EXPECT_NEAR(AveragePrecision(d, g, 2).ap[0], 1.0, 1e-12);
+  EXPECT_NEAR(Iou({0, 0, 2, 2}, {1, 0, 3, 2}), 1.0 / 3, 1e-12);
+}
+
+// A synthetic set: a map's channel c at token t lights up for an object of
+// class c whose box centre falls in cell t; the detector must learn it.
+TEST(Detector, LearnsASmallSyntheticSet) {
+  DetectorConfig c;
+  c.channels = 3, c.map_side = 2, c.classes = 3;
+  c.d = 32, c.heads = 4, c.ffn = 64, c.enc_layers = 1, c.dec_layers = 2, c.queries = 6;
+  pipeline::Rng rng(5);
+  Detector<float> det(c, &rng);
+  std::vector<Mat<float>> maps;
+  std::vector<std::vector<DetTarget>> targets;
+  for (int n = 0; n < 6; ++n) {
+    Mat<float> m = Mat<float>::Zero(1, 3 * 4);
+    std::vector<DetTarget> t;
+    for (int k = 0; k < 2; ++k) {
+      const int cls = (n + k) % 3, cell = (n * 2 + k * 3) % 4;
+      if (k == 1 && cell == (n * 2) % 4) continue;
+      m(0, cls * 4 + cell) = 1.f;
+      const double cx = 0.25 + 0.5 * (cell % 2), cy = 0.25 + 0.5 * (cell / 2);
+      t.push_back({cls, {cx, cy, 0.3, 0.3}});
+    }
+    maps.push_back(m);
+    targets.push_back(t);
+  }
+  auto params = CollectParams<float>(&det);
+  AdamOptions ao;
+  ao.lr = 1e-3, ao.eps = 1e-8, ao.amsgrad = false;
+  Adam<float> adam(params, ao);
+  SetLossWeights w;
+  double ce_norm = 0, nb = 0;
+  for (const auto& t : targets) ce_norm += double(t.size()) + w.no_object * double(c.queries - int(t.size())), nb += double(t.size());
+  for (int step = 0; step < 400; ++step) {
+    ZeroGrad<float>(&det);
+    for (size_t n = 0; n < maps.size(); ++n) det.TrainImage(maps[n].data(), targets[n], w, ce_norm, nb);
+    adam.Step();
+  }
+  std::vector<std::vector<Detection>> dets;
+  std::vector<std::vector<GroundTruth>> gts;
+  for (size_t n = 0; n < maps.size(); ++n) {
+    Detector<float>::Output out;
+    det.Forward(maps[n].data(), &out, nullptr);
+    dets.push_back(Postprocess(out.logits.back(), out.boxes.back()));
+    gts.emplace_back();
+    for (const auto& t : targets[n]) gts.back().push_back({t.cls, CxcywhToXyxy(t.cxcywh)});
+  }
+  auto ap = AveragePrecision(dets, gts, 3, 0.5);
+  EXPECT_GT(ap.mean, 0.95) << ap.ap[0] << " " << ap.ap[1] << " " << ap.ap[2];
+}
+
+}  // namespace
+}  // namespace zsnav::models
