@@ -18,6 +18,7 @@ add_library(zsnav_data STATIC
   render/renderer.cc
   store/frames.cc
   store/nav_data.cc
+  store/object_buffers.cc
   world/scene_gen.cc
   world/scene_io.cc
   world/world_config.cc

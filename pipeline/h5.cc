@@ -50,6 +50,9 @@ std::string TypeString(hid_t t) {
 }
 
 bool SameKind(hid_t a, hid_t b) {
+  // A half-precision file type reads as float32 (HDF5 converts).
+  if (H5Tget_class(a) == H5T_FLOAT && H5Tget_class(b) == H5T_FLOAT && H5Tget_size(a) == 2 && H5Tget_size(b) == 4)
+    return true;
   return H5Tget_class(a) == H5Tget_class(b) && H5Tget_size(a) == H5Tget_size(b) &&
          (H5Tget_class(a) != H5T_INTEGER || H5Tget_sign(a) == H5Tget_sign(b));
 }
@@ -249,7 +252,17 @@ Status H5File::CreateDataset(const std::string& name, hid_t type, const Dims& di
   // Allocate at creation so the file layout does not depend on write order.
   H5Pset_alloc_time(dcpl.id, H5D_ALLOC_TIME_EARLY);
   H5Pset_fill_time(dcpl.id, H5D_FILL_TIME_ALLOC);
-  Hid ds{H5Dcreate2(id_, name.c_str(), type, space.id, H5P_DEFAULT, dcpl.id, H5P_DEFAULT), H5Dclose};
+  Hid half{-1, H5Tclose};
+  if (opt.float16) {
+    if (!H5Tequal(type, H5T_NATIVE_FLOAT)) return Status::InvalidArgument(Where(name) + ": float16 storage needs float32 data");
+    // IEEE 754 binary16: sign bit 15, exponent bits 10..14 (bias 15), mantissa bits 0..9.
+    half.id = H5Tcopy(H5T_IEEE_F32LE);
+    H5Tset_fields(half.id, 15, 10, 5, 0, 10);
+    H5Tset_size(half.id, 2);
+    H5Tset_ebias(half.id, 15);
+  }
+  Hid ds{H5Dcreate2(id_, name.c_str(), opt.float16 ? half.id : type, space.id, H5P_DEFAULT, dcpl.id, H5P_DEFAULT),
+         H5Dclose};
   if (ds.id < 0) return Status::IoError(Where(name) + ": cannot create dataset " + DimsString(dims));
   return Status::Ok();
 }

@@ -67,6 +67,9 @@ struct DatasetOptions {
   Dims chunk;          // empty: contiguous
   int gzip_level = 0;  // 0: no compression (needs chunk)
   bool shuffle = false;
+  // float32 data stored as IEEE half precision (numpy float16 in h5py);
+  // HDF5 converts on write and read, so callers read it back as float.
+  bool float16 = false;
 };
 
 class H5File {

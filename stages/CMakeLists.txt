@@ -5,6 +5,7 @@ add_library(zsnav_stages STATIC
   eval/evaluate.cc
   formats/ai2thor_export.cc
   formats/ai2thor_import.cc
+  perception/detector_stage.cc
   perception/perception_stages.cc
   world/episodes_stage.cc
   world/graph_stage.cc

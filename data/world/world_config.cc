@@ -71,6 +71,7 @@ Status WorldConfig::MergeJson(const Json& j, const std::string& where) {
   f.Get("visibility_distance", &visibility_distance);
   f.Get("min_visible_pixels", &min_visible_pixels);
   f.Get("gzip_level", &gzip_level);
+  f.Get("perception_float16", &perception_float16);
   f.Get("episodes_per_room_type", &episodes_per_room_type);
   f.Get("max_steps_train", &max_steps_train);
   f.Get("max_steps_eval", &max_steps_eval);
@@ -103,6 +104,7 @@ Json WorldConfig::ToJson() const {
               {"visibility_distance", visibility_distance},
               {"min_visible_pixels", min_visible_pixels},
               {"gzip_level", gzip_level},
+              {"perception_float16", perception_float16},
               {"episodes_per_room_type", episodes_per_room_type},
               {"max_steps_train", max_steps_train},
               {"max_steps_eval", max_steps_eval},

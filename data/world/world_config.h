@@ -31,6 +31,9 @@ struct WorldConfig {
   double visibility_distance = 1.5;
   int min_visible_pixels = 6;
   int gzip_level = 1;  // frames compression (0: none)
+  // Perception: feature maps and object-buffer features stored as float16
+  // (half the disk; read back as float32).
+  bool perception_float16 = false;
   // Episodes.
   int episodes_per_room_type = 40;  // val and test lists; 250 in paper
   int max_steps_train = 30, max_steps_eval = 100, max_steps_eval_large = 200;

@@ -26,8 +26,10 @@ const char* kUsage =
     "usage: zsnav <command> [options]   (zsnav <command> --help)\n"
     "  world     build a world: scenes, render, graph, episodes (resumable)\n"
     "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
-    "  stage     run one stage: scenes|render|graph|features --scene NAME, or episodes|backbone\n"
-    "  perception  pretrain the backbone on known classes and write feature maps (--world DIR)\n"
+    "  stage     run one stage: scenes|render|graph|features|buffers --scene NAME, or\n"
+    "            episodes|backbone|detector\n"
+    "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
+    "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
     "  evaluate  SR/SPL of an agent (random|oracle) on a world's val or test episodes\n"
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
@@ -147,6 +149,8 @@ int CmdStage(int argc, char** argv) {
     s = stages::RunEpisodesStage(dir, cfg.value(), opt, &skipped);
   } else if (stage == "backbone") {
     s = stages::RunBackboneStage(dir, cfg.value(), opt, &skipped);
+  } else if (stage == "detector") {
+    s = stages::RunDetectorStage(dir, cfg.value(), opt, &skipped);
   } else {
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
@@ -160,9 +164,12 @@ int CmdStage(int argc, char** argv) {
       s = stages::RunGraphStage(dir, cfg.value(), spec.value(), opt, &skipped);
     else if (stage == "features")
       s = stages::RunFeaturesStage(dir, cfg.value(), spec.value(), opt, &skipped);
+    else if (stage == "buffers")
+      s = stages::RunBuffersStage(dir, cfg.value(), spec.value(), opt, &skipped);
     else
       return Fail(Status::InvalidArgument(
-          "zsnav stage: expected scenes|render|graph|episodes|backbone|features, got '" + stage + "'"));
+          "zsnav stage: expected scenes|render|graph|episodes|backbone|features|detector|buffers, got '" + stage +
+          "'"));
   }
   if (!s.ok()) return Fail(s);
   if (skipped)
@@ -187,6 +194,31 @@ int CmdEvaluate(int argc, char** argv) {
   auto r = stages::Evaluate(o, &md);
   if (!r.ok()) return Fail(r.status());
   std::printf("%s", md.c_str());
+  return 0;
+}
+
+int CmdEvaluateDetector(int argc, char** argv) {
+  po::options_description d("zsnav evaluate-detector");
+  std::string world, split, out;
+  int max_states = 0;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
+      "split", po::value<std::string>(&split)->default_value("val"), "train | val | test")(
+      "max-states", po::value<int>(&max_states)->default_value(0), "states per scene (0: all)")(
+      "out", po::value<std::string>(&out), "write the result JSON here");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  const int si = data::SplitIndex(split);
+  if (si < 0) return Fail(Status::InvalidArgument("--split: expected train|val|test, got '" + split + "'"));
+  auto cfg = stages::LoadWorld(world);
+  if (!cfg.ok()) return Fail(cfg.status());
+  auto e = stages::EvaluateDetector(world, cfg.value(), si, max_states);
+  if (!e.ok()) return Fail(e.status());
+  if (!out.empty()) {
+    Status ws = pipeline::WriteFileAtomic(out, stages::DetectorEvaluationJson(e.value()) + "\n");
+    if (!ws.ok()) return Fail(ws);
+  }
+  std::printf("%s", stages::DetectorEvaluationMarkdown(e.value()).c_str());
   return 0;
 }
 
@@ -303,6 +335,7 @@ int main(int argc, char** argv) {
   if (cmd == "plan") return CmdWorld(argc - 1, argv + 1, true);
   if (cmd == "stage") return CmdStage(argc - 1, argv + 1);
   if (cmd == "evaluate") return CmdEvaluate(argc - 1, argv + 1);
+  if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);
   if (cmd == "catalog") return CmdCatalog(argc - 1, argv + 1);
   if (cmd == "export") return CmdFormat(argc - 1, argv + 1, true);
   if (cmd == "perception") return CmdPerception(argc - 1, argv + 1);

@@ -5,6 +5,7 @@
 
 #include "data/catalog/catalog.h"
 #include "data/store/nav_data.h"
+#include "data/store/object_buffers.h"
 #include "graph/state_graph.h"
 #include "pipeline/artifact.h"
 #include "pipeline/json_config.h"
@@ -178,9 +179,16 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
   // ResNet-18 (512x7x7), zsnav's for the smaller members.
   const std::string feat = FeaturesPath(w.dir, spec.name);
   if (pipeline::FileExists(feat)) {
-    auto fi = pipeline::CheckArtifact(feat, "features", kFeaturesSchema);
-    if (!fi.ok()) return fi.status();
-    auto fh = H5File::Open(feat);
+    // Maps imported from another dataset have no backbone in this world:
+    // their schema is checked, their origin is the import's provenance.
+    StatusOr<H5File> fh = Status::DataError("unset");
+    if (pipeline::FileExists(BackbonePath(w.dir))) {
+      fh = OpenDerived(feat, "features", kFeaturesSchema, "backbone", BackbonePath(w.dir), "backbone",
+                       kBackboneSchema);
+    } else {
+      auto info = pipeline::CheckArtifact(feat, "features", kFeaturesSchema);
+      fh = info.ok() ? H5File::Open(feat) : StatusOr<H5File>(info.status());
+    }
     if (!fh.ok()) return fh.status();
     auto c = fh.value().GetAttrInt("/", "channels");
     auto side = fh.value().GetAttrInt("/", "map_side");
@@ -196,6 +204,57 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
     }
     ZSNAV_RETURN_IF_ERROR(out.value().Close());
     made.push_back(name);
+  }
+
+  // Object buffers, when the detector ran: VTNet's DETR table and ORG/HOZ's
+  // per-category table. Boxes go in 300-px coordinates whatever the frame
+  // size, since both code lines divide by 300.
+  const std::string buf = BuffersPath(w.dir, spec.name);
+  if (pipeline::FileExists(buf)) {
+    auto bh = OpenDerived(buf, "buffers", kBuffersSchema, "detector", DetectorPath(w.dir), "detector", kDetectorSchema);
+    if (!bh.ok()) return bh.status();
+    auto ob = data::ReadObjectBuffers(bh.value());
+    if (!ob.ok()) return ob.status();
+    const data::ObjectBuffers& b = ob.value();
+    if (b.num_states() != S)
+      return Status::DataError(buf + ": expected " + std::to_string(S) + " states (the graph's), found " +
+                               std::to_string(b.num_states()));
+    auto dq = pipeline::H5File::Open(DetectorPath(w.dir));
+    if (!dq.ok()) return dq.status();
+    auto queries = dq.value().GetAttrInt("/", "queries");
+    if (!queries.ok()) return queries.status();
+    const int K = b.classes, Q = std::max<int>(int(queries.value()), K);
+    const std::string vt_name = "detr_features_" + std::to_string(K) + "cls.hdf5";
+    const std::string hoz_name = "det_feature_" + std::to_string(K) + "_cates.hdf5";
+    auto vt = H5File::Create(dir + "/" + vt_name);
+    if (!vt.ok()) return vt.status();
+    auto hz = H5File::Create(dir + "/" + hoz_name);
+    if (!hz.ok()) return hz.status();
+    const int fd = std::min(b.dim, 256), ad = std::min(b.app_dim, 512);
+    std::vector<float> vrow, hrow;
+    for (int s = 0; s < S; ++s) {
+      vrow.assign(size_t(Q) * 264, 0.f);
+      hrow.assign(size_t(K) * 517, 0.f);
+      int r = 0;
+      for (int n = b.offsets[size_t(s)]; n < b.offsets[size_t(s) + 1]; ++n, ++r) {
+        const size_t nn = size_t(n), c = size_t(b.cls[nn]);
+        float* v = &vrow[size_t(r) * 264];
+        for (int k = 0; k < fd; ++k) v[k] = b.feature[nn * size_t(b.dim) + size_t(k)];
+        v[256] = b.score[nn];
+        v[257] = float(c + 1);  // 1-based target class; K + 1 would be no-object (zeroed, as --detr-padding)
+        for (int k = 0; k < 4; ++k) v[260 + k] = 300.f * b.box[nn * 4 + size_t(k)];
+        float* h = &hrow[c * 517];
+        for (int k = 0; k < ad; ++k) h[k] = b.appearance[nn * size_t(b.app_dim) + size_t(k)];
+        for (int k = 0; k < 4; ++k) h[512 + k] = 300.f * b.box[nn * 4 + size_t(k)];
+        h[516] = b.score[nn];
+      }
+      ZSNAV_RETURN_IF_ERROR(vt.value().Write("/" + keys[size_t(s)], Dims{hsize_t(Q), 264}, vrow.data()));
+      ZSNAV_RETURN_IF_ERROR(hz.value().Write("/" + keys[size_t(s)], Dims{hsize_t(K), 517}, hrow.data()));
+    }
+    ZSNAV_RETURN_IF_ERROR(vt.value().Close());
+    ZSNAV_RETURN_IF_ERROR(hz.value().Close());
+    made.push_back(vt_name);
+    made.push_back(hoz_name);
   }
 
   Json files = {
@@ -220,6 +279,16 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
        "classes of the training scenes (multi-label BCE), frames resized to 224, "
        "normalised (v/255-0.5)/0.25, BatchNorm in inference mode"},
       {"zsnav_featuremap.hdf5", "state -> float32 (1, C, h, w): the same for a smaller ResNet-18-family member"}};
+  const std::string K = std::to_string(cat.Targets(cfg.family, data::TargetKind::kKnown).size());
+  files["detr_features_" + K + "cls.hdf5"] =
+      "state -> float32 (Q, 264), VTNet's DETR layout: a row per detected known class (its best query; "
+      "the other rows zero, as --detr-padding): [0:256] decoder feature (zero-padded when d < 256), [256] score, "
+      "[257] class 1.." + K + " in the catalog's known order, [258:260] 0, [260:264] x1,y1,x2,y2 in 300-px "
+      "coordinates";
+  files["det_feature_" + K + "_cates.hdf5"] =
+      "state -> float32 (" + K + ", 517), ORG/HOZ's layout: a row per known class in the catalog's known "
+      "order, zeros when not detected: [0:512] backbone map mean-pooled over the box (zero-padded when C < 512), "
+      "[512:516] x1,y1,x2,y2 in 300-px coordinates, [516] score";
   Json made_j = Json::object();
   for (const auto& m : made) made_j[m] = files[m];
   Json prov = {{"zsnav_version", pipeline::kZsnavVersion},

@@ -181,6 +181,7 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
   p.config_json = bi.value().config_json;
   p.inputs["backbone"] = bi.value().fingerprint;
   p.inputs["frames"] = fi.value().fingerprint;
+  p.inputs["float16"] = cfg.perception_float16 ? "1" : "0";
   const std::string out = FeaturesPath(dir, spec.name);
   *skipped = !opt.force && pipeline::IsUpToDate(out, p);
   if (*skipped) return Status::Ok();
@@ -209,6 +210,7 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
   ZSNAV_RETURN_IF_ERROR(aw.Open(out, p));
   pipeline::DatasetOptions o;
   o.chunk = {1, hsize_t(C) * hw * hw};
+  o.float16 = cfg.perception_float16;
   ZSNAV_RETURN_IF_ERROR(aw.file().Create<float>("/features", Dims{hsize_t(S), hsize_t(C) * hw * hw}, o));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/features", "layout", std::string("(S, C*h*w) channel-major")));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "channels", int64_t{C}));
@@ -228,23 +230,40 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
 }
 
 Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool force) {
-  pipeline::StderrProgress bp("backbone", "steps");
-  StageOptions opt;
-  opt.force = force;
-  opt.progress = &bp;
-  bool skipped = false;
-  ZSNAV_RETURN_IF_ERROR(RunBackboneStage(dir, cfg, opt, &skipped));
-  bp.Finish(skipped ? "up to date" : "trained");
-  pipeline::StderrProgress fp("features", "scenes");
   const auto specs = data::ListScenes(cfg);
-  for (size_t i = 0; i < specs.size(); ++i) {
-    StageOptions o2;
-    o2.force = force;
-    ZSNAV_RETURN_IF_ERROR(RunFeaturesStage(dir, cfg, specs[i], o2, &skipped));
-    fp.Update(int64_t(i + 1), int64_t(specs.size()));
-  }
-  fp.Finish(std::to_string(specs.size()) + " scenes");
-  return Status::Ok();
+  bool skipped = false;
+  auto per_scene = [&](const char* name, auto run) -> Status {
+    pipeline::StderrProgress pr(name, "scenes");
+    for (size_t i = 0; i < specs.size(); ++i) {
+      StageOptions o;
+      o.force = force;
+      ZSNAV_RETURN_IF_ERROR(run(specs[i], o));
+      pr.Update(int64_t(i + 1), int64_t(specs.size()));
+    }
+    pr.Finish(std::to_string(specs.size()) + " scenes");
+    return Status::Ok();
+  };
+  auto once = [&](const char* name, const char* unit, auto run) -> Status {
+    pipeline::StderrProgress pr(name, unit);
+    StageOptions o;
+    o.force = force;
+    o.progress = &pr;
+    ZSNAV_RETURN_IF_ERROR(run(o));
+    pr.Finish(skipped ? "up to date" : "trained");
+    return Status::Ok();
+  };
+  ZSNAV_RETURN_IF_ERROR(once("backbone", "steps", [&](const StageOptions& o) {
+    return RunBackboneStage(dir, cfg, o, &skipped);
+  }));
+  ZSNAV_RETURN_IF_ERROR(per_scene("features", [&](const data::SceneSpec& s, const StageOptions& o) {
+    return RunFeaturesStage(dir, cfg, s, o, &skipped);
+  }));
+  ZSNAV_RETURN_IF_ERROR(once("detector", "steps", [&](const StageOptions& o) {
+    return RunDetectorStage(dir, cfg, o, &skipped);
+  }));
+  return per_scene("buffers", [&](const data::SceneSpec& s, const StageOptions& o) {
+    return RunBuffersStage(dir, cfg, s, o, &skipped);
+  });
 }
 
 }  // namespace zsnav::stages

@@ -3,6 +3,8 @@
 //
 //   backbone  frames/ + scenes/ of the training scenes -> backbone.h5
 //   features  frames/<scene>.h5 + backbone.h5          -> features/<scene>.h5
+//   detector  features/ + frames/ of the training scenes -> detector.h5
+//   buffers   features/<scene>.h5 + detector.h5 + depth -> buffers/<scene>.h5
 //
 // Strict zero-shot: the backbone's training set holds only training-scene
 // frames (which hold no unseen class) and only known-class labels; unknown
@@ -13,11 +15,13 @@
 #include <vector>
 
 #include "data/world/world_config.h"
+#include "models/perception/detector.h"
+#include "pipeline/h5.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
 
-constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1;
+constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1, kDetectorSchema = 1, kBuffersSchema = 1;
 
 struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
@@ -41,10 +45,62 @@ StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& di
 Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
 Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                         const StageOptions& opt, bool* skipped);
-// Both, for every scene.
+// --- The detector of known objects and its object buffers ---------------
+
+struct DetectorSettings {
+  models::DetectorConfig net;  // channels, map_side and classes filled from the backbone
+  int steps = 300, batch = 8, threads = 2;
+  double lr = 1e-4, lr_proj = 1e-4;
+  // Ground truth: known-class instances with at least min_pixels pixels;
+  // smaller ones are "ignore" in evaluation (neither hit nor miss).
+  int min_pixels = 8;
+  double present_threshold = 0.5;  // object buffers: a class is present at this score
+};
+DetectorSettings DetectorFor(const data::WorldConfig& cfg);
+
+struct DetectorSample {
+  int scene = 0, state = 0;
+  std::vector<models::DetTarget> targets;    // training targets (known, >= min_pixels)
+  std::vector<models::GroundTruth> truths;   // evaluation: targets plus ignored small ones
+};
+// The states of every scene of `split` with their known-class boxes.
+// Unknown and unseen instances carry no label (background).
+StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& dir, const data::WorldConfig& cfg,
+                                                           int split, std::vector<std::string>* scenes);
+
+Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
+Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
+                       const StageOptions& opt, bool* skipped);
+
+// The trained detector of a world (refused when detector.h5 was made from
+// another backbone than the world's).
+StatusOr<models::Detector<float>> LoadDetector(const std::string& dir);
+
+struct DetectorEvaluation {
+  std::string split;
+  int images = 0;
+  models::ApResult ap;             // per known class, at IoU 0.5
+  std::vector<std::string> names;  // the known classes
+  double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
+};
+StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,
+                                              int max_states_per_scene = 0);
+std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e);
+std::string DetectorEvaluationJson(const DetectorEvaluation& e);
+
+// Every perception stage, for every scene.
 Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool force);
 
 std::string BackbonePath(const std::string& dir);
 std::string FeaturesPath(const std::string& dir, const std::string& scene);
+std::string DetectorPath(const std::string& dir);
+std::string BuffersPath(const std::string& dir, const std::string& scene);
+
+// Opens a file derived from the world's backbone (features) or detector
+// (buffers) and checks it was made from the current one; the refusal names
+// both (their fingerprints and settings).
+StatusOr<pipeline::H5File> OpenDerived(const std::string& path, const std::string& stage, int64_t schema,
+                                       const std::string& upstream_name, const std::string& upstream_path,
+                                       const std::string& upstream_stage, int64_t upstream_schema);
 
 }  // namespace zsnav::stages

@@ -82,7 +82,18 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
           ".h5 FORCE\n\t@$(Z) stage features --world $(W) --scene " + s.name + "\n";
     features += " $(W)/features/" + s.name + ".h5";
   }
-  mk += ".PHONY: perception\nperception:" + features + "\n";
+  // The detector trains on the training scenes' features (and their frames'
+  // boxes); the buffers of a scene need it and the scene's features.
+  std::string train_features, buffers;
+  for (const auto& s : data::ListScenes(cfg))
+    if (s.split == 0) train_features += " $(W)/features/" + s.name + ".h5";
+  mk += "$(W)/detector.h5:" + train_features + " FORCE\n\t@$(Z) stage detector --world $(W)\n";
+  for (const auto& s : data::ListScenes(cfg)) {
+    mk += "$(W)/buffers/" + s.name + ".h5: $(W)/detector.h5 $(W)/features/" + s.name +
+          ".h5 FORCE\n\t@$(Z) stage buffers --world $(W) --scene " + s.name + "\n";
+    buffers += " $(W)/buffers/" + s.name + ".h5";
+  }
+  mk += ".PHONY: perception\nperception:" + features + buffers + "\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

@@ -100,7 +100,10 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
   fm.value().Close();
   std::string lost;
   ASSERT_TRUE(ImportAi2thor(dir + "/e1", dir + "/imported", &lost).ok());
-  ASSERT_TRUE(ExportAi2thor(dir + "/imported", dir + "/e2", nullptr).ok());
+  {
+    Status st = ExportAi2thor(dir + "/imported", dir + "/e2", nullptr);
+    ASSERT_TRUE(st.ok()) << st.message();
+  }
   EXPECT_TRUE(testing::ReadBytes(dir + "/e1/" + spec.name + "/zsnav_featuremap.hdf5") ==
               testing::ReadBytes(dir + "/e2/" + spec.name + "/zsnav_featuremap.hdf5"));
 }

@@ -1,0 +1,543 @@
+// The detector stage (DETR-style set prediction on the frozen backbone maps
+// of the training scenes, known classes only), its evaluation on val, and
+// the object buffers per state.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <thread>
+
+#include "data/catalog/catalog.h"
+#include "data/store/frames.h"
+#include "data/store/object_buffers.h"
+#include "data/world/scene.h"
+#include "graph/state_graph.h"
+#include "models/checkpoint.h"
+#include "models/nn/optim.h"
+#include "pipeline/artifact.h"
+#include "pipeline/json_config.h"
+#include "pipeline/rng.h"
+#include "stages/perception/perception_stages.h"
+#include "stages/world/render_context.h"
+
+namespace zsnav::stages {
+
+using pipeline::Dims;
+using pipeline::H5File;
+using pipeline::Json;
+
+std::string DetectorPath(const std::string& dir) { return dir + "/detector.h5"; }
+std::string BuffersPath(const std::string& dir, const std::string& scene) {
+  return dir + "/buffers/" + scene + ".h5";
+}
+
+DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
+  DetectorSettings s;
+  auto& n = s.net;
+  if (cfg.profile == "paper") {
+    n.d = 256, n.heads = 8, n.ffn = 2048, n.enc_layers = 6, n.dec_layers = 6, n.queries = 100;
+    s.steps = 60000, s.batch = 32, s.min_pixels = 100;
+  } else if (cfg.profile == "default") {
+    n.d = 256, n.heads = 8, n.ffn = 512, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
+    s.steps = 4000, s.batch = 16, s.min_pixels = 20;
+  } else {
+    n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12;
+    s.steps = 300, s.batch = 8, s.min_pixels = 8;
+  }
+  s.lr = 2e-4;
+  return s;
+}
+
+StatusOr<H5File> OpenDerived(const std::string& path, const std::string& stage, int64_t schema,
+                             const std::string& upstream_name, const std::string& upstream_path,
+                             const std::string& upstream_stage, int64_t upstream_schema) {
+  auto info = pipeline::CheckArtifact(path, stage, schema);
+  if (!info.ok()) return info.status();
+  auto up = pipeline::CheckArtifact(upstream_path, upstream_stage, upstream_schema);
+  if (!up.ok()) return up.status();
+  auto f = H5File::Open(path);
+  if (!f.ok()) return f.status();
+  auto inputs = f.value().GetAttrString("/", "zsnav_inputs");
+  if (!inputs.ok()) return inputs.status();
+  std::string made_from;
+  try {
+    made_from = Json::parse(inputs.value()).value(upstream_name, std::string());
+  } catch (const std::exception& e) {
+    return Status::DataError(path + ": zsnav_inputs: expected JSON, found an unreadable value (" + e.what() + ")");
+  }
+  if (made_from != up.value().fingerprint) {
+    auto up_cfg = H5File::Open(upstream_path);
+    return Status::DataError(path + ": made from " + upstream_name + " " + (made_from.empty() ? "(none)" : made_from) +
+                             ", but the world's " + upstream_path + " is " + up.value().fingerprint + " (settings " +
+                             up.value().config_json + "); this file's settings: " + info.value().config_json +
+                             ". Rerun its stage (zsnav stage " + stage + ")");
+  }
+  return std::move(f.value());
+}
+
+namespace {
+
+std::string DetectorConfigJson(const DetectorSettings& s) {
+  const auto& n = s.net;
+  return Json{{"d", n.d},
+              {"heads", n.heads},
+              {"ffn", n.ffn},
+              {"enc_layers", n.enc_layers},
+              {"dec_layers", n.dec_layers},
+              {"queries", n.queries},
+              {"channels", n.channels},
+              {"map_side", n.map_side},
+              {"classes", n.classes},
+              {"steps", s.steps},
+              {"batch", s.batch},
+              {"threads", s.threads},
+              {"lr", s.lr},
+              {"min_pixels", s.min_pixels},
+              {"present_threshold", s.present_threshold},
+              {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer; clip 0.1"}}
+      .dump();
+}
+
+// The backbone map's shape, from the features file's attributes.
+Status MapShape(const H5File& f, int* channels, int* side) {
+  auto c = f.GetAttrInt("/", "channels");
+  auto s = f.GetAttrInt("/", "map_side");
+  if (!c.ok()) return c.status();
+  if (!s.ok()) return s.status();
+  *channels = int(c.value()), *side = int(s.value());
+  return Status::Ok();
+}
+
+data::AgentPose PoseOf(const data::FrameStats& st, int s) {
+  const int32_t* q = &st.states[size_t(s) * 4];
+  data::AgentPose p;
+  p.x = float(st.grid[2] + q[0] * st.grid[4]);
+  p.z = float(st.grid[3] + q[1] * st.grid[4]);
+  p.yaw_deg = float(q[2] * 45);
+  p.horizon_deg = float(graph::kHorizonDeg[q[3]]);
+  return p;
+}
+
+}  // namespace
+
+StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& dir, const data::WorldConfig& cfg,
+                                                           int split, std::vector<std::string>* scenes) {
+  const data::Catalog& cat = data::Catalog::Embedded();
+  const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
+  const DetectorSettings ds = DetectorFor(cfg);
+  const double W = cfg.image_width, H = cfg.image_height;
+  std::vector<DetectorSample> out;
+  WorldPaths w{dir};
+  for (const auto& spec : data::ListScenes(cfg)) {
+    if (spec.split != split) continue;
+    auto scene = LoadSceneArtifact(dir, spec.name, nullptr);
+    if (!scene.ok()) return scene.status();
+    auto ff = H5File::Open(w.frames(spec.name));
+    if (!ff.ok()) return ff.status();
+    auto st = data::ReadFrameStats(ff.value());
+    if (!st.ok()) return st.status();
+    const int si = static_cast<int>(scenes->size());
+    scenes->push_back(spec.name);
+    const auto& fs = st.value();
+    for (int s = 0; s < fs.num_states(); ++s) {
+      DetectorSample b;
+      b.scene = si, b.state = s;
+      std::vector<std::pair<int, models::DetTarget>> sized;
+      for (int k = fs.inst_offsets[size_t(s)]; k < fs.inst_offsets[size_t(s) + 1]; ++k) {
+        const int cls = scene.value().instances[size_t(fs.inst_ids[size_t(k)] - 1)].class_id;
+        const auto it = std::find(known.begin(), known.end(), cls);
+        if (it == known.end()) continue;  // unknown (and, in val/test, unseen): background
+        const int32_t* bb = &fs.inst_bbox[size_t(k) * 4];
+        const models::Box xyxy{bb[0] / W, bb[1] / H, (bb[2] + 1) / W, (bb[3] + 1) / H};
+        models::GroundTruth g;
+        g.cls = int(it - known.begin());
+        g.xyxy = xyxy;
+        g.ignore = fs.inst_pixels[size_t(k)] < ds.min_pixels;
+        b.truths.push_back(g);
+        if (g.ignore) continue;
+        models::DetTarget t;
+        t.cls = g.cls;
+        t.cxcywh = {(xyxy[0] + xyxy[2]) / 2, (xyxy[1] + xyxy[3]) / 2, xyxy[2] - xyxy[0], xyxy[3] - xyxy[1]};
+        sized.push_back({fs.inst_pixels[size_t(k)], t});
+      }
+      // More objects than queries: keep the largest (stable, so deterministic).
+      std::stable_sort(sized.begin(), sized.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+      if (int(sized.size()) > ds.net.queries) sized.resize(size_t(ds.net.queries));
+      for (auto& p : sized) b.targets.push_back(p.second);
+      out.push_back(std::move(b));
+    }
+  }
+  if (out.empty())
+    return Status::DataError(dir + ": no " + std::string(data::kSplits[split]) + "-scene frames for the detector");
+  return out;
+}
+
+Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "detector"));
+  const data::Catalog& cat = data::Catalog::Embedded();
+  DetectorSettings ds = DetectorFor(cfg);
+  ds.net.classes = static_cast<int>(cat.Targets(cfg.family, data::TargetKind::kKnown).size());
+  WorldPaths w{dir};
+  auto bi = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema);
+  if (!bi.ok()) return bi.status();
+  pipeline::Provenance p;
+  p.stage = "detector";
+  p.schema_version = kDetectorSchema;
+  p.inputs["seed"] = std::to_string(cfg.seed);
+  p.inputs["backbone"] = bi.value().fingerprint;
+  std::vector<H5File> feats;
+  for (const auto& spec : data::ListScenes(cfg)) {
+    if (spec.split != 0) continue;
+    auto f = OpenDerived(FeaturesPath(dir, spec.name), "features", kFeaturesSchema, "backbone", BackbonePath(dir),
+                         "backbone", kBackboneSchema);
+    if (!f.ok()) return f.status();
+    auto fi = pipeline::CheckArtifact(FeaturesPath(dir, spec.name), "features", kFeaturesSchema);
+    auto ri = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
+    if (!ri.ok()) return ri.status();
+    p.inputs["features/" + spec.name] = fi.value().fingerprint;
+    p.inputs["frames/" + spec.name] = ri.value().fingerprint;
+    ZSNAV_RETURN_IF_ERROR(MapShape(f.value(), &ds.net.channels, &ds.net.map_side));
+    feats.push_back(std::move(f.value()));
+  }
+  p.config_json = DetectorConfigJson(ds);
+  *skipped = !opt.force && pipeline::IsUpToDate(DetectorPath(dir), p);
+  if (*skipped) return Status::Ok();
+
+  std::vector<std::string> names;
+  auto samples = BuildDetectorSamples(dir, cfg, 0, &names);
+  if (!samples.ok()) return samples.status();
+  pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "detector/init", 0));
+  models::Detector<float> net(ds.net, &init);
+  auto params = models::CollectParams<float>(&net);
+  // Worker copies read the main weights (fast pointers) and keep their own
+  // gradients; the batch is split between them in a fixed order.
+  const int T = std::max(1, ds.threads);
+  std::vector<models::Detector<float>> workers(size_t(T), net);
+  std::vector<std::vector<models::Param<float>*>> wparams;
+  for (auto& wk : workers) {
+    wparams.push_back(models::CollectParams<float>(&wk));
+    for (size_t i = 0; i < params.size(); ++i) wparams.back()[i]->fast = &params[i]->value;
+  }
+  models::AdamOptions ao;
+  ao.lr = ds.lr;
+  ao.eps = 1e-8;
+  ao.amsgrad = false;
+  models::Adam<float> adam(params, ao);
+  models::SetLossWeights lw;
+  const int64_t row = int64_t(ds.net.channels) * ds.net.map_side * ds.net.map_side;
+  models::Mat<float> x(ds.batch, row);
+  std::vector<const DetectorSample*> batch(size_t(ds.batch));
+  std::vector<float> losses, ce, l1, giou;
+  for (int step = 0; step < ds.steps; ++step) {
+    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "detector/batch", uint64_t(step)));
+    double ce_norm = 0, nb = 0;
+    for (int b = 0; b < ds.batch; ++b) {
+      const auto& s = samples.value()[rng.Below(samples.value().size())];
+      batch[size_t(b)] = &s;
+      ZSNAV_RETURN_IF_ERROR(
+          feats[size_t(s.scene)].ReadBlock("/features", hsize_t(s.state), Dims{1, hsize_t(row)}, x.row(b).data()));
+      const double t = double(s.targets.size());
+      ce_norm += t + lw.no_object * (ds.net.queries - t), nb += t;
+    }
+    nb = std::max(nb, 1.0);
+    std::vector<models::SetLossTerms> terms(size_t(ds.batch));
+    auto work = [&](int t) {
+      models::ZeroGrad<float>(&workers[size_t(t)]);
+      for (int b = t; b < ds.batch; b += T)
+        terms[size_t(b)] =
+            workers[size_t(t)].TrainImage(x.row(b).data(), batch[size_t(b)]->targets, lw, ce_norm, nb);
+    };
+    std::vector<std::thread> pool;
+    for (int t = 1; t < T; ++t) pool.emplace_back(work, t);
+    work(0);
+    for (auto& th : pool) th.join();
+    for (size_t i = 0; i < params.size(); ++i) {
+      params[i]->grad = wparams[0][i]->grad;
+      for (int t = 1; t < T; ++t) params[i]->grad += wparams[size_t(t)][i]->grad;
+    }
+    double sce = 0, sl1 = 0, sg = 0;
+    for (const auto& tm : terms) sce += tm.ce, sl1 += tm.l1, sg += tm.giou;
+    const double loss = sce + sl1 + sg;
+    if (!std::isfinite(loss)) return Status::DataError("detector: non-finite loss at step " + std::to_string(step));
+    ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
+    models::ClipGradNorm(params, 0.1);
+    adam.Step();
+    losses.push_back(float(loss)), ce.push_back(float(sce)), l1.push_back(float(sl1)), giou.push_back(float(sg));
+    if (opt.progress) opt.progress->Update(step + 1, ds.steps);
+  }
+  pipeline::ArtifactWriter aw;
+  ZSNAV_RETURN_IF_ERROR(aw.Open(DetectorPath(dir), p));
+  models::CheckpointExtras ex;
+  ex.counters["steps"] = ds.steps;
+  ZSNAV_RETURN_IF_ERROR(models::WriteCheckpoint(&aw.file(), params, nullptr, ex));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss", losses));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_ce", ce));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_l1", l1));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_giou", giou));
+  const auto& n = ds.net;
+  const std::pair<const char*, int> attrs[] = {{"d", n.d},
+                                               {"heads", n.heads},
+                                               {"ffn", n.ffn},
+                                               {"enc_layers", n.enc_layers},
+                                               {"dec_layers", n.dec_layers},
+                                               {"queries", n.queries},
+                                               {"channels", n.channels},
+                                               {"map_side", n.map_side},
+                                               {"classes", n.classes}};
+  for (const auto& a : attrs) ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", a.first, int64_t{a.second}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "samples", int64_t(samples.value().size())));
+  return aw.Commit();
+}
+
+StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
+  auto f = OpenDerived(DetectorPath(dir), "detector", kDetectorSchema, "backbone", BackbonePath(dir), "backbone",
+                       kBackboneSchema);
+  if (!f.ok()) return f.status();
+  models::DetectorConfig c;
+  const std::pair<const char*, int*> attrs[] = {{"d", &c.d},
+                                                {"heads", &c.heads},
+                                                {"ffn", &c.ffn},
+                                                {"enc_layers", &c.enc_layers},
+                                                {"dec_layers", &c.dec_layers},
+                                                {"queries", &c.queries},
+                                                {"channels", &c.channels},
+                                                {"map_side", &c.map_side},
+                                                {"classes", &c.classes}};
+  for (const auto& a : attrs) {
+    auto v = f.value().GetAttrInt("/", a.first);
+    if (!v.ok()) return v.status();
+    *a.second = int(v.value());
+  }
+  pipeline::Rng init(0);
+  models::Detector<float> net(c, &init);
+  models::CheckpointExtras ex;
+  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(f.value(), models::CollectParams<float>(&net), nullptr, &ex));
+  return net;
+}
+
+namespace {
+
+// The per-class best query of one image's final predictions.
+struct BestQuery {
+  int query = -1;
+  double score = 0;
+};
+std::vector<BestQuery> BestPerClass(const models::Mat<float>& logits) {
+  const int Q = int(logits.rows()), K1 = int(logits.cols());
+  std::vector<BestQuery> best(size_t(K1 - 1));
+  for (int q = 0; q < Q; ++q) {
+    double m = -1e300, z = 0;
+    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
+    for (int k = 0; k < K1; ++k) z += std::exp(double(logits(q, k)) - m);
+    for (int k = 0; k + 1 < K1; ++k) {
+      const double p = std::exp(double(logits(q, k)) - m) / z;
+      if (p > best[size_t(k)].score) best[size_t(k)] = {q, p};
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,
+                                              int max_states_per_scene) {
+  const data::Catalog& cat = data::Catalog::Embedded();
+  auto net = LoadDetector(dir);
+  if (!net.ok()) return net.status();
+  const DetectorSettings ds = DetectorFor(cfg);
+  std::vector<std::string> names;
+  auto samples = BuildDetectorSamples(dir, cfg, split, &names);
+  if (!samples.ok()) return samples.status();
+  std::vector<H5File> feats;
+  for (const auto& n : names) {
+    auto f = OpenDerived(FeaturesPath(dir, n), "features", kFeaturesSchema, "backbone", BackbonePath(dir), "backbone",
+                         kBackboneSchema);
+    if (!f.ok()) return f.status();
+    feats.push_back(std::move(f.value()));
+  }
+  DetectorEvaluation e;
+  e.split = data::kSplits[split];
+  for (int c : cat.Targets(cfg.family, data::TargetKind::kKnown)) e.names.push_back(cat.classes()[size_t(c)].name);
+  const auto& dc = net.value().config();
+  const int64_t row = int64_t(dc.channels) * dc.map_side * dc.map_side;
+  std::vector<float> x(static_cast<size_t>(row));
+  std::vector<std::vector<models::Detection>> dets;
+  std::vector<std::vector<models::GroundTruth>> gts;
+  int64_t tp = 0, fp = 0, fn = 0;
+  std::vector<int> per_scene(names.size(), 0);
+  for (const auto& s : samples.value()) {
+    if (max_states_per_scene > 0 && per_scene[size_t(s.scene)]++ >= max_states_per_scene) continue;
+    ZSNAV_RETURN_IF_ERROR(
+        feats[size_t(s.scene)].ReadBlock("/features", hsize_t(s.state), Dims{1, hsize_t(row)}, x.data()));
+    models::Detector<float>::Output out;
+    net.value().Forward(x.data(), &out, nullptr);
+    dets.push_back(models::Postprocess(out.logits.back(), out.boxes.back()));
+    gts.push_back(s.truths);
+    // The buffers' present flags against the classes really there.
+    const auto best = BestPerClass(out.logits.back());
+    std::vector<char> there(best.size(), 0);
+    for (const auto& t : s.targets) there[size_t(t.cls)] = 1;
+    for (size_t c = 0; c < best.size(); ++c) {
+      const bool said = best[c].score >= ds.present_threshold;
+      tp += said && there[c], fp += said && !there[c], fn += !said && there[c];
+    }
+  }
+  e.images = int(dets.size());
+  e.ap = models::AveragePrecision(dets, gts, dc.classes, 0.5);
+  e.precision = tp + fp ? double(tp) / double(tp + fp) : 0.0;
+  e.recall = tp + fn ? double(tp) / double(tp + fn) : 0.0;
+  return e;
+}
+
+std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
+  std::string md = "| class | AP@0.5 | boxes |\n|---|---:|---:|\n";
+  char line[160];
+  for (size_t c = 0; c < e.names.size(); ++c) {
+    if (std::isnan(e.ap.ap[c]))
+      std::snprintf(line, sizeof(line), "| %s | n/a | 0 |\n", e.names[c].c_str());
+    else
+      std::snprintf(line, sizeof(line), "| %s | %.3f | %d |\n", e.names[c].c_str(), e.ap.ap[c], e.ap.positives[c]);
+    md += line;
+  }
+  std::snprintf(line, sizeof(line), "| **mean** | **%.3f** | |\n\n", e.ap.mean);
+  md += line;
+  std::snprintf(line, sizeof(line),
+                "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\nmAP@0.5: %.4f\n",
+                e.split.c_str(), e.images, e.precision, e.recall, e.ap.mean);
+  return md + line;
+}
+
+std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
+  Json per = Json::object();
+  for (size_t c = 0; c < e.names.size(); ++c)
+    per[e.names[c]] = Json{{"ap50", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
+                           {"boxes", e.ap.positives[c]}};
+  return Json{{"split", e.split},
+              {"images", e.images},
+              {"map50", e.ap.mean},
+              {"per_class", per},
+              {"present_precision", e.precision},
+              {"present_recall", e.recall}}
+      .dump(2);
+}
+
+Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
+                       const StageOptions& opt, bool* skipped) {
+  WorldPaths w{dir};
+  auto di = pipeline::CheckArtifact(DetectorPath(dir), "detector", kDetectorSchema);
+  if (!di.ok()) return di.status();
+  auto ff = OpenDerived(FeaturesPath(dir, spec.name), "features", kFeaturesSchema, "backbone", BackbonePath(dir),
+                        "backbone", kBackboneSchema);
+  if (!ff.ok()) return ff.status();
+  auto fi = pipeline::CheckArtifact(FeaturesPath(dir, spec.name), "features", kFeaturesSchema);
+  auto ri = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
+  if (!ri.ok()) return ri.status();
+  const DetectorSettings ds = DetectorFor(cfg);
+  pipeline::Provenance p;
+  p.stage = "buffers";
+  p.schema_version = kBuffersSchema;
+  p.config_json = Json{{"present_threshold", ds.present_threshold},
+                       {"float16", cfg.perception_float16},
+                       {"fov_deg", cfg.fov_deg},
+                       {"camera_height", cfg.camera_height}}
+                      .dump();
+  p.inputs["detector"] = di.value().fingerprint;
+  p.inputs["features"] = fi.value().fingerprint;
+  p.inputs["frames"] = ri.value().fingerprint;
+  const std::string out = BuffersPath(dir, spec.name);
+  *skipped = !opt.force && pipeline::IsUpToDate(out, p);
+  if (*skipped) return Status::Ok();
+
+  auto net = LoadDetector(dir);
+  if (!net.ok()) return net.status();
+  const auto& dc = net.value().config();
+  int C = 0, side = 0;
+  ZSNAV_RETURN_IF_ERROR(MapShape(ff.value(), &C, &side));
+  if (C != dc.channels || side != dc.map_side)
+    return Status::DataError(FeaturesPath(dir, spec.name) + ": expected maps of " + std::to_string(dc.channels) +
+                             "x" + std::to_string(dc.map_side) + "² (the detector's), found " + std::to_string(C) +
+                             "x" + std::to_string(side) + "²");
+  auto fr = H5File::Open(w.frames(spec.name));
+  if (!fr.ok()) return fr.status();
+  auto st = data::ReadFrameStats(fr.value());
+  if (!st.ok()) return st.status();
+  const int S = st.value().num_states(), H = cfg.image_height, W = cfg.image_width, hw = side * side;
+  const int64_t row = int64_t(C) * hw;
+  data::ObjectBuffers b;
+  b.classes = dc.classes, b.dim = dc.d, b.app_dim = C, b.present_threshold = ds.present_threshold;
+  const double t = std::tan(cfg.fov_deg * M_PI / 360.0), aspect = double(W) / H;
+  std::vector<float> x(static_cast<size_t>(row));
+  std::vector<uint16_t> depth(size_t(H) * W);
+  for (int s = 0; s < S; ++s) {
+    const data::AgentPose pose = PoseOf(st.value(), s);
+    b.pose.insert(b.pose.end(), {pose.x, pose.z, pose.yaw_deg, pose.horizon_deg});
+    ZSNAV_RETURN_IF_ERROR(ff.value().ReadBlock("/features", hsize_t(s), Dims{1, hsize_t(row)}, x.data()));
+    models::Detector<float>::Output o;
+    net.value().Forward(x.data(), &o, nullptr);
+    const auto best = BestPerClass(o.logits.back());
+    bool depth_read = false;
+    for (int c = 0; c < dc.classes; ++c) {
+      const BestQuery& bq = best[size_t(c)];
+      if (bq.query < 0 || bq.score < ds.present_threshold) continue;
+      if (!depth_read) {
+        ZSNAV_RETURN_IF_ERROR(fr.value().ReadBlock("/depth", hsize_t(s), Dims{1, hsize_t(H), hsize_t(W)}, depth.data()));
+        depth_read = true;
+      }
+      const int q = bq.query;
+      const models::Box xy = models::CxcywhToXyxy(
+          {o.boxes.back()(q, 0), o.boxes.back()(q, 1), o.boxes.back()(q, 2), o.boxes.back()(q, 3)});
+      b.cls.push_back(c);
+      b.query.push_back(q);
+      b.score.push_back(float(bq.score));
+      for (double v : xy) b.box.push_back(float(std::clamp(v, 0.0, 1.0)));
+      for (int k = 0; k < dc.d; ++k) b.feature.push_back(o.features(q, k));
+      // Appearance: the map's cells that the box overlaps (at least the one
+      // holding its centre), mean-pooled per channel.
+      const double cx = (xy[0] + xy[2]) / 2, cy = (xy[1] + xy[3]) / 2;
+      std::vector<int> cells;
+      for (int gy = 0; gy < side; ++gy)
+        for (int gx = 0; gx < side; ++gx) {
+          const double x0 = double(gx) / side, x1 = double(gx + 1) / side;
+          const double y0 = double(gy) / side, y1 = double(gy + 1) / side;
+          if (xy[0] < x1 && xy[2] > x0 && xy[1] < y1 && xy[3] > y0) cells.push_back(gy * side + gx);
+        }
+      if (cells.empty())
+        cells.push_back(std::clamp(int(cy * side), 0, side - 1) * side + std::clamp(int(cx * side), 0, side - 1));
+      for (int ch = 0; ch < C; ++ch) {
+        double sum = 0;
+        for (int cell : cells) sum += x[size_t(ch) * hw + size_t(cell)];
+        b.appearance.push_back(float(sum / double(cells.size())));
+      }
+      // Position: the median depth of the box's central half, back-projected
+      // through the box centre (the renderer's pinhole camera).
+      std::vector<float> ds_m;
+      const int u0 = std::clamp(int((xy[0] * 0.75 + xy[2] * 0.25) * W), 0, W - 1);
+      const int u1 = std::clamp(int((xy[0] * 0.25 + xy[2] * 0.75) * W), 0, W - 1);
+      const int v0 = std::clamp(int((xy[1] * 0.75 + xy[3] * 0.25) * H), 0, H - 1);
+      const int v1 = std::clamp(int((xy[1] * 0.25 + xy[3] * 0.75) * H), 0, H - 1);
+      for (int v = v0; v <= v1; ++v)
+        for (int u = u0; u <= u1; ++u)
+          if (depth[size_t(v) * W + size_t(u)] > 0) ds_m.push_back(depth[size_t(v) * W + size_t(u)] / 1000.f);
+      float D = 0;
+      if (!ds_m.empty()) {
+        std::nth_element(ds_m.begin(), ds_m.begin() + ds_m.size() / 2, ds_m.end());
+        D = ds_m[ds_m.size() / 2];
+      }
+      b.distance.push_back(D);
+      const double yaw = pose.yaw_deg * M_PI / 180, pitch = pose.horizon_deg * M_PI / 180;
+      const double f[3] = {std::sin(yaw) * std::cos(pitch), -std::sin(pitch), std::cos(yaw) * std::cos(pitch)};
+      const double r[3] = {-std::cos(yaw), 0, std::sin(yaw)};  // screen right = f x up
+      const double u[3] = {r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]};
+      const double xc = (2 * cx - 1) * t * aspect * D, yc = (1 - 2 * cy) * t * D;
+      const double eye[3] = {pose.x, cfg.camera_height, pose.z};
+      for (int k = 0; k < 3; ++k) b.position.push_back(float(eye[k] + r[k] * xc + u[k] * yc + f[k] * D));
+    }
+    b.offsets.push_back(int32_t(b.cls.size()));
+    if (opt.progress) opt.progress->Update(s + 1, S);
+  }
+  pipeline::ArtifactWriter aw;
+  ZSNAV_RETURN_IF_ERROR(aw.Open(out, p));
+  ZSNAV_RETURN_IF_ERROR(data::WriteObjectBuffers(&aw.file(), b, cfg.perception_float16));
+  return aw.Commit();
+}
+
+}  // namespace zsnav::stages

@@ -1,0 +1,244 @@
+// The detector and object-buffer stages on the tiny world: strictly
+// zero-shot training sets, a detector that overfits a few frames,
+// deterministic stages, buffers' shapes and zero rows, refusal of files made
+// from another backbone, and the exported layouts read back by h5py.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+
+#include "data/catalog/catalog.h"
+#include "data/store/frames.h"
+#include "data/store/object_buffers.h"
+#include "data/world/scene.h"
+#include "models/nn/optim.h"
+#include "pipeline/artifact.h"
+#include "pipeline/h5.h"
+#include "pipeline/json_config.h"
+#include "stages/formats/ai2thor.h"
+#include "stages/perception/perception_stages.h"
+#include "stages/world/render_context.h"
+#include "test_paths.h"
+#include "tests/support/osmesa_skip.h"
+#include "tests/support/tiny_world.h"
+
+namespace zsnav::stages {
+namespace {
+
+class DetectorTest : public ::testing::Test {
+ protected:
+  void SetUp() override { ZSNAV_SKIP_WITHOUT_OSMESA(); }
+  // A private copy of the shared tiny world with every perception stage run.
+  static std::string PerceivedTinyWorld(const std::string& name) {
+    std::string src = testing::TinyWorld("thor"), dst = testing::FreshDir(name);
+    std::string cmd = "cp -r '" + src + "/.' '" + dst + "'";
+    EXPECT_EQ(std::system(cmd.c_str()), 0);
+    auto cfg = LoadWorld(dst).value();
+    Status s = RunPerception(dst, cfg, false);
+    EXPECT_TRUE(s.ok()) << s.ToString();
+    return dst;
+  }
+};
+
+TEST_F(DetectorTest, TrainingSetIsStrictlyZeroShot) {
+  std::string dir = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(dir).value();
+  const auto& cat = data::Catalog::Embedded();
+  const auto& known = cat.Targets("thor", data::TargetKind::kKnown);
+  std::vector<std::string> names;
+  auto samples = BuildDetectorSamples(dir, cfg, 0, &names);
+  ASSERT_TRUE(samples.ok()) << samples.status().ToString();
+  int boxes = 0, unknown_seen = 0;
+  for (const auto& n : names) {
+    EXPECT_EQ(FindScene(cfg, n).value().split, 0) << n << " is not a training scene";
+    auto scene = LoadSceneArtifact(dir, n, nullptr).take();
+    for (const auto& inst : scene.instances) {
+      EXPECT_NE(cat.Kind("thor", inst.class_id), data::TargetKind::kUnseen) << n;
+      unknown_seen += cat.Kind("thor", inst.class_id) == data::TargetKind::kUnknown;
+    }
+  }
+  EXPECT_GT(unknown_seen, 0) << "the tiny training scenes should hold unknown objects (as background)";
+  // Every label is a known class index; the boxes are inside the frame.
+  for (const auto& s : samples.value())
+    for (const auto& t : s.targets) {
+      ASSERT_GE(t.cls, 0);
+      ASSERT_LT(t.cls, int(known.size()));
+      EXPECT_GT(t.cxcywh[2], 0);
+      EXPECT_LE(t.cxcywh[0] + t.cxcywh[2] / 2, 1.0 + 1e-9);
+      ++boxes;
+    }
+  EXPECT_GT(boxes, 100);
+  // The detector has an output per known class and one for no-object: none
+  // for unlabeled objects.
+  DetectorSettings ds = DetectorFor(cfg);
+  ds.net.classes = int(known.size());
+  pipeline::Rng r(1);
+  models::Detector<float> det(ds.net, &r);
+  EXPECT_EQ(det.outputs(), int(known.size()) + 1);
+}
+
+TEST_F(DetectorTest, OverfitsAFewTrainingFrames) {
+  std::string dir = PerceivedTinyWorld("detector_overfit");
+  auto cfg = LoadWorld(dir).value();
+  std::vector<std::string> names;
+  auto samples = BuildDetectorSamples(dir, cfg, 0, &names).take();
+  // Eight frames with boxes, from the first training scene.
+  auto ff = pipeline::H5File::Open(FeaturesPath(dir, names[0])).take();
+  int C = int(ff.GetAttrInt("/", "channels").value()), side = int(ff.GetAttrInt("/", "map_side").value());
+  std::vector<models::Mat<float>> maps;
+  std::vector<const DetectorSample*> picked;
+  for (const auto& s : samples) {
+    if (s.scene != 0 || s.targets.empty() || picked.size() == 8) continue;
+    if (!picked.empty() && s.state < picked.back()->state + 40) continue;  // spread over the scene
+    models::Mat<float> m(1, C * side * side);
+    ASSERT_TRUE(ff.ReadBlock("/features", hsize_t(s.state), pipeline::Dims{1, hsize_t(m.cols())}, m.data()).ok());
+    maps.push_back(m);
+    picked.push_back(&s);
+  }
+  ASSERT_EQ(picked.size(), 8u);
+  DetectorSettings ds = DetectorFor(cfg);
+  ds.net.channels = C, ds.net.map_side = side;
+  ds.net.classes = int(data::Catalog::Embedded().Targets("thor", data::TargetKind::kKnown).size());
+  pipeline::Rng r(2);
+  models::Detector<float> det(ds.net, &r);
+  auto params = models::CollectParams<float>(&det);
+  models::AdamOptions ao;
+  ao.lr = 5e-4, ao.eps = 1e-8, ao.amsgrad = false;
+  models::Adam<float> adam(params, ao);
+  models::SetLossWeights w;
+  double ce_norm = 0, nb = 0;
+  for (auto* s : picked) {
+    const double t = double(s->targets.size());
+    ce_norm += t + w.no_object * (ds.net.queries - t), nb += t;
+  }
+  for (int step = 0; step < 500; ++step) {
+    models::ZeroGrad<float>(&det);
+    for (size_t n = 0; n < picked.size(); ++n) det.TrainImage(maps[n].data(), picked[n]->targets, w, ce_norm, nb);
+    models::ClipGradNorm(params, 1.0);
+    adam.Step();
+  }
+  std::vector<std::vector<models::Detection>> dets;
+  std::vector<std::vector<models::GroundTruth>> gts;
+  for (size_t n = 0; n < picked.size(); ++n) {
+    models::Detector<float>::Output out;
+    det.Forward(maps[n].data(), &out, nullptr);
+    dets.push_back(models::Postprocess(out.logits.back(), out.boxes.back()));
+    gts.push_back(picked[n]->truths);
+  }
+  auto ap = models::AveragePrecision(dets, gts, ds.net.classes, 0.5);
+  EXPECT_GT(ap.mean, 0.9);
+}
+
+TEST_F(DetectorTest, StagesAreDeterministicAndBuffersHaveTheirShapes) {
+  std::string dir = PerceivedTinyWorld("detector_run");
+  auto cfg = LoadWorld(dir).value();
+  const int K = int(data::Catalog::Embedded().Targets("thor", data::TargetKind::kKnown).size());
+  // Loss recorded per step; the forced rerun writes the same bytes.
+  const std::string det_bytes = testing::ReadBytes(DetectorPath(dir));
+  bool skipped = false;
+  ASSERT_TRUE(RunDetectorStage(dir, cfg, {}, &skipped).ok());
+  EXPECT_TRUE(skipped);
+  StageOptions force;
+  force.force = true;
+  ASSERT_TRUE(RunDetectorStage(dir, cfg, force, &skipped).ok());
+  EXPECT_TRUE(testing::ReadBytes(DetectorPath(dir)) == det_bytes);
+  const auto spec = data::ListScenes(cfg)[0];
+  const std::string buf_bytes = testing::ReadBytes(BuffersPath(dir, spec.name));
+  ASSERT_TRUE(RunBuffersStage(dir, cfg, spec, force, &skipped).ok());
+  EXPECT_TRUE(testing::ReadBytes(BuffersPath(dir, spec.name)) == buf_bytes);
+
+  auto bf = pipeline::H5File::Open(BuffersPath(dir, spec.name)).take();
+  auto b = data::ReadObjectBuffers(bf).take();
+  auto fr = pipeline::H5File::Open(WorldPaths{dir}.frames(spec.name)).take();
+  auto st = data::ReadFrameStats(fr).take();
+  EXPECT_EQ(b.num_states(), st.num_states());
+  EXPECT_EQ(b.classes, K);
+  EXPECT_EQ(b.dim, DetectorFor(cfg).net.d);
+  // Poses are the states' (cell centre, 45-degree headings, horizons 0/30).
+  for (int s = 0; s < b.num_states(); s += 97) {
+    EXPECT_NEAR(b.Pose(s).x, st.grid[2] + st.states[size_t(s) * 4] * st.grid[4], 1e-5);
+    EXPECT_EQ(b.Pose(s).yaw_deg, 45.f * float(st.states[size_t(s) * 4 + 2]));
+  }
+  // The dense view: a row per known class, zeros (and present 0) where absent.
+  int empty_states = 0, rows = 0;
+  for (int s = 0; s < b.num_states(); ++s) {
+    data::DenseObjects d;
+    b.Dense(s, &d);
+    ASSERT_EQ(d.feature.size(), size_t(K) * size_t(b.dim));
+    ASSERT_EQ(d.box.size(), size_t(K) * 4);
+    for (int c = 0; c < K; ++c) {
+      if (d.present[size_t(c)]) {
+        ++rows;
+        EXPECT_GE(d.score[size_t(c)], b.present_threshold);
+        continue;
+      }
+      EXPECT_EQ(d.score[size_t(c)], 0.f);
+      for (int k = 0; k < b.dim; ++k) ASSERT_EQ(d.feature[size_t(c) * size_t(b.dim) + size_t(k)], 0.f);
+    }
+    empty_states += b.offsets[size_t(s)] == b.offsets[size_t(s) + 1];
+  }
+  EXPECT_EQ(rows, b.rows());
+  EXPECT_GT(empty_states, 0);
+  // The six numbers of MCFM's p for a current-frame object.
+  const auto p = data::DatCoordinates(b.Pose(0), b.Pose(0));
+  const std::array<float, 6> now{0, 0, 0, 1, 0, 1};
+  EXPECT_EQ(p, now);
+}
+
+TEST_F(DetectorTest, FilesFromAnotherBackboneAreRefused) {
+  std::string dir = PerceivedTinyWorld("detector_refuse");
+  auto cfg = LoadWorld(dir).value();
+  const auto spec = data::ListScenes(cfg)[0];
+  // Another backbone: retrained from another seed, features left as they were.
+  const std::string old_fp = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema).value().fingerprint;
+  {
+    auto other = cfg;
+    other.seed = 99;
+    bool sk = false;
+    StageOptions f;
+    f.force = true;
+    ASSERT_TRUE(RunBackboneStage(dir, other, f, &sk).ok());
+  }
+  const std::string new_fp = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema).value().fingerprint;
+  ASSERT_NE(old_fp, new_fp);
+  bool skipped = false;
+  StageOptions force;
+  force.force = true;
+  Status s = RunBuffersStage(dir, cfg, spec, force, &skipped);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("made from backbone"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find(old_fp), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find(new_fp), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find(FeaturesPath(dir, spec.name)), std::string::npos) << s.message();
+  auto d = LoadDetector(dir);
+  ASSERT_FALSE(d.ok());
+  EXPECT_NE(d.status().message().find("detector.h5: made from backbone"), std::string::npos) << d.status().message();
+}
+
+TEST_F(DetectorTest, ExportedLayoutsReadBackWithH5py) {
+  if (std::system("/usr/bin/python3 -c 'import h5py, numpy' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "Debian's python3-h5py not installed (make deps installs it)";
+  std::string dir = PerceivedTinyWorld("detector_export");
+  ASSERT_TRUE(ExportAi2thor(dir, dir + "/e", nullptr).ok());
+  std::string cmd = std::string("/usr/bin/python3 ") + ZSNAV_SOURCE_DIR +
+                    "/tests/python/check_perception_export.py " + dir + "/e " + dir + " > " + dir + "/py.txt 2>&1";
+  int rc = std::system(cmd.c_str());
+  EXPECT_EQ(WEXITSTATUS(rc), 0) << testing::ReadBytes(dir + "/py.txt");
+  EXPECT_NE(testing::ReadBytes(dir + "/py.txt").find("0 failures"), std::string::npos);
+}
+
+TEST_F(DetectorTest, CliEvaluatesTheDetector) {
+  std::string dir = PerceivedTinyWorld("detector_cli");
+  const std::string bin = std::string(ZSNAV_BINARY);
+  const std::string cmd = bin + " evaluate-detector --world " + dir + " --out " + dir + "/det.json > " + dir +
+                          "/det.md 2>/dev/null";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  auto j = pipeline::Json::parse(testing::ReadBytes(dir + "/det.json"));
+  EXPECT_EQ(j["split"], "val");
+  EXPECT_GT(j["images"].get<int>(), 100);
+  EXPECT_EQ(j["per_class"].size(), data::Catalog::Embedded().Targets("thor", data::TargetKind::kKnown).size());
+  EXPECT_NE(testing::ReadBytes(dir + "/det.md").find("mAP@0.5:"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace zsnav::stages
