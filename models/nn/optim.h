@@ -76,6 +76,7 @@ class Adam {
       state_.push_back(std::move(s));
     }
   }
+  void SetLearningRate(double lr) { o_.lr = lr; }
   // One update with the parameters' own gradients, or `grads` (Hogwild:
   // a worker's gradients applied to the shared parameters).
   void Step(const std::vector<const Mat<S>*>* grads = nullptr) {

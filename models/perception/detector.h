@@ -32,6 +32,13 @@ struct DetectorConfig {
   int channels = 128, map_side = 3;  // the backbone map
   int classes = 20;                  // known classes; the head has classes + 1
   int d = 256, heads = 8, ffn = 512, enc_layers = 2, dec_layers = 2, queries = 16;
+  // Anchor queries (after Anchor-DETR/DAB-DETR, with fixed anchors): query q
+  // owns a point of a grid of ceil(sqrt(Q)) columns over the image; its positional
+  // embedding starts as the sine embedding of that point (in the memory's
+  // convention) and its box is sigmoid(z + logit(anchor box)), so each query
+  // predicts offsets near its own place. DETR's slow convergence comes
+  // largely from queries having to learn where to look; this removes it.
+  bool anchors = true;
 };
 
 // A ground-truth box: known-class index and (cx, cy, w, h) in [0, 1].
@@ -142,6 +149,24 @@ class Detector {
     query_.Init("query_embed.weight", c.queries, c.d);
     for (Eigen::Index i = 0; i < query_.value.size(); ++i) query_.value.data()[i] = S(rng->Normal());
     pos_ = SinePositionEmbedding<S>(c.map_side, c.map_side, c.d / 2);
+    anchor_logit_ = Mat<S>::Zero(c.queries, 4);
+    if (c.anchors) {
+      const int g = int(std::ceil(std::sqrt(double(c.queries)))), rows = (c.queries + g - 1) / g;
+      const double side = 1.0 / g, logit_wh = std::log(side / (1 - side));
+      const int F = c.d / 2;
+      for (int q = 0; q < c.queries; ++q) {
+        const double u = ((q % g) + 0.5) / g, v = ((q / g) + 0.5) / rows;
+        anchor_logit_(q, 0) = S(std::log(u / (1 - u))), anchor_logit_(q, 1) = S(std::log(v / (1 - v)));
+        anchor_logit_(q, 2) = anchor_logit_(q, 3) = S(logit_wh);
+        // SinePositionEmbedding's argument for a point at u of a side-h map.
+        const double ye = (v + 0.5 / c.map_side) * 2 * M_PI, xe = (u + 0.5 / c.map_side) * 2 * M_PI;
+        for (int i = 0; i < F; ++i) {
+          const double dim_t = std::pow(10000.0, 2.0 * (i / 2) / F);
+          query_.value(q, i) = S(i % 2 == 0 ? std::sin(ye / dim_t) : std::cos(ye / dim_t));
+          query_.value(q, F + i) = S(i % 2 == 0 ? std::sin(xe / dim_t) : std::cos(xe / dim_t));
+        }
+      }
+    }
   }
   const DetectorConfig& config() const { return cfg_; }
   int classes() const { return cfg_.classes; }      // known classes
@@ -177,6 +202,7 @@ class Detector {
       b2_.Forward(r1, &h2, c ? &c->b2[i] : nullptr);
       Mat<S> r2 = h2.cwiseMax(S(0));
       b3_.Forward(r2, &z, c ? &c->b3[i] : nullptr);
+      z += anchor_logit_;
       out->boxes[i] = z.unaryExpr([](S v) { return S(1) / (S(1) + std::exp(-v)); });
       if (c) c->h1[i] = std::move(h1), c->h2[i] = std::move(h2);
       if (l == L - 1) out->features = std::move(o);
@@ -254,7 +280,7 @@ class Detector {
   LayerNorm<S> norm_;
   Linear<S> cls_, b1_, b2_, b3_;
   Param<S> query_;
-  Mat<S> pos_;
+  Mat<S> pos_, anchor_logit_;  // anchor_logit_: (Q, 4) constant, zero without anchors
 };
 
 // One image's detections as DETR's PostProcess: per query, the best known

@@ -34,16 +34,17 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
   DetectorSettings s;
   auto& n = s.net;
   if (cfg.profile == "paper") {
+    // DETR's own: lr 1e-4, clip 0.1, the drop at 2/3 of the schedule.
     n.d = 256, n.heads = 8, n.ffn = 2048, n.enc_layers = 6, n.dec_layers = 6, n.queries = 100;
-    s.steps = 60000, s.batch = 32, s.min_pixels = 100;
+    s.steps = 60000, s.batch = 32, s.min_pixels = 100, s.lr = 1e-4, s.clip = 0.1, s.lr_drop = 2.0 / 3;
   } else if (cfg.profile == "default") {
-    n.d = 256, n.heads = 8, n.ffn = 512, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
-    s.steps = 4000, s.batch = 16, s.min_pixels = 20;
+    // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps).
+    n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
+    s.steps = 4000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12;
-    s.steps = 300, s.batch = 8, s.min_pixels = 8;
+    s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
   }
-  s.lr = 2e-4;
   return s;
 }
 
@@ -84,6 +85,7 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
               {"enc_layers", n.enc_layers},
               {"dec_layers", n.dec_layers},
               {"queries", n.queries},
+              {"anchors", n.anchors},
               {"channels", n.channels},
               {"map_side", n.map_side},
               {"classes", n.classes},
@@ -91,9 +93,11 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
               {"batch", s.batch},
               {"threads", s.threads},
               {"lr", s.lr},
+              {"clip", s.clip},
+              {"lr_drop", s.lr_drop},
               {"min_pixels", s.min_pixels},
               {"present_threshold", s.present_threshold},
-              {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer; clip 0.1"}}
+              {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer"}}
       .dump();
 }
 
@@ -259,7 +263,8 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
     const double loss = sce + sl1 + sg;
     if (!std::isfinite(loss)) return Status::DataError("detector: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
-    models::ClipGradNorm(params, 0.1);
+    models::ClipGradNorm(params, ds.clip);
+    adam.SetLearningRate(step >= int(ds.lr_drop * ds.steps) ? ds.lr / 10 : ds.lr);
     adam.Step();
     losses.push_back(float(loss)), ce.push_back(float(sce)), l1.push_back(float(sl1)), giou.push_back(float(sg));
     if (opt.progress) opt.progress->Update(step + 1, ds.steps);
@@ -282,7 +287,8 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
                                                {"queries", n.queries},
                                                {"channels", n.channels},
                                                {"map_side", n.map_side},
-                                               {"classes", n.classes}};
+                                               {"classes", n.classes},
+                                               {"anchors", n.anchors ? 1 : 0}};
   for (const auto& a : attrs) ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", a.first, int64_t{a.second}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "samples", int64_t(samples.value().size())));
   return aw.Commit();
@@ -307,6 +313,9 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
     if (!v.ok()) return v.status();
     *a.second = int(v.value());
   }
+  auto anchors = f.value().GetAttrInt("/", "anchors");
+  if (!anchors.ok()) return anchors.status();
+  c.anchors = anchors.value() != 0;
   pipeline::Rng init(0);
   models::Detector<float> net(c, &init);
   models::CheckpointExtras ex;

@@ -30,7 +30,7 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
   if (cfg.profile == "paper")
     s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32;
   else if (cfg.profile == "default")
-    s.input = 96, s.width = 16, s.steps = 400, s.batch = 16;
+    s.input = 192, s.width = 16, s.steps = 400, s.batch = 16;
   else
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;

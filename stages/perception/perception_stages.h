@@ -21,7 +21,7 @@
 
 namespace zsnav::stages {
 
-constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1, kDetectorSchema = 1, kBuffersSchema = 1;
+constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1, kDetectorSchema = 2, kBuffersSchema = 1;
 
 struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
@@ -51,6 +51,8 @@ struct DetectorSettings {
   models::DetectorConfig net;  // channels, map_side and classes filled from the backbone
   int steps = 300, batch = 8, threads = 2;
   double lr = 1e-4, lr_proj = 1e-4;
+  double clip = 0.1;     // global gradient-norm clip
+  double lr_drop = 1.0;  // the learning rate falls 10x after this fraction of the steps (DETR's schedule)
   // Ground truth: known-class instances with at least min_pixels pixels;
   // smaller ones are "ignore" in evaluation (neither hit nor miss).
   int min_pixels = 8;

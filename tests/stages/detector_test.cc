@@ -178,6 +178,7 @@ TEST_F(DetectorTest, StagesAreDeterministicAndBuffersHaveTheirShapes) {
     empty_states += b.offsets[size_t(s)] == b.offsets[size_t(s) + 1];
   }
   EXPECT_EQ(rows, b.rows());
+  EXPECT_GT(rows, 0) << "the tiny detector should find some known objects";
   EXPECT_GT(empty_states, 0);
   // The six numbers of MCFM's p for a current-frame object.
   const auto p = data::DatCoordinates(b.Pose(0), b.Pose(0));
