@@ -214,6 +214,24 @@ Status Renderer::LoadScene(const Scene& scene, const Catalog& catalog) {
   return Status::Ok();
 }
 
+CameraAxes AxesOf(const CameraPose& pose) {
+  const float yaw = static_cast<float>(pose.rotation) * 3.14159265f / 180.f;
+  const float pitch = static_cast<float>(pose.horizon) * 3.14159265f / 180.f;
+  CameraAxes a;
+  a.f = Eigen::Vector3f(std::sin(yaw) * std::cos(pitch), -std::sin(pitch), std::cos(yaw) * std::cos(pitch));
+  a.s = a.f.cross(Eigen::Vector3f(0, 1, 0)).normalized();
+  a.u = a.s.cross(a.f);
+  return a;
+}
+
+Eigen::Vector3f BackProject(const RenderOptions& o, const CameraPose& pose, double cx, double cy, double depth) {
+  const double t = std::tan(o.fov_deg * M_PI / 360.0), aspect = double(o.width) / o.height;
+  const float xc = float((2 * cx - 1) * t * aspect * depth), yc = float((1 - 2 * cy) * t * depth);
+  const CameraAxes a = AxesOf(pose);
+  const Eigen::Vector3f eye(pose.x, float(o.camera_height), pose.z);
+  return eye + a.s * xc + a.u * yc + a.f * float(depth);
+}
+
 void Renderer::Render(const CameraPose& pose, Frame* out) { RenderBatch(&pose, 1, out); }
 
 void Renderer::RenderBatch(const CameraPose* poses, int n, Frame* out) {
@@ -243,12 +261,9 @@ void Renderer::RenderBatch(const CameraPose* poses, int n, Frame* out) {
   glClear(GL_DEPTH_BUFFER_BIT);
   for (int k = 0; k < n; ++k) {
     const CameraPose& pose = poses[k];
-    const float yaw = static_cast<float>(pose.rotation) * 3.14159265f / 180.f;
-    const float pitch = static_cast<float>(pose.horizon) * 3.14159265f / 180.f;
     Eigen::Vector3f eye(pose.x, static_cast<float>(opt_.camera_height), pose.z);
-    Eigen::Vector3f f(std::sin(yaw) * std::cos(pitch), -std::sin(pitch), std::cos(yaw) * std::cos(pitch));
-    Eigen::Vector3f s = f.cross(Eigen::Vector3f(0, 1, 0)).normalized();
-    Eigen::Vector3f u = s.cross(f);
+    const CameraAxes ax = AxesOf(pose);
+    const Eigen::Vector3f &s = ax.s, &u = ax.u, &f = ax.f;
     Eigen::Matrix4f view = Eigen::Matrix4f::Identity();
     view.block<1, 3>(0, 0) = s.transpose();
     view.block<1, 3>(1, 0) = u.transpose();

@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Core>
+
 #include "data/catalog/catalog.h"
 #include "data/world/scene.h"
 #include "pipeline/status.h"
@@ -39,6 +41,17 @@ struct RenderOptions {
   // per batch, so llvmpipe's rasteriser threads share a large frame).
   int max_batch = 16;
 };
+
+// The camera of a pose, as Render() draws it: unit vectors right (s), up
+// (u) and forward (f) in the world; the eye is at (x, camera_height, z).
+struct CameraAxes {
+  Eigen::Vector3f s, u, f;
+};
+CameraAxes AxesOf(const CameraPose& pose);
+// The inverse of Render()'s projection: the world point at planar depth
+// `depth` (metres) through the image point (cx, cy) in [0, 1] of the frame
+// (row 0 at the top).
+Eigen::Vector3f BackProject(const RenderOptions& o, const CameraPose& pose, double cx, double cy, double depth);
 
 class Renderer {
  public:

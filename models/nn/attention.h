@@ -274,6 +274,18 @@ class TransformerDecoderLayer {
   bool pre_ = false;
 };
 
+// DETR's sine embedding of one point given its scaled coordinates
+// (ye, xe in [0, 2π]): y's num_pos_feats values, then x's.
+template <typename S, typename Row>
+void SineEmbedPoint(double ye, double xe, int num_pos_feats, double temperature, Row&& out) {
+  for (int i = 0; i < num_pos_feats; ++i) {
+    const double dim_t = std::pow(temperature, 2.0 * (i / 2) / num_pos_feats);
+    const double py = ye / dim_t, px = xe / dim_t;
+    out(i) = static_cast<S>(i % 2 == 0 ? std::sin(py) : std::cos(py));
+    out(num_pos_feats + i) = static_cast<S>(i % 2 == 0 ? std::sin(px) : std::cos(px));
+  }
+}
+
 // DETR's PositionEmbeddingSine (normalize=True, scale 2π, temperature
 // 10000) for an h x w map: (h*w, 2*num_pos_feats), row-major positions,
 // features [pos_y, pos_x], each interleaving sin (even) and cos (odd).
@@ -282,15 +294,9 @@ Mat<S> SinePositionEmbedding(int h, int w, int num_pos_feats = 128, double tempe
   const double eps = 1e-6, scale = 2 * M_PI;
   Mat<S> out(h * w, 2 * num_pos_feats);
   for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x) {
-      const double ye = (y + 1) / (h + eps) * scale, xe = (x + 1) / (w + eps) * scale;
-      for (int i = 0; i < num_pos_feats; ++i) {
-        const double dim_t = std::pow(temperature, 2.0 * (i / 2) / num_pos_feats);
-        const double py = ye / dim_t, px = xe / dim_t;
-        out(y * w + x, i) = static_cast<S>(i % 2 == 0 ? std::sin(py) : std::cos(py));
-        out(y * w + x, num_pos_feats + i) = static_cast<S>(i % 2 == 0 ? std::sin(px) : std::cos(px));
-      }
-    }
+    for (int x = 0; x < w; ++x)
+      SineEmbedPoint<S>((y + 1) / (h + eps) * scale, (x + 1) / (w + eps) * scale, num_pos_feats, temperature,
+                        out.row(y * w + x));
   return out;
 }
 

@@ -153,18 +153,13 @@ class Detector {
     if (c.anchors) {
       const int g = int(std::ceil(std::sqrt(double(c.queries)))), rows = (c.queries + g - 1) / g;
       const double side = 1.0 / g, logit_wh = std::log(side / (1 - side));
-      const int F = c.d / 2;
       for (int q = 0; q < c.queries; ++q) {
         const double u = ((q % g) + 0.5) / g, v = ((q / g) + 0.5) / rows;
         anchor_logit_(q, 0) = S(std::log(u / (1 - u))), anchor_logit_(q, 1) = S(std::log(v / (1 - v)));
         anchor_logit_(q, 2) = anchor_logit_(q, 3) = S(logit_wh);
-        // SinePositionEmbedding's argument for a point at u of a side-h map.
-        const double ye = (v + 0.5 / c.map_side) * 2 * M_PI, xe = (u + 0.5 / c.map_side) * 2 * M_PI;
-        for (int i = 0; i < F; ++i) {
-          const double dim_t = std::pow(10000.0, 2.0 * (i / 2) / F);
-          query_.value(q, i) = S(i % 2 == 0 ? std::sin(ye / dim_t) : std::cos(ye / dim_t));
-          query_.value(q, F + i) = S(i % 2 == 0 ? std::sin(xe / dim_t) : std::cos(xe / dim_t));
-        }
+        // The memory's embedding convention: cell k of a side-h map sits at (k + 1) / h.
+        SineEmbedPoint<S>((v + 0.5 / c.map_side) * 2 * M_PI, (u + 0.5 / c.map_side) * 2 * M_PI, c.d / 2, 10000.0,
+                          query_.value.row(q));
       }
     }
   }

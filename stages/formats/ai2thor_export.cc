@@ -179,19 +179,11 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
   // ResNet-18 (512x7x7), zsnav's for the smaller members.
   const std::string feat = FeaturesPath(w.dir, spec.name);
   if (pipeline::FileExists(feat)) {
-    // Maps imported from another dataset have no backbone in this world:
-    // their schema is checked, their origin is the import's provenance.
-    StatusOr<H5File> fh = Status::DataError("unset");
-    if (pipeline::FileExists(BackbonePath(w.dir))) {
-      fh = OpenDerived(feat, "features", kFeaturesSchema, "backbone", BackbonePath(w.dir), "backbone",
-                       kBackboneSchema);
-    } else {
-      auto info = pipeline::CheckArtifact(feat, "features", kFeaturesSchema);
-      fh = info.ok() ? H5File::Open(feat) : StatusOr<H5File>(info.status());
-    }
-    if (!fh.ok()) return fh.status();
-    auto c = fh.value().GetAttrInt("/", "channels");
-    auto side = fh.value().GetAttrInt("/", "map_side");
+    auto fd = OpenFeatures(w.dir, spec.name);
+    if (!fd.ok()) return fd.status();
+    const H5File& fh = fd.value().file;
+    auto c = fh.GetAttrInt("/", "channels");
+    auto side = fh.GetAttrInt("/", "map_side");
     if (!c.ok() || !side.ok()) return Status::DataError(feat + ": attributes channels/map_side missing");
     const hsize_t C = hsize_t(c.value()), hw = hsize_t(side.value());
     const std::string name = (C == 512 && hw == 7) ? "resnet18_featuremap.hdf5" : "zsnav_featuremap.hdf5";
@@ -199,7 +191,7 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
     if (!out.ok()) return out.status();
     std::vector<float> row(C * hw * hw);
     for (int s = 0; s < S; ++s) {
-      ZSNAV_RETURN_IF_ERROR(fh.value().ReadBlock("/features", hsize_t(s), Dims{1, C * hw * hw}, row.data()));
+      ZSNAV_RETURN_IF_ERROR(fh.ReadBlock("/features", hsize_t(s), Dims{1, C * hw * hw}, row.data()));
       ZSNAV_RETURN_IF_ERROR(out.value().Write("/" + keys[size_t(s)], Dims{1, C, hw, hw}, row.data()));
     }
     ZSNAV_RETURN_IF_ERROR(out.value().Close());
@@ -211,9 +203,9 @@ Status ExportScene(const WorldPaths& w, const data::WorldConfig& cfg, const data
   // size, since both code lines divide by 300.
   const std::string buf = BuffersPath(w.dir, spec.name);
   if (pipeline::FileExists(buf)) {
-    auto bh = OpenDerived(buf, "buffers", kBuffersSchema, "detector", DetectorPath(w.dir), "detector", kDetectorSchema);
+    auto bh = OpenDerived(buf, "buffers", kBuffersSchema, DetectorPath(w.dir), "detector", kDetectorSchema);
     if (!bh.ok()) return bh.status();
-    auto ob = data::ReadObjectBuffers(bh.value());
+    auto ob = data::ReadObjectBuffers(bh.value().file);
     if (!ob.ok()) return ob.status();
     const data::ObjectBuffers& b = ob.value();
     if (b.num_states() != S)

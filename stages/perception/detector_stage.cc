@@ -8,6 +8,7 @@
 
 #include "data/catalog/catalog.h"
 #include "data/store/frames.h"
+#include "data/render/renderer.h"
 #include "data/store/object_buffers.h"
 #include "data/world/scene.h"
 #include "graph/state_graph.h"
@@ -48,31 +49,36 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
   return s;
 }
 
-StatusOr<H5File> OpenDerived(const std::string& path, const std::string& stage, int64_t schema,
-                             const std::string& upstream_name, const std::string& upstream_path,
-                             const std::string& upstream_stage, int64_t upstream_schema) {
+StatusOr<Derived> OpenDerived(const std::string& path, const std::string& stage, int64_t schema,
+                              const std::string& upstream_path, const std::string& upstream_stage,
+                              int64_t upstream_schema) {
   auto info = pipeline::CheckArtifact(path, stage, schema);
   if (!info.ok()) return info.status();
-  auto up = pipeline::CheckArtifact(upstream_path, upstream_stage, upstream_schema);
-  if (!up.ok()) return up.status();
   auto f = H5File::Open(path);
   if (!f.ok()) return f.status();
   auto inputs = f.value().GetAttrString("/", "zsnav_inputs");
   if (!inputs.ok()) return inputs.status();
   std::string made_from;
   try {
-    made_from = Json::parse(inputs.value()).value(upstream_name, std::string());
+    made_from = Json::parse(inputs.value()).value(upstream_stage, std::string());
   } catch (const std::exception& e) {
     return Status::DataError(path + ": zsnav_inputs: expected JSON, found an unreadable value (" + e.what() + ")");
   }
-  if (made_from != up.value().fingerprint) {
-    auto up_cfg = H5File::Open(upstream_path);
-    return Status::DataError(path + ": made from " + upstream_name + " " + (made_from.empty() ? "(none)" : made_from) +
+  if (made_from.empty() && !pipeline::FileExists(upstream_path))  // imported
+    return Derived{std::move(f.value()), std::move(info.value())};
+  auto up = pipeline::CheckArtifact(upstream_path, upstream_stage, upstream_schema);
+  if (!up.ok()) return up.status();
+  if (made_from != up.value().fingerprint)
+    return Status::DataError(path + ": made from " + upstream_stage + " " + (made_from.empty() ? "(none)" : made_from) +
                              ", but the world's " + upstream_path + " is " + up.value().fingerprint + " (settings " +
                              up.value().config_json + "); this file's settings: " + info.value().config_json +
                              ". Rerun its stage (zsnav stage " + stage + ")");
-  }
-  return std::move(f.value());
+  return Derived{std::move(f.value()), std::move(info.value())};
+}
+
+StatusOr<Derived> OpenFeatures(const std::string& dir, const std::string& scene) {
+  return OpenDerived(FeaturesPath(dir, scene), "features", kFeaturesSchema, BackbonePath(dir), "backbone",
+                     kBackboneSchema);
 }
 
 namespace {
@@ -191,16 +197,14 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   std::vector<H5File> feats;
   for (const auto& spec : data::ListScenes(cfg)) {
     if (spec.split != 0) continue;
-    auto f = OpenDerived(FeaturesPath(dir, spec.name), "features", kFeaturesSchema, "backbone", BackbonePath(dir),
-                         "backbone", kBackboneSchema);
+    auto f = OpenFeatures(dir, spec.name);
     if (!f.ok()) return f.status();
-    auto fi = pipeline::CheckArtifact(FeaturesPath(dir, spec.name), "features", kFeaturesSchema);
     auto ri = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
     if (!ri.ok()) return ri.status();
-    p.inputs["features/" + spec.name] = fi.value().fingerprint;
+    p.inputs["features/" + spec.name] = f.value().info.fingerprint;
     p.inputs["frames/" + spec.name] = ri.value().fingerprint;
-    ZSNAV_RETURN_IF_ERROR(MapShape(f.value(), &ds.net.channels, &ds.net.map_side));
-    feats.push_back(std::move(f.value()));
+    ZSNAV_RETURN_IF_ERROR(MapShape(f.value().file, &ds.net.channels, &ds.net.map_side));
+    feats.push_back(std::move(f.value().file));
   }
   p.config_json = DetectorConfigJson(ds);
   *skipped = !opt.force && pipeline::IsUpToDate(DetectorPath(dir), p);
@@ -295,10 +299,11 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
 }
 
 StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
-  auto f = OpenDerived(DetectorPath(dir), "detector", kDetectorSchema, "backbone", BackbonePath(dir), "backbone",
-                       kBackboneSchema);
-  if (!f.ok()) return f.status();
+  auto d = OpenDerived(DetectorPath(dir), "detector", kDetectorSchema, BackbonePath(dir), "backbone", kBackboneSchema);
+  if (!d.ok()) return d.status();
+  const H5File& f = d.value().file;
   models::DetectorConfig c;
+  int anchors = 0;
   const std::pair<const char*, int*> attrs[] = {{"d", &c.d},
                                                 {"heads", &c.heads},
                                                 {"ffn", &c.ffn},
@@ -307,19 +312,18 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
                                                 {"queries", &c.queries},
                                                 {"channels", &c.channels},
                                                 {"map_side", &c.map_side},
-                                                {"classes", &c.classes}};
+                                                {"classes", &c.classes},
+                                                {"anchors", &anchors}};
   for (const auto& a : attrs) {
-    auto v = f.value().GetAttrInt("/", a.first);
+    auto v = f.GetAttrInt("/", a.first);
     if (!v.ok()) return v.status();
     *a.second = int(v.value());
   }
-  auto anchors = f.value().GetAttrInt("/", "anchors");
-  if (!anchors.ok()) return anchors.status();
-  c.anchors = anchors.value() != 0;
+  c.anchors = anchors != 0;
   pipeline::Rng init(0);
   models::Detector<float> net(c, &init);
   models::CheckpointExtras ex;
-  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(f.value(), models::CollectParams<float>(&net), nullptr, &ex));
+  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(f, models::CollectParams<float>(&net), nullptr, &ex));
   return net;
 }
 
@@ -358,10 +362,9 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   if (!samples.ok()) return samples.status();
   std::vector<H5File> feats;
   for (const auto& n : names) {
-    auto f = OpenDerived(FeaturesPath(dir, n), "features", kFeaturesSchema, "backbone", BackbonePath(dir), "backbone",
-                         kBackboneSchema);
+    auto f = OpenFeatures(dir, n);
     if (!f.ok()) return f.status();
-    feats.push_back(std::move(f.value()));
+    feats.push_back(std::move(f.value().file));
   }
   DetectorEvaluation e;
   e.split = data::kSplits[split];
@@ -434,10 +437,9 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
   WorldPaths w{dir};
   auto di = pipeline::CheckArtifact(DetectorPath(dir), "detector", kDetectorSchema);
   if (!di.ok()) return di.status();
-  auto ff = OpenDerived(FeaturesPath(dir, spec.name), "features", kFeaturesSchema, "backbone", BackbonePath(dir),
-                        "backbone", kBackboneSchema);
-  if (!ff.ok()) return ff.status();
-  auto fi = pipeline::CheckArtifact(FeaturesPath(dir, spec.name), "features", kFeaturesSchema);
+  auto fd = OpenFeatures(dir, spec.name);
+  if (!fd.ok()) return fd.status();
+  H5File& ff = fd.value().file;
   auto ri = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
   if (!ri.ok()) return ri.status();
   const DetectorSettings ds = DetectorFor(cfg);
@@ -450,7 +452,7 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
                        {"camera_height", cfg.camera_height}}
                       .dump();
   p.inputs["detector"] = di.value().fingerprint;
-  p.inputs["features"] = fi.value().fingerprint;
+  p.inputs["features"] = fd.value().info.fingerprint;
   p.inputs["frames"] = ri.value().fingerprint;
   const std::string out = BuffersPath(dir, spec.name);
   *skipped = !opt.force && pipeline::IsUpToDate(out, p);
@@ -460,7 +462,7 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
   if (!net.ok()) return net.status();
   const auto& dc = net.value().config();
   int C = 0, side = 0;
-  ZSNAV_RETURN_IF_ERROR(MapShape(ff.value(), &C, &side));
+  ZSNAV_RETURN_IF_ERROR(MapShape(ff, &C, &side));
   if (C != dc.channels || side != dc.map_side)
     return Status::DataError(FeaturesPath(dir, spec.name) + ": expected maps of " + std::to_string(dc.channels) +
                              "x" + std::to_string(dc.map_side) + "² (the detector's), found " + std::to_string(C) +
@@ -473,13 +475,15 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
   const int64_t row = int64_t(C) * hw;
   data::ObjectBuffers b;
   b.classes = dc.classes, b.dim = dc.d, b.app_dim = C, b.present_threshold = ds.present_threshold;
-  const double t = std::tan(cfg.fov_deg * M_PI / 360.0), aspect = double(W) / H;
+  data::RenderOptions camera;  // the renderer's camera model, for back-projection
+  camera.width = W, camera.height = H, camera.fov_deg = cfg.fov_deg, camera.camera_height = cfg.camera_height;
   std::vector<float> x(static_cast<size_t>(row));
   std::vector<uint16_t> depth(size_t(H) * W);
   for (int s = 0; s < S; ++s) {
     const data::AgentPose pose = PoseOf(st.value(), s);
+    const data::CameraPose cam_pose{pose.x, pose.z, int(pose.yaw_deg), int(pose.horizon_deg)};
     b.pose.insert(b.pose.end(), {pose.x, pose.z, pose.yaw_deg, pose.horizon_deg});
-    ZSNAV_RETURN_IF_ERROR(ff.value().ReadBlock("/features", hsize_t(s), Dims{1, hsize_t(row)}, x.data()));
+    ZSNAV_RETURN_IF_ERROR(ff.ReadBlock("/features", hsize_t(s), Dims{1, hsize_t(row)}, x.data()));
     models::Detector<float>::Output o;
     net.value().Forward(x.data(), &o, nullptr);
     const auto best = BestPerClass(o.logits.back());
@@ -532,13 +536,8 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
         D = ds_m[ds_m.size() / 2];
       }
       b.distance.push_back(D);
-      const double yaw = pose.yaw_deg * M_PI / 180, pitch = pose.horizon_deg * M_PI / 180;
-      const double f[3] = {std::sin(yaw) * std::cos(pitch), -std::sin(pitch), std::cos(yaw) * std::cos(pitch)};
-      const double r[3] = {-std::cos(yaw), 0, std::sin(yaw)};  // screen right = f x up
-      const double u[3] = {r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]};
-      const double xc = (2 * cx - 1) * t * aspect * D, yc = (1 - 2 * cy) * t * D;
-      const double eye[3] = {pose.x, cfg.camera_height, pose.z};
-      for (int k = 0; k < 3; ++k) b.position.push_back(float(eye[k] + r[k] * xc + u[k] * yc + f[k] * D));
+      const Eigen::Vector3f at = data::BackProject(camera, cam_pose, cx, cy, D);
+      b.position.insert(b.position.end(), {at.x(), at.y(), at.z()});
     }
     b.offsets.push_back(int32_t(b.cls.size()));
     if (opt.progress) opt.progress->Update(s + 1, S);

@@ -16,6 +16,7 @@
 
 #include "data/world/world_config.h"
 #include "models/perception/detector.h"
+#include "pipeline/artifact.h"
 #include "pipeline/h5.h"
 #include "stages/world/world_stages.h"
 
@@ -50,7 +51,7 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
 struct DetectorSettings {
   models::DetectorConfig net;  // channels, map_side and classes filled from the backbone
   int steps = 300, batch = 8, threads = 2;
-  double lr = 1e-4, lr_proj = 1e-4;
+  double lr = 1e-4;
   double clip = 0.1;     // global gradient-norm clip
   double lr_drop = 1.0;  // the learning rate falls 10x after this fraction of the steps (DETR's schedule)
   // Ground truth: known-class instances with at least min_pixels pixels;
@@ -98,11 +99,19 @@ std::string FeaturesPath(const std::string& dir, const std::string& scene);
 std::string DetectorPath(const std::string& dir);
 std::string BuffersPath(const std::string& dir, const std::string& scene);
 
-// Opens a file derived from the world's backbone (features) or detector
-// (buffers) and checks it was made from the current one; the refusal names
-// both (their fingerprints and settings).
-StatusOr<pipeline::H5File> OpenDerived(const std::string& path, const std::string& stage, int64_t schema,
-                                       const std::string& upstream_name, const std::string& upstream_path,
-                                       const std::string& upstream_stage, int64_t upstream_schema);
+// A file derived from an upstream artifact of the world (features and the
+// detector from the backbone, buffers from the detector), opened after
+// checking it was made from the current one; the refusal names both (their
+// fingerprints and settings). A file that records no such upstream, in a
+// world without one, is an imported artifact: its own schema is checked.
+struct Derived {
+  pipeline::H5File file;
+  pipeline::ArtifactInfo info;  // the file's own provenance
+};
+StatusOr<Derived> OpenDerived(const std::string& path, const std::string& stage, int64_t schema,
+                              const std::string& upstream_path, const std::string& upstream_stage,
+                              int64_t upstream_schema);
+// features/<scene>.h5, made from the world's backbone.
+StatusOr<Derived> OpenFeatures(const std::string& dir, const std::string& scene);
 
 }  // namespace zsnav::stages

@@ -72,28 +72,23 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
   mk += "$(W)/episodes.h5:" + graphs + " FORCE\n\t@$(Z) stage episodes --world $(W)\n";
   mk += "all: $(W)/episodes.h5\n\n";
   // Perception: the backbone needs the training scenes' frames; features
-  // need it and their scene's frames.
-  std::string train_frames, features;
-  for (const auto& s : data::ListScenes(cfg))
-    if (s.split == 0) train_frames += " $(W)/frames/" + s.name + ".h5";
+  // need it and their scene's frames. The detector trains on the training
+  // scenes' features (and their frames' boxes); the buffers of a scene need
+  // it and the scene's features.
+  std::string train_frames, train_features, per_scene, targets;
+  for (const auto& s : data::ListScenes(cfg)) {
+    const std::string n = s.name;
+    if (s.split == 0) train_frames += " $(W)/frames/" + n + ".h5", train_features += " $(W)/features/" + n + ".h5";
+    per_scene += "$(W)/features/" + n + ".h5: $(W)/backbone.h5 $(W)/frames/" + n +
+                 ".h5 FORCE\n\t@$(Z) stage features --world $(W) --scene " + n + "\n";
+    per_scene += "$(W)/buffers/" + n + ".h5: $(W)/detector.h5 $(W)/features/" + n +
+                 ".h5 FORCE\n\t@$(Z) stage buffers --world $(W) --scene " + n + "\n";
+    targets += " $(W)/features/" + n + ".h5 $(W)/buffers/" + n + ".h5";
+  }
   mk += "$(W)/backbone.h5:" + train_frames + " FORCE\n\t@$(Z) stage backbone --world $(W)\n";
-  for (const auto& s : data::ListScenes(cfg)) {
-    mk += "$(W)/features/" + s.name + ".h5: $(W)/backbone.h5 $(W)/frames/" + s.name +
-          ".h5 FORCE\n\t@$(Z) stage features --world $(W) --scene " + s.name + "\n";
-    features += " $(W)/features/" + s.name + ".h5";
-  }
-  // The detector trains on the training scenes' features (and their frames'
-  // boxes); the buffers of a scene need it and the scene's features.
-  std::string train_features, buffers;
-  for (const auto& s : data::ListScenes(cfg))
-    if (s.split == 0) train_features += " $(W)/features/" + s.name + ".h5";
   mk += "$(W)/detector.h5:" + train_features + " FORCE\n\t@$(Z) stage detector --world $(W)\n";
-  for (const auto& s : data::ListScenes(cfg)) {
-    mk += "$(W)/buffers/" + s.name + ".h5: $(W)/detector.h5 $(W)/features/" + s.name +
-          ".h5 FORCE\n\t@$(Z) stage buffers --world $(W) --scene " + s.name + "\n";
-    buffers += " $(W)/buffers/" + s.name + ".h5";
-  }
-  mk += ".PHONY: perception\nperception:" + features + buffers + "\n";
+  mk += per_scene;
+  mk += ".PHONY: perception\nperception:" + targets + "\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

@@ -16,6 +16,7 @@ import numpy as np
 
 def main(export_dir, world_dir):
     failures = 0
+    total_rows = 0
     scenes = sorted(d for d in os.listdir(export_dir) if os.path.isdir(os.path.join(export_dir, d)))
     for scene in scenes:
         d = os.path.join(export_dir, scene)
@@ -59,6 +60,10 @@ def main(export_dir, world_dir):
             bad += sum(1 for c in absent if np.any(h[c] != 0))
         print("%s: %d states, %d buffer rows, %d bad" % (scene, len(keys), off[-1], bad))
         failures += bad
+        total_rows += int(off[-1])
+    if total_rows == 0:  # the row checks above would have checked nothing
+        print("no buffer rows in any scene")
+        failures += 1
     print("%d failures" % failures)
     return 1 if failures else 0
 
