@@ -1,4 +1,5 @@
 add_library(zsnav_models STATIC
+  baselines/baseline_net.cc
   baselines/simple_agents.cc
   checkpoint.cc
   nn/detection.cc

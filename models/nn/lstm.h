@@ -7,6 +7,8 @@
 #pragma once
 
 #include <cmath>
+#include <cstdint>
+#include <vector>
 
 #include "models/nn/tensor.h"
 
@@ -82,8 +84,11 @@ class LSTMCell {
   // t's output h (zero rows allowed); dh_T, dc_T flow in from beyond the
   // rollout. dxs[t] receives the input gradients; dh0, dc0 those of the
   // initial state. The weight gradients are two GEMMs over all steps.
+  // `resets` (optional, per step, per row): 1 where the state entering step
+  // t was zeroed (a new episode began), so no gradient flows back through it.
   void BackwardSequence(const std::vector<Cache>& caches, const std::vector<Mat<S>>& dh_out, const Mat<S>& dh_T,
-                        const Mat<S>& dc_T, std::vector<Mat<S>>* dxs, Mat<S>* dh0, Mat<S>* dc0) {
+                        const Mat<S>& dc_T, std::vector<Mat<S>>* dxs, Mat<S>* dh0, Mat<S>* dc0,
+                        const std::vector<std::vector<uint8_t>>* resets = nullptr) {
     const size_t T = caches.size();
     ZSNAV_CHECK_EQ(dh_out.size(), T) << "LSTMCell::BackwardSequence(): steps";
     const Eigen::Index n = dh_T.rows();
@@ -97,6 +102,9 @@ class LSTMCell {
       H.middleRows(Eigen::Index(t) * n, n) = caches[t].h_prev;
       dh.noalias() = dg * w_hh.Eff();
       dc = dcp;
+      if (resets)
+        for (Eigen::Index r = 0; r < n; ++r)
+          if ((*resets)[t][size_t(r)]) dh.row(r).setZero(), dc.row(r).setZero();
     }
     w_ih.grad.noalias() += dG.transpose() * X;
     w_hh.grad.noalias() += dG.transpose() * H;

@@ -1,0 +1,225 @@
+// The paper's Baseline ("we feed the current egocentric RGB image embedding,
+// target indicator and the detection results of DETR to LSTM and use A3C"),
+// built as the SAVN line's basemodel (allenai/savn models/basemodel.py):
+//
+//   image   1×1 conv C → img_emb on the backbone map, ReLU
+//   target  TI = one-hot over the I known classes + one "unlabeled" slot,
+//           concatenated with the target's attribute vector → Linear, ReLU
+//   DETR    per known class [f_k^c (d), box (4), score (1)], zeros when
+//           absent, flattened → Linear, ReLU
+//   action  the previous action, one-hot (zeros at an episode's start) → Linear, ReLU
+//   mix     pointwise conv over the cells of [image, target, DETR, action]
+//           (the last three tiled over the cells, as SAVN tiles GloVe), ReLU
+//   LSTMCell(mix · cells → hidden) → actor (6 logits), critic (1 value)
+//
+// Tiling a vector and convolving it pointwise equals adding its projection
+// to every cell, which is how it is computed here (W_mix = [W_img | W_ctx]).
+// The flattened LSTM input is cell-major (cell, channel), a fixed
+// permutation of PyTorch's channel-major flatten. SAVN's dropout (0.25)
+// after the pointwise conv is not used.
+//
+// Batched over B environments; one Rollout holds what Backward needs of up
+// to T steps, stacked (rows t·B + n), so that every weight gradient is one
+// GEMM over the whole rollout.
+#pragma once
+
+#include <vector>
+
+#include "models/nn/layers.h"
+#include "models/nn/lstm.h"
+#include "pipeline/json_config.h"
+#include "pipeline/status.h"
+
+namespace zsnav::models {
+
+constexpr int kNumActions = 6;
+
+struct BaselineConfig {
+  int channels = 512, side = 7;        // the backbone map, C × side × side
+  int classes = 20, attributes = 0;    // I known classes; attribute vector length
+  int det_dim = 256;                   // the detector's decoder feature width d
+  int img_emb = 64, tgt_emb = 64, det_emb = 64, act_emb = 10, mix = 64, hidden = 512;
+
+  int cells() const { return side * side; }
+  int map_dim() const { return channels * cells(); }
+  int target_dim() const { return classes + 1 + attributes; }
+  int det_row() const { return det_dim + 5; }
+  int det_input() const { return classes * det_row(); }
+  int ctx_dim() const { return tgt_emb + det_emb + act_emb; }
+  int lstm_input() const { return mix * cells(); }
+};
+pipeline::Json BaselineConfigToJson(const BaselineConfig& c);
+// `where` names the source (a checkpoint's path) in errors.
+pipeline::StatusOr<BaselineConfig> BaselineConfigFromJson(const pipeline::Json& j, const std::string& where);
+
+template <typename S>
+class BaselineNet {
+ public:
+  // One step's inputs for B environments.
+  struct Input {
+    const Mat<S>* maps = nullptr;    // (B, C·cells) channel-major
+    const Mat<S>* target = nullptr;  // (B, target_dim)
+    const Mat<S>* det = nullptr;     // (B, det_input)
+    const Mat<S>* prev = nullptr;    // (B, 6)
+  };
+  // What Backward needs of a rollout, stacked over steps.
+  struct Rollout {
+    int B = 0, T = 0, steps = 0;
+    Mat<S> cells, e1, m;                   // (T·B·cells, C | img_emb | mix)
+    Mat<S> target, det, prev, ctx, h;      // (T·B, ...)
+    std::vector<typename LSTMCell<S>::Cache> lstm;
+  };
+
+  BaselineNet() = default;
+  BaselineNet(const BaselineConfig& c, pipeline::Rng* rng)
+      : c_(c),
+        img(c.channels, c.img_emb, rng),
+        tgt(c.target_dim(), c.tgt_emb, rng),
+        det(c.det_input(), c.det_emb, rng),
+        act(kNumActions, c.act_emb, rng),
+        mix(c.img_emb, c.mix, rng),
+        ctx(c.ctx_dim(), c.mix, rng, /*bias=*/false),
+        lstm(c.lstm_input(), c.hidden, rng),
+        actor(c.hidden, kNumActions, rng),
+        critic(c.hidden, 1, rng) {
+    // SAVN's norm_col_init: each output row of the actor at norm 0.01, of
+    // the critic at 1.0 (biases 0).
+    for (auto [w, norm] : {std::pair{&actor.weight.value, 0.01}, std::pair{&critic.weight.value, 1.0}})
+      for (Eigen::Index r = 0; r < w->rows(); ++r) w->row(r) *= static_cast<S>(norm / w->row(r).norm());
+  }
+  const BaselineConfig& config() const { return c_; }
+
+  // Sizes the rollout for B environments and up to T steps; steps = 0.
+  void Begin(int B, int T, Rollout* r) const {
+    const Eigen::Index rows = Eigen::Index(T) * B, cr = rows * c_.cells();
+    r->B = B, r->T = T, r->steps = 0;
+    r->cells.resize(cr, c_.channels), r->e1.resize(cr, c_.img_emb), r->m.resize(cr, c_.mix);
+    r->target.resize(rows, c_.target_dim()), r->det.resize(rows, c_.det_input()), r->prev.resize(rows, kNumActions);
+    r->ctx.resize(rows, c_.ctx_dim()), r->h.resize(rows, c_.hidden);
+    r->lstm.resize(size_t(T));
+  }
+
+  // Step r->steps of the rollout: (h, c) in, (h, c) out (rows of
+  // environments that begin an episode must be zeroed by the caller).
+  void Step(const Input& in, Mat<S>* h, Mat<S>* c, Mat<S>* logits, Mat<S>* values, Rollout* r) const {
+    const int B = r->B, P = c_.cells(), t = r->steps;
+    ZSNAV_CHECK_LT(t, r->T) << "BaselineNet::Step(): rollout full";
+    ZSNAV_CHECK(in.maps->rows() == B && in.maps->cols() == c_.map_dim()) << "BaselineNet::Step(): maps shape";
+    ZSNAV_CHECK(in.target->cols() == c_.target_dim() && in.det->cols() == c_.det_input() &&
+                in.prev->cols() == kNumActions)
+        << "BaselineNet::Step(): input widths";
+    const Eigen::Index row0 = Eigen::Index(t) * B, cell0 = row0 * P, BP = Eigen::Index(B) * P;
+    auto cells = r->cells.middleRows(cell0, BP);
+    for (int n = 0; n < B; ++n)
+      cells.middleRows(Eigen::Index(n) * P, P) =
+          Eigen::Map<const Mat<S>>(in.maps->row(n).data(), c_.channels, P).transpose();
+    auto e1 = r->e1.middleRows(cell0, BP);
+    e1.noalias() = cells * img.weight.Eff().transpose();
+    e1.rowwise() += img.bias.Eff().row(0);
+    e1 = e1.cwiseMax(S(0));
+    r->target.middleRows(row0, B) = *in.target;
+    r->det.middleRows(row0, B) = *in.det;
+    r->prev.middleRows(row0, B) = *in.prev;
+    auto ctxv = r->ctx.middleRows(row0, B);
+    Project(tgt, *in.target, ctxv.leftCols(c_.tgt_emb));
+    Project(det, *in.det, ctxv.middleCols(c_.tgt_emb, c_.det_emb));
+    Project(act, *in.prev, ctxv.rightCols(c_.act_emb));
+    Mat<S> cproj = ctxv * ctx.weight.Eff().transpose();
+    auto m = r->m.middleRows(cell0, BP);
+    m.noalias() = e1 * mix.weight.Eff().transpose();
+    m.rowwise() += mix.bias.Eff().row(0);
+    for (int n = 0; n < B; ++n) m.middleRows(Eigen::Index(n) * P, P).rowwise() += cproj.row(n);
+    m = m.cwiseMax(S(0));
+    // Row-major (B·P, mix) is (B, P·mix): the LSTM input without a copy.
+    Mat<S> x = Eigen::Map<const Mat<S>>(m.data(), B, Eigen::Index(P) * c_.mix);
+    Mat<S> hn, cn;
+    lstm.Forward(x, *h, *c, &hn, &cn, &r->lstm[size_t(t)]);
+    *h = std::move(hn), *c = std::move(cn);
+    r->h.middleRows(row0, B) = *h;
+    actor.Forward(*h, logits, nullptr);
+    critic.Forward(*h, values, nullptr);
+    ++r->steps;
+  }
+
+  // Backward through the r->steps steps: dlogits (steps·B, 6), dvalues
+  // (steps·B, 1); resets[t][n] = 1 where environment n began an episode at
+  // step t. Accumulates into every parameter's gradient.
+  void Backward(const Rollout& r, const Mat<S>& dlogits, const Mat<S>& dvalues,
+                const std::vector<std::vector<uint8_t>>& resets) {
+    const int B = r.B, P = c_.cells(), T = r.steps;
+    const Eigen::Index rows = Eigen::Index(T) * B, crows = rows * P;
+    ZSNAV_CHECK(dlogits.rows() == rows && dvalues.rows() == rows) << "BaselineNet::Backward(): rollout rows";
+    const auto H = r.h.topRows(rows);
+    actor.weight.grad.noalias() += dlogits.transpose() * H;
+    actor.bias.grad.row(0) += dlogits.colwise().sum();
+    critic.weight.grad.noalias() += dvalues.transpose() * H;
+    critic.bias.grad.row(0) += dvalues.colwise().sum();
+    Mat<S> dH = dlogits * actor.weight.Eff();
+    dH.noalias() += dvalues * critic.weight.Eff();
+    std::vector<Mat<S>> dh(static_cast<size_t>(T)), dxs;
+    for (int t = 0; t < T; ++t) dh[size_t(t)] = dH.middleRows(Eigen::Index(t) * B, B);
+    Mat<S> dh0, dc0, zero = Mat<S>::Zero(B, c_.hidden);
+    if (size_t(T) == r.lstm.size()) {
+      lstm.BackwardSequence(r.lstm, dh, zero, zero, &dxs, &dh0, &dc0, &resets);
+    } else {  // a rollout cut short
+      std::vector<typename LSTMCell<S>::Cache> caches(r.lstm.begin(), r.lstm.begin() + T);
+      lstm.BackwardSequence(caches, dh, zero, zero, &dxs, &dh0, &dc0, &resets);
+    }
+    // dM (T·B·P, mix), through the ReLU.
+    Mat<S> dm(crows, c_.mix);
+    for (int t = 0; t < T; ++t)
+      dm.middleRows(Eigen::Index(t) * B * P, Eigen::Index(B) * P) =
+          Eigen::Map<const Mat<S>>(dxs[size_t(t)].data(), Eigen::Index(B) * P, c_.mix);
+    dm = dm.cwiseProduct(r.m.topRows(crows).unaryExpr([](S v) { return v > 0 ? S(1) : S(0); }));
+    const auto E1 = r.e1.topRows(crows);
+    mix.weight.grad.noalias() += dm.transpose() * E1;
+    mix.bias.grad.row(0) += dm.colwise().sum();
+    Mat<S> dcproj(rows, c_.mix);
+    for (Eigen::Index q = 0; q < rows; ++q) dcproj.row(q) = dm.middleRows(q * P, P).colwise().sum();
+    const auto CTX = r.ctx.topRows(rows);
+    ctx.weight.grad.noalias() += dcproj.transpose() * CTX;
+    Mat<S> dctx = dcproj * ctx.weight.Eff();
+    dctx = dctx.cwiseProduct(CTX.unaryExpr([](S v) { return v > 0 ? S(1) : S(0); }));
+    ProjectBackward(&tgt, r.target.topRows(rows), dctx.leftCols(c_.tgt_emb));
+    ProjectBackward(&det, r.det.topRows(rows), dctx.middleCols(c_.tgt_emb, c_.det_emb));
+    ProjectBackward(&act, r.prev.topRows(rows), dctx.rightCols(c_.act_emb));
+    Mat<S> de1 = dm * mix.weight.Eff();
+    de1 = de1.cwiseProduct(E1.unaryExpr([](S v) { return v > 0 ? S(1) : S(0); }));
+    img.weight.grad.noalias() += de1.transpose() * r.cells.topRows(crows);
+    img.bias.grad.row(0) += de1.colwise().sum();
+  }
+
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {
+    img.VisitParameters(v, Join(prefix, "image"));
+    tgt.VisitParameters(v, Join(prefix, "target"));
+    det.VisitParameters(v, Join(prefix, "detections"));
+    act.VisitParameters(v, Join(prefix, "action"));
+    mix.VisitParameters(v, Join(prefix, "mix"));
+    ctx.VisitParameters(v, Join(prefix, "mix_context"));
+    lstm.VisitParameters(v, Join(prefix, "lstm"));
+    actor.VisitParameters(v, Join(prefix, "actor"));
+    critic.VisitParameters(v, Join(prefix, "critic"));
+  }
+
+ private:
+  template <typename Out>
+  static void Project(const Linear<S>& l, const Mat<S>& x, Out y) {
+    y.noalias() = x * l.weight.Eff().transpose();
+    y.rowwise() += l.bias.Eff().row(0);
+    y = y.cwiseMax(S(0));
+  }
+  template <typename X, typename D>
+  static void ProjectBackward(Linear<S>* l, const X& x, const D& dy) {
+    l->weight.grad.noalias() += dy.transpose() * x;
+    l->bias.grad.row(0) += dy.colwise().sum();
+  }
+
+  BaselineConfig c_;
+
+ public:
+  Linear<S> img, tgt, det, act, mix, ctx;
+  LSTMCell<S> lstm;
+  Linear<S> actor, critic;
+};
+
+}  // namespace zsnav::models
