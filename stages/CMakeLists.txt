@@ -2,7 +2,11 @@ add_library(zsnav_stages STATIC
   bench/bench.cc
   bench/bench_backbone.cc
   bench/bench_nn.cc
+  bench/bench_train.cc
   eval/evaluate.cc
+  nav/agent.cc
+  nav/nav_world.cc
+  nav/train.cc
   formats/ai2thor_export.cc
   formats/ai2thor_import.cc
   perception/detector_stage.cc

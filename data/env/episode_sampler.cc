@@ -26,6 +26,17 @@ TrainingEpisodeSampler::TrainingEpisodeSampler(const std::vector<NavData>* scene
   if (!groups_.empty()) turn_ = rng_.Below(groups_.size());
 }
 
+std::vector<uint64_t> TrainingEpisodeSampler::State() const {
+  const uint64_t* w = rng_.state();
+  return {w[0], w[1], w[2], w[3], uint64_t(turn_)};
+}
+
+void TrainingEpisodeSampler::Restore(const std::vector<uint64_t>& state) {
+  ZSNAV_CHECK_EQ(state.size(), 5u) << "TrainingEpisodeSampler::Restore(): state words";
+  rng_ = pipeline::Rng::FromState(state.data());
+  turn_ = size_t(state[4]);
+}
+
 Episode TrainingEpisodeSampler::Next() {
   ZSNAV_CHECK(ok()) << "TrainingEpisodeSampler::Next(): no training target";
   const auto& group = groups_[turn_++ % groups_.size()];

@@ -23,6 +23,9 @@ class TrainingEpisodeSampler {
   // False when no scene has a reachable target of an allowed kind.
   bool ok() const { return !groups_.empty(); }
   Episode Next();
+  // The draw position (Rng words and room-type turn), for checkpoints.
+  std::vector<uint64_t> State() const;
+  void Restore(const std::vector<uint64_t>& state);  // a State() of the same scenes and kinds
 
  private:
   struct Option {

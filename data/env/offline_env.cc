@@ -20,6 +20,14 @@ void OfflineEnv::Reset(const Episode& ep) {
   done_ = false;
 }
 
+void OfflineEnv::Restore(const Episode& ep, int state, int steps) {
+  Reset(ep);
+  ZSNAV_CHECK(state >= 0 && state < scene().num_states() && steps >= 0 && steps < ep.max_steps)
+      << "OfflineEnv::Restore(): state " << state << ", steps " << steps;
+  state_ = state;
+  steps_ = steps;
+}
+
 StepResult OfflineEnv::Step(int action) {
   ZSNAV_DCHECK(!done_);
   ZSNAV_DCHECK(action >= 0 && action <= 5);

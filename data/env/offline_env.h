@@ -30,6 +30,8 @@ class OfflineEnv {
 
   // Starts an episode; the scene and target must exist (checked).
   void Reset(const Episode& ep);
+  // Resumes an episode at `state` after `steps` actions (checkpoints).
+  void Restore(const Episode& ep, int state, int steps);
   StepResult Step(int action);
 
   int state() const { return state_; }

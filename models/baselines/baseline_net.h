@@ -23,6 +23,7 @@
 // GEMM over the whole rollout.
 #pragma once
 
+#include <memory>
 #include <vector>
 
 #include "models/nn/layers.h"
@@ -68,6 +69,9 @@ class BaselineNet {
     Mat<S> cells, e1, m;                   // (T·B·cells, C | img_emb | mix)
     Mat<S> target, det, prev, ctx, h;      // (T·B, ...)
     std::vector<typename LSTMCell<S>::Cache> lstm;
+    // The LSTM weights as of Begin(), shareable between rollouts of the
+    // same weights (a rollout and its bootstrap step).
+    std::shared_ptr<const typename LSTMCell<S>::Transposed> wt;
   };
 
   BaselineNet() = default;
@@ -90,7 +94,17 @@ class BaselineNet {
   const BaselineConfig& config() const { return c_; }
 
   // Sizes the rollout for B environments and up to T steps; steps = 0.
-  void Begin(int B, int T, Rollout* r) const {
+  // The weights must not change until the rollout's last Step(). With
+  // `same_weights` (a rollout Begin() saw, or one sharing its weights), the
+  // transposed LSTM weights are kept: evaluation calls Begin per action.
+  void Begin(int B, int T, Rollout* r, const Rollout* same_weights = nullptr) const {
+    if (same_weights && same_weights->wt) {
+      r->wt = same_weights->wt;
+    } else {
+      auto wt = std::make_shared<typename LSTMCell<S>::Transposed>();
+      lstm.Transpose(wt.get());
+      r->wt = std::move(wt);
+    }
     const Eigen::Index rows = Eigen::Index(T) * B, cr = rows * c_.cells();
     r->B = B, r->T = T, r->steps = 0;
     r->cells.resize(cr, c_.channels), r->e1.resize(cr, c_.img_emb), r->m.resize(cr, c_.mix);
@@ -133,7 +147,7 @@ class BaselineNet {
     // Row-major (B·P, mix) is (B, P·mix): the LSTM input without a copy.
     Mat<S> x = Eigen::Map<const Mat<S>>(m.data(), B, Eigen::Index(P) * c_.mix);
     Mat<S> hn, cn;
-    lstm.Forward(x, *h, *c, &hn, &cn, &r->lstm[size_t(t)]);
+    lstm.Forward(x, *h, *c, &hn, &cn, &r->lstm[size_t(t)], r->wt.get());
     *h = std::move(hn), *c = std::move(cn);
     r->h.middleRows(row0, B) = *h;
     actor.Forward(*h, logits, nullptr);

@@ -16,6 +16,11 @@ namespace zsnav::models {
 
 struct AgentInput {
   int step = 0;
+  // Where the agent is: the scene (index into the episode file's scene
+  // list), its state and the episode's target class. Learned agents look
+  // their observation up from these (features, detections, target
+  // indicator); the simple agents ignore them.
+  int scene = 0, state = 0, target_class = 0;
   // The shortest-path action (0..5), given to the Oracle only; -1 otherwise.
   int optimal_action = -1;
 };

@@ -33,13 +33,31 @@ class LSTMCell {
   int hidden() const { return h_; }
   int in() const { return in_; }
 
-  void Forward(const Mat<S>& x, const Mat<S>& h, const Mat<S>& c, Mat<S>* h_out, Mat<S>* c_out, Cache* cache) const {
+  // Transposed copies of the weights, (in, 4H) and (H, 4H): with them the
+  // forward GEMM packs its large operand without transposing it (measured:
+  // at batch 16 and the Baseline's size, packing W_ih^T took twice the
+  // multiply itself). Valid until the weights change.
+  struct Transposed {
+    Mat<S> w_ih_t, w_hh_t;
+  };
+  void Transpose(Transposed* t) const {
+    TransposeTiled(w_ih.Eff(), &t->w_ih_t);
+    TransposeTiled(w_hh.Eff(), &t->w_hh_t);
+  }
+
+  void Forward(const Mat<S>& x, const Mat<S>& h, const Mat<S>& c, Mat<S>* h_out, Mat<S>* c_out, Cache* cache,
+               const Transposed* wt = nullptr) const {
     ZSNAV_CHECK_EQ(x.cols(), in_) << "LSTMCell::Forward(): input width";
     ZSNAV_CHECK_EQ(h.cols(), h_) << "LSTMCell::Forward(): hidden width";
     const Eigen::Index n = x.rows();
     Mat<S> gates(n, 4 * h_);
-    gates.noalias() = x * w_ih.Eff().transpose();
-    gates.noalias() += h * w_hh.Eff().transpose();
+    if (wt) {
+      gates.noalias() = x * wt->w_ih_t;
+      gates.noalias() += h * wt->w_hh_t;
+    } else {
+      gates.noalias() = x * w_ih.Eff().transpose();
+      gates.noalias() += h * w_hh.Eff().transpose();
+    }
     gates.rowwise() += b_ih.Eff().row(0) + b_hh.Eff().row(0);
     auto sig = [](S v) { return S(1) / (S(1) + std::exp(-v)); };
     Mat<S> i = gates.leftCols(h_).unaryExpr(sig), f = gates.middleCols(h_, h_).unaryExpr(sig);

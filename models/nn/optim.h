@@ -157,6 +157,9 @@ class SharedAdam {
     }
   }
   int64_t steps(size_t i) const { return steps_[i]; }
+  // Moments and per-tensor step counts (checkpoints; not while workers push).
+  std::vector<typename Adam<S>::State>& state() { return state_; }
+  std::vector<int64_t>& step_counts() { return steps_; }
 
  private:
   std::vector<Param<S>*> shared_;

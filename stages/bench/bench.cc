@@ -85,7 +85,7 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
   return pipeline::Status::Ok();
 }
 
-pipeline::Status BenchEnv(int64_t steps) {
+data::NavData BenchNavScene() {
   auto c = data::WorldConfig::ForProfile("thor", "paper");
   data::WorldConfig cfg = c.value();
   data::Scene scene = BenchScene(cfg);
@@ -93,18 +93,25 @@ pipeline::Status BenchEnv(int64_t steps) {
   // A target whose success states are one cell's 16 states.
   data::NavData d;
   d.scene = scene.name;
+  d.room_type = 0;
   for (const auto& st : g.states()) d.states.insert(d.states.end(), {st.i, st.j, st.rotation, st.horizon});
   for (const auto& n : g.next_table()) d.next.insert(d.next.end(), n.begin(), n.end());
   std::vector<int> goals;
   for (int s = 0; s < 16; ++s) goals.push_back(s);
   auto dist = g.DistancesTo(goals);
-  d.targets = {0, 0};
+  d.targets = {data::Catalog::Embedded().Targets("thor", data::TargetKind::kKnown)[0], 0};
   d.dist = dist;
   d.optimal_action = g.OptimalActions(dist);
+  return d;
+}
+
+pipeline::Status BenchEnv(int64_t steps) {
+  data::NavData d = BenchNavScene();
   std::vector<data::NavData> scenes{d};
   data::OfflineEnv env(&scenes);
   pipeline::Rng rng(7);
   data::Episode ep;
+  ep.target_class = d.targets[0];
   ep.max_steps = 100;
   // Actions drawn beforehand so the loop times the environment alone.
   std::vector<uint8_t> actions(1 << 16);
@@ -123,7 +130,7 @@ pipeline::Status BenchEnv(int64_t steps) {
   }
   double t1 = NowSeconds();
   std::printf("scene: %s, states: %d, steps: %lld, episodes: %lld, successes: %lld, seconds: %.3f\n",
-              scene.name.c_str(), d.num_states(), (long long)steps, (long long)done_eps, (long long)successes, t1 - t0);
+              d.scene.c_str(), d.num_states(), (long long)steps, (long long)done_eps, (long long)successes, t1 - t0);
   std::printf("env_steps_per_s: %.0f\n", steps / (t1 - t0));
   return pipeline::Status::Ok();
 }

@@ -3,6 +3,8 @@
 
 #include <string>
 
+#include "data/store/nav_data.h"
+#include "data/store/nav_data.h"
 #include "pipeline/status.h"
 
 namespace zsnav::stages {
@@ -11,6 +13,14 @@ namespace zsnav::stages {
 // renderers (one OSMesa context each); prints `render_fps: X` (frame sets of
 // RGB + depth + instance ids, read back to host memory, per second).
 pipeline::Status BenchRender(const std::string& family, int size, int threads, int max_frames, int batch);
+// The state graph of thor's first paper-profile test kitchen, with one
+// known target (class Targets(thor, known)[0]) whose success states are
+// one cell's 16 states; room type 0.
+data::NavData BenchNavScene();
+// The state graph of thor's first paper-profile test kitchen, with one
+// known target (class Targets(thor, known)[0]) whose success states are
+// one cell's 16 states; room type 0.
+data::NavData BenchNavScene();
 // Random actions in the offline environment; prints `env_steps_per_s: X`.
 pipeline::Status BenchEnv(int64_t steps);
 // The NN core on one core; prints gemm_gflops, conv_fwd_efficiency,
@@ -19,5 +29,12 @@ pipeline::Status BenchNn();
 // ResNet-18 in zsnav and in OpenCV's dnn (same weights, via Darknet files):
 // prints backbone_ms, opencv_dnn_ms and last backbone_vs_opencv.
 pipeline::Status BenchBackbone(int reps);
+// A3C training of `model` at `profile`'s sizes (paper: 512x7x7 maps, 20
+// known classes, d 256, LSTM 512) on a paper-size generated room with
+// random maps and detections, `workers` threads of `envs` environments;
+// prints peak_rss_mb and last train_steps_per_s (environment steps of all
+// workers per second, after a warm-up).
+pipeline::Status BenchTrain(const std::string& model, const std::string& profile, int workers, int envs,
+                            int64_t steps);
 
 }  // namespace zsnav::stages

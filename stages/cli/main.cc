@@ -13,6 +13,7 @@
 #include "stages/bench/bench.h"
 #include "stages/eval/evaluate.h"
 #include "stages/formats/ai2thor.h"
+#include "stages/nav/train.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/world/world_stages.h"
 
@@ -30,11 +31,13 @@ const char* kUsage =
     "            episodes|backbone|detector\n"
     "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
     "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
-    "  evaluate  SR/SPL of an agent (random|oracle) on a world's val or test episodes\n"
+    "  train     A3C training of a navigation agent (baseline) on a world's training scenes (resumable)\n"
+    "  select    evaluate every saved checkpoint of a run on val and name the best\n"
+    "  evaluate  SR/SPL of an agent (random|oracle|baseline) on a world's val or test episodes\n"
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
-    "  bench     render | env | nn: throughput figures\n";
+    "  bench     render | env | nn | backbone | train: throughput figures\n";
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "zsnav: %s\n", s.ToString().c_str());
@@ -183,7 +186,8 @@ int CmdEvaluate(int argc, char** argv) {
   po::options_description d("zsnav evaluate");
   stages::EvalOptions o;
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
-      "agent", po::value<std::string>(&o.agent)->default_value("random"), "random | oracle")(
+      "agent", po::value<std::string>(&o.agent)->default_value("random"), "random | oracle | baseline")(
+      "checkpoint", po::value<std::string>(&o.checkpoint), "--agent baseline: the checkpoint (zsnav train --out)")(
       "split", po::value<std::string>(&o.split)->default_value("test"), "val | test")(
       "seeds", po::value<int>(&o.seeds)->default_value(3), "evaluation seeds (mean ± std over them)")(
       "out", po::value<std::string>(&o.out), "write the result JSON here");
@@ -193,6 +197,56 @@ int CmdEvaluate(int argc, char** argv) {
   std::string md;
   auto r = stages::Evaluate(o, &md);
   if (!r.ok()) return Fail(r.status());
+  std::printf("%s", md.c_str());
+  return 0;
+}
+
+int CmdTrain(int argc, char** argv) {
+  po::options_description d("zsnav train");
+  stages::TrainOptions o;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
+      "model", po::value<std::string>(&o.model)->default_value("baseline"), "baseline")(
+      "steps", po::value<int64_t>(&o.steps)->default_value(0), "environment steps of all workers (0: the profile's budget)")(
+      "seed", po::value<uint64_t>(&o.seed)->default_value(1), "root seed (initial weights, episodes, actions)")(
+      "out", po::value<std::string>(&o.out)->required(), "checkpoint path; resumes from it when it exists")(
+      "workers", po::value<int>(&o.workers)->default_value(2), "asynchronous workers (threads)")(
+      "envs", po::value<int>(&o.envs)->default_value(0), "environments per worker, stepped together (0: profile's)")(
+      "rollout", po::value<int>(&o.rollout)->default_value(0), "steps per update (0: profile's)")(
+      "lr", po::value<double>(&o.lr)->default_value(0), "shared Adam learning rate (0: profile's)")(
+      "targets", po::value<std::string>(&o.targets)->default_value("known"), "known | known+unknown (the UOT row)")(
+      "checkpoint-every", po::value<int64_t>(&o.checkpoint_every)->default_value(0), "steps (0: a tenth of the budget)")(
+      "quiet", "no progress lines");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  o.quiet = vm.count("quiet");
+  stages::TrainReport r;
+  Status s = stages::Train(o, &r);
+  if (!s.ok()) return Fail(s);
+  const auto& last = r.curve.empty() ? stages::CurveRow{} : r.curve.back();
+  std::printf("trained: %s\nsteps: %lld (this run %lld in %.1f s)\nepisodes: %lld\ntrain_steps_per_s: %.0f\n"
+              "last window: reward %.3f, SR %.1f%%, length %.1f\npeak_rss_mb: %.0f\n",
+              o.out.c_str(), (long long)r.steps, (long long)(r.steps - r.start_step), r.seconds, (long long)r.episodes,
+              r.steps_per_s, last.reward, last.success, last.length, r.peak_rss_kb / 1024.0);
+  return 0;
+}
+
+int CmdSelect(int argc, char** argv) {
+  po::options_description d("zsnav select");
+  std::string world, ckpt, out;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
+      "checkpoints", po::value<std::string>(&ckpt)->required(), "the run's checkpoint path (zsnav train --out)")(
+      "out", po::value<std::string>(&out), "write the result JSON here");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  std::string md;
+  auto j = stages::SelectCheckpoint(world, ckpt, &md);
+  if (!j.ok()) return Fail(j.status());
+  if (!out.empty()) {
+    Status ws = pipeline::WriteFileAtomic(out, j.value().dump(2) + "\n");
+    if (!ws.ok()) return Fail(ws);
+  }
   std::printf("%s", md.c_str());
   return 0;
 }
@@ -283,8 +337,10 @@ int CmdCatalog(int argc, char** argv) {
 }
 
 int CmdBench(int argc, char** argv) {
-  po::options_description d("zsnav bench <render|env>");
-  std::string what, family, vs = "opencv";
+  po::options_description d("zsnav bench <render|env|nn|backbone|train>");
+  std::string what, family, vs = "opencv", model, profile;
+  int workers = 2, envs = 0;
+  int64_t steps_train = 40000;
   int size = 300, threads = 1, max_frames = 4000, batch = 16;
   int64_t steps = 20000000;
   d.add_options()("help,h", "show this help")("what", po::value<std::string>(&what), "render | env | nn")(
@@ -294,7 +350,12 @@ int CmdBench(int argc, char** argv) {
       "batch", po::value<int>(&batch)->default_value(16), "views per pass (tile atlas)")(
       "max-frames", po::value<int>(&max_frames)->default_value(4000), "frames to render at most")(
       "steps", po::value<int64_t>(&steps)->default_value(20000000), "environment steps")(
-      "vs", po::value<std::string>(&vs)->default_value("opencv"), "backbone: what to compare with (opencv)");
+      "vs", po::value<std::string>(&vs)->default_value("opencv"), "backbone: what to compare with (opencv)")(
+      "model", po::value<std::string>(&model)->default_value("baseline"), "train: the model")(
+      "profile", po::value<std::string>(&profile)->default_value("paper"), "train: model sizes of this profile")(
+      "workers", po::value<int>(&workers)->default_value(2), "train: asynchronous workers")(
+      "envs", po::value<int>(&envs)->default_value(0), "train: environments per worker (0: the profile's)")(
+      "train-steps", po::value<int64_t>(&steps_train)->default_value(40000), "train: environment steps to time");
   po::positional_options_description pos;
   pos.add("what", 1);
   po::variables_map vm;
@@ -307,11 +368,13 @@ int CmdBench(int argc, char** argv) {
     s = stages::BenchEnv(steps);
   else if (what == "nn")
     s = stages::BenchNn();
+  else if (what == "train")
+    s = stages::BenchTrain(model, profile, workers, envs, steps_train);
   else if (what == "backbone")
     s = vs == "opencv" ? stages::BenchBackbone(7)
                        : Status::InvalidArgument("zsnav bench backbone: expected --vs opencv, got '" + vs + "'");
   else
-    s = Status::InvalidArgument("zsnav bench: expected render|env|nn|backbone, got '" + what + "'");
+    s = Status::InvalidArgument("zsnav bench: expected render|env|nn|backbone|train, got '" + what + "'");
   return s.ok() ? 0 : Fail(s);
 }
 
@@ -335,6 +398,8 @@ int main(int argc, char** argv) {
   if (cmd == "plan") return CmdWorld(argc - 1, argv + 1, true);
   if (cmd == "stage") return CmdStage(argc - 1, argv + 1);
   if (cmd == "evaluate") return CmdEvaluate(argc - 1, argv + 1);
+  if (cmd == "train") return CmdTrain(argc - 1, argv + 1);
+  if (cmd == "select") return CmdSelect(argc - 1, argv + 1);
   if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);
   if (cmd == "catalog") return CmdCatalog(argc - 1, argv + 1);
   if (cmd == "export") return CmdFormat(argc - 1, argv + 1, true);

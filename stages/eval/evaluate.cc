@@ -6,6 +6,8 @@
 #include "data/env/offline_env.h"
 #include "pipeline/artifact.h"
 #include "pipeline/rng.h"
+#include "stages/nav/agent.h"
+#include "stages/nav/nav_world.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
@@ -71,6 +73,7 @@ std::vector<EpisodeResult> RunEpisodes(const std::vector<data::NavData>& scenes,
     data::StepResult sr;
     while (!env.done()) {
       in.step = env.steps();
+      in.scene = ep.scene, in.state = env.state(), in.target_class = ep.target_class;
       in.optimal_action = agent->needs_oracle() ? env.OptimalAction() : -1;
       sr = env.Step(agent->Act(in));
     }
@@ -92,52 +95,57 @@ std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>
   return s;
 }
 
-pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown) {
-  auto cfg = LoadWorld(opt.world);
-  if (!cfg.ok()) return cfg.status();
-  if (opt.split != "val" && opt.split != "test")
+namespace {
+struct Loaded {
+  data::EpisodeSet eps;
+  NavWorld world;
+};
+
+// The world's episodes and the scenes they use; perceived (features and
+// buffers loaded) where a learned agent will run on `split`.
+pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const std::string& split, bool perceive) {
+  if (split != "val" && split != "test")
     return pipeline::Status::InvalidArgument("Evaluate(): --split: expected val|test (fixed episode lists), got '" +
-                                             opt.split + "'");
-  if (opt.seeds < 1) return pipeline::Status::InvalidArgument("Evaluate(): --seeds: expected >= 1");
-  auto agent = models::MakeSimpleAgent(opt.agent);
-  if (!agent)
-    return pipeline::Status::InvalidArgument("Evaluate(): --agent: expected random|oracle, got '" + opt.agent +
-                                             "' (learned agents join with --checkpoint in later versions)");
-  WorldPaths paths{opt.world};
+                                             split + "'");
+  WorldPaths paths{dir};
   auto info = pipeline::CheckArtifact(paths.episodes(), "episodes", kEpisodesSchema);
   if (!info.ok()) return info.status();
   auto f = pipeline::H5File::Open(paths.episodes());
   if (!f.ok()) return f.status();
   auto eps = data::ReadEpisodes(f.value());
   if (!eps.ok()) return eps.status();
-  std::vector<data::NavData> scenes;
-  for (const auto& name : eps.value().scenes) {
-    auto gi = pipeline::CheckArtifact(paths.graph(name), "graph", kGraphSchema);
-    if (!gi.ok()) return gi.status();
-    auto gf = pipeline::H5File::Open(paths.graph(name));
-    if (!gf.ok()) return gf.status();
-    auto d = data::ReadNavData(gf.value());
-    if (!d.ok()) return d.status();
-    scenes.push_back(d.take());
+  Loaded l;
+  l.eps = eps.take();
+  const auto& list = split == "val" ? l.eps.val : l.eps.test;
+  std::vector<bool> used(l.eps.scenes.size(), false);
+  for (size_t i = 0; i < list.size(); ++i) {
+    if (list[i].scene < 0 || list[i].scene >= int(used.size()))
+      return pipeline::Status::DataError(paths.episodes() + ":/" + split + "[" + std::to_string(i) +
+                                         "]: scene index out of range");
+    used[size_t(list[i].scene)] = perceive;
   }
-  const auto& list = opt.split == "val" ? eps.value().val : eps.value().test;
+  auto w = LoadNavWorld(dir, l.eps.scenes, used);
+  if (!w.ok()) return w.status();
+  l.world = w.take();
   for (size_t i = 0; i < list.size(); ++i) {
     const auto& e = list[i];
-    const auto& d = scenes[size_t(e.scene)];
+    const auto& d = l.world.scenes[size_t(e.scene)];
     if (e.start < 0 || e.start >= d.num_states() || d.TargetRow(e.target_class) < 0)
-      return pipeline::Status::DataError(paths.episodes() + ":/" + opt.split + "[" + std::to_string(i) +
+      return pipeline::Status::DataError(paths.episodes() + ":/" + split + "[" + std::to_string(i) +
                                          "]: start state or target not in scene " + d.scene);
   }
-  std::vector<std::vector<EpisodeResult>> results;
-  for (int s = 0; s < opt.seeds; ++s) results.push_back(RunEpisodes(scenes, list, agent.get(), uint64_t(s)));
-  std::vector<MetricRow> rows = Aggregate(results);
+  return l;
+}
+
+Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std::vector<MetricRow>& rows) {
   Json j;
   j["agent"] = opt.agent;
   j["split"] = opt.split;
   j["seeds"] = opt.seeds;
   j["world"] = opt.world;
-  j["family"] = cfg.value().family;
-  j["profile"] = cfg.value().profile;
+  j["family"] = cfg.family;
+  j["profile"] = cfg.profile;
+  if (!opt.checkpoint.empty()) j["checkpoint"] = opt.checkpoint;
   j["rows"] = Json::array();
   for (const auto& r : rows)
     j["rows"].push_back({{"kind", r.kind},
@@ -147,8 +155,88 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
                          {"sr_std", r.sr_std},
                          {"spl_std", r.spl_std},
                          {"episodes", r.episodes}});
+  return j;
+}
+
+pipeline::StatusOr<std::unique_ptr<models::Agent>> MakeAgent(const EvalOptions& opt, const NavWorld& w) {
+  if (opt.agent == "baseline") {
+    if (opt.checkpoint.empty())
+      return pipeline::Status::InvalidArgument("Evaluate(): --agent baseline needs --checkpoint CKPT");
+    auto m = LoadModel(opt.checkpoint);
+    if (!m.ok()) return m.status();
+    ZSNAV_RETURN_IF_ERROR(CheckModelFitsWorld(m.value(), opt.checkpoint, w));
+    return std::unique_ptr<models::Agent>(new BaselineAgent(&w, m.value()));
+  }
+  auto agent = models::MakeSimpleAgent(opt.agent);
+  if (!agent)
+    return pipeline::Status::InvalidArgument("Evaluate(): --agent: expected random|oracle|baseline, got '" +
+                                             opt.agent + "'");
+  return agent;
+}
+
+pipeline::StatusOr<std::vector<MetricRow>> EvaluateLoaded(const Loaded& l, const EvalOptions& opt) {
+  if (opt.seeds < 1) return pipeline::Status::InvalidArgument("Evaluate(): --seeds: expected >= 1");
+  auto agent = MakeAgent(opt, l.world);
+  if (!agent.ok()) return agent.status();
+  const auto& list = opt.split == "val" ? l.eps.val : l.eps.test;
+  std::vector<std::vector<EpisodeResult>> results;
+  for (int s = 0; s < opt.seeds; ++s)
+    results.push_back(RunEpisodes(l.world.scenes, list, agent.value().get(), uint64_t(s)));
+  return Aggregate(results);
+}
+}  // namespace
+
+pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown) {
+  auto cfg = LoadWorld(opt.world);
+  if (!cfg.ok()) return cfg.status();
+  auto l = LoadForEvaluation(opt.world, opt.split, opt.agent == "baseline");
+  if (!l.ok()) return l.status();
+  auto rows = EvaluateLoaded(l.value(), opt);
+  if (!rows.ok()) return rows.status();
+  Json j = ResultJson(opt, cfg.value(), rows.value());
   if (!opt.out.empty()) ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(opt.out, j.dump(2) + "\n"));
-  if (markdown) *markdown = MarkdownTable(opt.agent, rows);
+  if (markdown) *markdown = MarkdownTable(opt.agent, rows.value());
+  return j;
+}
+
+pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::string& ckpt, std::string* markdown) {
+  auto cfg = LoadWorld(world);
+  if (!cfg.ok()) return cfg.status();
+  const std::vector<std::string> snaps = ListSnapshots(ckpt);
+  if (snaps.empty())
+    return pipeline::Status::NotFound(ckpt + ": no snapshots in " + ckpt +
+                                      ".snapshots/. Hint: zsnav train --out " + ckpt + " writes them.");
+  auto l = LoadForEvaluation(world, "val", true);
+  if (!l.ok()) return l.status();
+  Json j;
+  j["world"] = world, j["checkpoints"] = Json::array();
+  std::string md = "| checkpoint | step | val SR (%) | val SPL (%) |\n|---|---|---|---|\n";
+  double best_sr = -1, best_spl = -1;
+  std::string best;
+  char line[512];
+  for (const auto& path : snaps) {
+    EvalOptions o;
+    o.world = world, o.agent = "baseline", o.split = "val", o.seeds = 1, o.checkpoint = path;
+    auto rows = EvaluateLoaded(l.value(), o);
+    if (!rows.ok()) return rows.status();
+    const MetricRow* all = nullptr;
+    for (const auto& r : rows.value())
+      if (r.kind == "all" && r.bucket == "L>=1") all = &r;
+    if (!all) return pipeline::Status::DataError(world + ": no val episodes");
+    auto m = LoadModel(path);
+    if (!m.ok()) return m.status();
+    j["checkpoints"].push_back({{"path", path}, {"step", m.value().step}, {"sr", all->sr}, {"spl", all->spl}});
+    std::snprintf(line, sizeof(line), "| %s | %lld | %.2f | %.2f |\n", path.c_str(), (long long)m.value().step,
+                  all->sr, all->spl);
+    md += line;
+    // The SAVN protocol: the best on val (SR, then SPL; the earliest on ties).
+    if (all->sr > best_sr || (all->sr == best_sr && all->spl > best_spl))
+      best_sr = all->sr, best_spl = all->spl, best = path;
+  }
+  j["best"] = best, j["best_sr"] = best_sr, j["best_spl"] = best_spl;
+  std::snprintf(line, sizeof(line), "\nbest: %s (val SR %.2f, SPL %.2f)\n", best.c_str(), best_sr, best_spl);
+  md += line;
+  if (markdown) *markdown = md;
   return j;
 }
 

@@ -41,12 +41,20 @@ std::vector<EpisodeResult> RunEpisodes(const std::vector<data::NavData>& scenes,
 
 struct EvalOptions {
   std::string world, agent = "random", split = "test", out;
+  std::string checkpoint;  // --agent baseline: the trained model
   int seeds = 3;
 };
 
 // Loads the world's episodes and graphs, evaluates, writes the JSON
 // (atomically) and returns it; `markdown` receives the printed table.
 pipeline::StatusOr<pipeline::Json> Evaluate(const EvalOptions& opt, std::string* markdown);
+
+// `zsnav select`: every snapshot of a training run (CKPT.snapshots/) on the
+// val episodes, greedy, one seed; the best by SR then SPL (the SAVN
+// protocol: choose on val, then evaluate that one on test once). Returns
+// the JSON (checkpoints, best); `markdown` gets the table and the choice.
+pipeline::StatusOr<pipeline::Json> SelectCheckpoint(const std::string& world, const std::string& ckpt,
+                                                    std::string* markdown);
 
 std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>& rows);
 

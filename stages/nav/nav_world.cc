@@ -1,0 +1,131 @@
+#include "stages/nav/nav_world.h"
+
+#include <algorithm>
+#include <cstring>
+
+#include "data/catalog/catalog.h"
+#include "pipeline/artifact.h"
+#include "stages/perception/perception_stages.h"
+#include "stages/world/world_stages.h"
+
+namespace zsnav::stages {
+
+using pipeline::Status;
+
+void NavWorld::FillMap(int scene, int state, float* out) const {
+  const auto& m = maps[size_t(scene)];
+  std::memcpy(out, m.row(state).data(), sizeof(float) * size_t(m.cols()));
+}
+
+void NavWorld::FillDetections(int scene, int state, float* out) const {
+  const data::ObjectBuffers& b = objects[size_t(scene)];
+  const int row = det_dim + 5;
+  std::fill(out, out + size_t(classes) * size_t(row), 0.0f);
+  for (int r = b.offsets[size_t(state)]; r < b.offsets[size_t(state) + 1]; ++r) {
+    float* o = out + size_t(b.cls[size_t(r)]) * size_t(row);
+    std::memcpy(o, &b.feature[size_t(r) * size_t(det_dim)], sizeof(float) * size_t(det_dim));
+    std::memcpy(o + det_dim, &b.box[size_t(r) * 4], sizeof(float) * 4);
+    o[det_dim + 4] = b.score[size_t(r)];
+  }
+}
+
+models::BaselineConfig NavWorld::Fit(models::BaselineConfig c) const {
+  c.channels = channels, c.side = side, c.classes = classes, c.attributes = attributes, c.det_dim = det_dim;
+  return c;
+}
+
+pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
+                                          const std::vector<bool>& perceive) {
+  auto cfg = LoadWorld(dir);
+  if (!cfg.ok()) return cfg.status();
+  const data::Catalog& cat = data::Catalog::Embedded();
+  NavWorld w;
+  w.dir = dir;
+  w.names = names;
+  w.known = cat.Targets(cfg.value().family, data::TargetKind::kKnown);
+  w.classes = int(w.known.size());
+  w.attributes = cat.num_attributes();
+  // Target indicators: known classes by their index, every other target
+  // class in the "unlabeled" slot; attributes appended.
+  w.target.resize(cat.classes().size());
+  for (int kind = 0; kind < 3; ++kind)
+    for (int id : cat.Targets(cfg.value().family, data::TargetKind(kind))) {
+      std::vector<float> v(size_t(w.target_dim()), 0.0f);
+      const auto it = std::find(w.known.begin(), w.known.end(), id);
+      v[size_t(kind == 0 ? int(it - w.known.begin()) : w.classes)] = 1.0f;
+      for (int a = 0; a < w.attributes; ++a) v[size_t(w.classes + 1 + a)] = cat.cls(id).Has(a) ? 1.0f : 0.0f;
+      w.target[size_t(id)] = std::move(v);
+    }
+  WorldPaths paths{dir};
+  bool any = std::find(perceive.begin(), perceive.end(), true) != perceive.end();
+  if (any) {
+    if (pipeline::FileExists(BackbonePath(dir))) {
+      auto bi = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema);
+      if (!bi.ok()) return bi.status();
+      w.backbone_fingerprint = bi.value().fingerprint;
+    }
+    auto di = pipeline::CheckArtifact(DetectorPath(dir), "detector", kDetectorSchema);
+    if (!di.ok())
+      return Status::NotFound(di.status().ToString() +
+                              ". Hint: a learned agent needs the perception stages: make perception WORLD=" + dir);
+    w.detector_fingerprint = di.value().fingerprint;
+  }
+  w.maps.resize(names.size());
+  w.objects.resize(names.size());
+  for (size_t i = 0; i < names.size(); ++i) {
+    auto gi = pipeline::CheckArtifact(paths.graph(names[i]), "graph", kGraphSchema);
+    if (!gi.ok()) return gi.status();
+    auto gf = pipeline::H5File::Open(paths.graph(names[i]));
+    if (!gf.ok()) return gf.status();
+    auto d = data::ReadNavData(gf.value());
+    if (!d.ok()) return d.status();
+    w.scenes.push_back(d.take());
+    if (!perceive[i]) continue;
+    const int S = w.scenes.back().num_states();
+    auto ff = OpenFeatures(dir, names[i]);
+    if (!ff.ok()) return ff.status();
+    const pipeline::H5File& f = ff.value().file;
+    auto c = f.GetAttrInt("/", "channels");
+    auto side = f.GetAttrInt("/", "map_side");
+    if (!c.ok()) return c.status();
+    if (!side.ok()) return side.status();
+    if (w.channels == 0) w.channels = int(c.value()), w.side = int(side.value());
+    if (c.value() != w.channels || side.value() != w.side)
+      return Status::DataError(f.path() + ": channels/map_side " + std::to_string(c.value()) + "/" +
+                               std::to_string(side.value()) + ", other scenes have " + std::to_string(w.channels) +
+                               "/" + std::to_string(w.side));
+    std::vector<float> v;
+    const long long dim = (long long)w.channels * w.side * w.side;
+    ZSNAV_RETURN_IF_ERROR(f.Read("/features", &v, nullptr, {S, dim}));
+    w.maps[i] = Eigen::Map<models::Mat<float>>(v.data(), S, dim);
+    auto bh = OpenDerived(BuffersPath(dir, names[i]), "buffers", kBuffersSchema, DetectorPath(dir), "detector",
+                          kDetectorSchema);
+    if (!bh.ok()) return bh.status();
+    auto ob = data::ReadObjectBuffers(bh.value().file);
+    if (!ob.ok()) return ob.status();
+    const data::ObjectBuffers& b = ob.value();
+    if (b.num_states() != S || b.classes != w.classes)
+      return Status::DataError(bh.value().file.path() + ": " + std::to_string(b.num_states()) + " states and " +
+                               std::to_string(b.classes) + " classes, expected " + std::to_string(S) + " and " +
+                               std::to_string(w.classes) + " (the graph's states, the family's known classes)");
+    if (w.det_dim == 0) w.det_dim = b.dim;
+    if (b.dim != w.det_dim)
+      return Status::DataError(bh.value().file.path() + ": dim " + std::to_string(b.dim) + ", other scenes have " +
+                               std::to_string(w.det_dim));
+    w.objects[i] = ob.take();
+  }
+  return w;
+}
+
+pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split) {
+  auto cfg = LoadWorld(dir);
+  if (!cfg.ok()) return cfg.status();
+  std::vector<std::string> names;
+  for (const auto& s : data::ListScenes(cfg.value()))
+    if (s.split == split) names.push_back(s.name);
+  if (names.empty())
+    return Status::NotFound(dir + ": no scene of split " + std::string(data::kSplits[split]));
+  return LoadNavWorld(dir, names, std::vector<bool>(names.size(), true));
+}
+
+}  // namespace zsnav::stages
