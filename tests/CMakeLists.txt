@@ -38,6 +38,8 @@ zsnav_add_test(stages/world e2e)
 zsnav_add_test(stages/ai2thor e2e)
 zsnav_add_test(stages/perception e2e)
 zsnav_add_test(stages/detector e2e)
+zsnav_add_test(stages/train e2e)
 add_dependencies(stages_detector_test zsnav)
+add_dependencies(stages_train_test zsnav)
 add_dependencies(stages_perception_test zsnav)
 add_dependencies(stages_world_test zsnav)  # the CLI tests run the binary

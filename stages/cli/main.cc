@@ -188,7 +188,7 @@ int CmdEvaluate(int argc, char** argv) {
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
       "agent", po::value<std::string>(&o.agent)->default_value("random"), "random | oracle | baseline")(
       "checkpoint", po::value<std::string>(&o.checkpoint), "--agent baseline: the checkpoint (zsnav train --out)")(
-      "split", po::value<std::string>(&o.split)->default_value("test"), "val | test")(
+      "split", po::value<std::string>(&o.split)->default_value("test"), "val | test | train (episodes drawn on the training scenes)")(
       "seeds", po::value<int>(&o.seeds)->default_value(3), "evaluation seeds (mean ± std over them)")(
       "out", po::value<std::string>(&o.out), "write the result JSON here");
   po::variables_map vm;

@@ -2,7 +2,9 @@
 
 #include <cmath>
 #include <cstdio>
+#include <set>
 
+#include "data/env/episode_sampler.h"
 #include "data/env/offline_env.h"
 #include "pipeline/artifact.h"
 #include "pipeline/rng.h"
@@ -97,16 +99,40 @@ std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>
 
 namespace {
 struct Loaded {
-  data::EpisodeSet eps;
+  std::vector<data::Episode> list;  // the split's episodes
   NavWorld world;
 };
 
-// The world's episodes and the scenes they use; perceived (features and
-// buffers loaded) where a learned agent will run on `split`.
-pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const std::string& split, bool perceive) {
+// The episodes of `split` and the scenes they use, perceived (features and
+// buffers loaded) when a learned agent will run. val and test are the
+// episode file's fixed lists; train draws max(episodes_per_room_type, 50)
+// episodes per room type on the training scenes (the training sampler's protocol,
+// known and unknown targets, the evaluation step limit) from a seed of the
+// world: the "SR on its training scenes" of a run.
+pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data::WorldConfig& cfg,
+                                             const std::string& split, bool perceive) {
+  Loaded l;
+  if (split == "train") {
+    auto w = LoadNavSplit(dir, 0);
+    if (!w.ok()) return w.status();
+    l.world = w.take();
+    if (!perceive)
+      for (auto& m : l.world.maps) m.resize(0, 0);
+    data::TrainingEpisodeSampler sampler(&l.world.scenes, {0, 1}, cfg.max_steps_eval,
+                                         pipeline::SplitSeed(cfg.seed, "train-eval", 0));
+    if (!sampler.ok()) return pipeline::Status::DataError(dir + ": no reachable target in the training scenes");
+    std::set<int> types;
+    for (const auto& d : l.world.scenes) types.insert(d.room_type);
+    const size_t per_type = size_t(std::max(cfg.episodes_per_room_type, 50));
+    for (size_t i = 0; i < per_type * types.size(); ++i) {
+      data::Episode e = sampler.Next();
+      if (l.world.scenes[size_t(e.scene)].large) e.max_steps = cfg.max_steps_eval_large;
+      l.list.push_back(e);
+    }
+    return l;
+  }
   if (split != "val" && split != "test")
-    return pipeline::Status::InvalidArgument("Evaluate(): --split: expected val|test (fixed episode lists), got '" +
-                                             split + "'");
+    return pipeline::Status::InvalidArgument("Evaluate(): --split: expected train|val|test, got '" + split + "'");
   WorldPaths paths{dir};
   auto info = pipeline::CheckArtifact(paths.episodes(), "episodes", kEpisodesSchema);
   if (!info.ok()) return info.status();
@@ -114,21 +140,19 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const std::
   if (!f.ok()) return f.status();
   auto eps = data::ReadEpisodes(f.value());
   if (!eps.ok()) return eps.status();
-  Loaded l;
-  l.eps = eps.take();
-  const auto& list = split == "val" ? l.eps.val : l.eps.test;
-  std::vector<bool> used(l.eps.scenes.size(), false);
-  for (size_t i = 0; i < list.size(); ++i) {
-    if (list[i].scene < 0 || list[i].scene >= int(used.size()))
+  l.list = split == "val" ? eps.value().val : eps.value().test;
+  std::vector<bool> used(eps.value().scenes.size(), false);
+  for (size_t i = 0; i < l.list.size(); ++i) {
+    if (l.list[i].scene < 0 || l.list[i].scene >= int(used.size()))
       return pipeline::Status::DataError(paths.episodes() + ":/" + split + "[" + std::to_string(i) +
                                          "]: scene index out of range");
-    used[size_t(list[i].scene)] = perceive;
+    used[size_t(l.list[i].scene)] = perceive;
   }
-  auto w = LoadNavWorld(dir, l.eps.scenes, used);
+  auto w = LoadNavWorld(dir, eps.value().scenes, used);
   if (!w.ok()) return w.status();
   l.world = w.take();
-  for (size_t i = 0; i < list.size(); ++i) {
-    const auto& e = list[i];
+  for (size_t i = 0; i < l.list.size(); ++i) {
+    const auto& e = l.list[i];
     const auto& d = l.world.scenes[size_t(e.scene)];
     if (e.start < 0 || e.start >= d.num_states() || d.TargetRow(e.target_class) < 0)
       return pipeline::Status::DataError(paths.episodes() + ":/" + split + "[" + std::to_string(i) +
@@ -178,10 +202,9 @@ pipeline::StatusOr<std::vector<MetricRow>> EvaluateLoaded(const Loaded& l, const
   if (opt.seeds < 1) return pipeline::Status::InvalidArgument("Evaluate(): --seeds: expected >= 1");
   auto agent = MakeAgent(opt, l.world);
   if (!agent.ok()) return agent.status();
-  const auto& list = opt.split == "val" ? l.eps.val : l.eps.test;
   std::vector<std::vector<EpisodeResult>> results;
   for (int s = 0; s < opt.seeds; ++s)
-    results.push_back(RunEpisodes(l.world.scenes, list, agent.value().get(), uint64_t(s)));
+    results.push_back(RunEpisodes(l.world.scenes, l.list, agent.value().get(), uint64_t(s)));
   return Aggregate(results);
 }
 }  // namespace
@@ -189,7 +212,7 @@ pipeline::StatusOr<std::vector<MetricRow>> EvaluateLoaded(const Loaded& l, const
 pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown) {
   auto cfg = LoadWorld(opt.world);
   if (!cfg.ok()) return cfg.status();
-  auto l = LoadForEvaluation(opt.world, opt.split, opt.agent == "baseline");
+  auto l = LoadForEvaluation(opt.world, cfg.value(), opt.split, opt.agent == "baseline");
   if (!l.ok()) return l.status();
   auto rows = EvaluateLoaded(l.value(), opt);
   if (!rows.ok()) return rows.status();
@@ -206,7 +229,7 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
   if (snaps.empty())
     return pipeline::Status::NotFound(ckpt + ": no snapshots in " + ckpt +
                                       ".snapshots/. Hint: zsnav train --out " + ckpt + " writes them.");
-  auto l = LoadForEvaluation(world, "val", true);
+  auto l = LoadForEvaluation(world, cfg.value(), "val", true);
   if (!l.ok()) return l.status();
   Json j;
   j["world"] = world, j["checkpoints"] = Json::array();

@@ -11,6 +11,7 @@
 #include "data/render/renderer.h"
 #include "pipeline/artifact.h"
 #include "pipeline/check.h"
+#include "stages/perception/perception_stages.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
 
@@ -41,6 +42,26 @@ std::string TinyWorld(const std::string& family, uint64_t seed) {
   flock(fd, LOCK_EX);
   setenv("LP_NUM_THREADS", "0", 0);
   pipeline::Status s = stages::RunWorld(dir, TinyConfig(family, seed), false, 2);
+  flock(fd, LOCK_UN);
+  close(fd);
+  ZSNAV_CHECK(s.ok()) << s.ToString();
+  return dir;
+}
+
+std::string PerceivedTinyWorld() {
+  const std::string src = TinyWorld("thor", 1);
+  const std::string dir = std::string(ZSNAV_TEST_TMP) + "/shared_perceived_tiny_thor_s1";
+  const std::string lock = dir + ".lock";
+  int fd = open(lock.c_str(), O_CREAT | O_RDWR, 0644);
+  ZSNAV_CHECK_GE(fd, 0);
+  flock(fd, LOCK_EX);
+  if (!pipeline::FileExists(dir + "/world.json")) {
+    const std::string cmd = "rm -rf '" + dir + "' && cp -r '" + src + "' '" + dir + "'";
+    ZSNAV_CHECK_EQ(std::system(cmd.c_str()), 0);
+  }
+  auto cfg = stages::LoadWorld(dir);
+  ZSNAV_CHECK(cfg.ok()) << cfg.status().ToString();
+  pipeline::Status s = stages::RunPerception(dir, cfg.value(), false);  // skips what is up to date
   flock(fd, LOCK_UN);
   close(fd);
   ZSNAV_CHECK(s.ok()) << s.ToString();

@@ -12,6 +12,10 @@ std::string FreshDir(const std::string& name);
 // The tiny world of `family` and `seed`, built once and shared by every test
 // process (an flock serialises the first build); returns its folder.
 std::string TinyWorld(const std::string& family = "thor", uint64_t seed = 1);
+// The tiny thor world (seed 1) with every perception stage run (backbone,
+// features, detector, buffers), built once and shared like TinyWorld().
+// Read-only: tests that change it copy it first.
+std::string PerceivedTinyWorld();
 data::WorldConfig TinyConfig(const std::string& family = "thor", uint64_t seed = 1);
 // Whole file's bytes ("" if unreadable).
 std::string ReadBytes(const std::string& path);
