@@ -37,14 +37,23 @@ world: world-plan
 perception: world
 	@$(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) perception
 
-demo: world
+# The main job: world, perception, the Baseline trained with the profile's
+# budget (resumes if interrupted), the best checkpoint on val, then test once.
+CKPT ?= $(WORLD)/baseline.h5
+demo: perception
+	@$(ZSNAV) train --world $(WORLD) --model baseline --out $(CKPT) --quiet
+	@$(ZSNAV) select --world $(WORLD) --checkpoints $(CKPT) --out $(WORLD)/select_baseline.json | tail -1
 	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $(WORLD)/eval_random_test.json
-	@$(ZSNAV) evaluate --world $(WORLD) --agent oracle --split test --seeds 1 --out $(WORLD)/eval_oracle_test.json
+	@$(ZSNAV) evaluate --world $(WORLD) --agent baseline --checkpoint $(CKPT).best.h5 --split test --seeds 1 \
+	  --out $(WORLD)/eval_baseline_test.json | tail -n +3
+	@$(ZSNAV) evaluate --world $(WORLD) --agent oracle --split test --seeds 1 --out $(WORLD)/eval_oracle_test.json \
+	  | tail -n +3
 
 bench: build
 	$(ZSNAV) bench render --family thor --size 300
 	$(ZSNAV) bench env
 	$(ZSNAV) bench nn
+	$(ZSNAV) bench train --model baseline --profile paper
 
 golden-update: build
 	ZSNAV_GOLDEN_UPDATE=1 $(BUILD)/bin/render_renderer_test --gtest_filter='*Golden*'

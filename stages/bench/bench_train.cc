@@ -5,6 +5,7 @@
 
 #include "data/catalog/catalog.h"
 #include "stages/bench/bench.h"
+#include "stages/bench/timing.h"
 #include "stages/nav/train.h"
 
 namespace zsnav::stages {
@@ -61,6 +62,13 @@ pipeline::Status BenchTrain(const std::string& model, const std::string& profile
   std::printf("workers: %d  envs_per_worker: %d  rollout: %d  scene states: %d\n", workers, s.envs, s.rollout, S);
   std::printf("steps: %lld  updates: %lld  episodes: %lld  seconds: %.2f\n", (long long)r.steps,
               (long long)r.updates, (long long)r.episodes, r.seconds);
+  // This machine's one-core GEMM peak in the same run: these machines vary
+  // (we measured 46 to 158 GFLOP/s on days apart), so compare the ratio.
+  Eigen::setNbThreads(1);
+  models::Mat<float> a = models::Mat<float>::Random(512, 512), bm = models::Mat<float>::Random(512, 512), cm(512, 512);
+  const double gemm = 2.0 * 512 * 512 * 512 / MedianSeconds([&] { cm.noalias() = a * bm; }, 9) / 1e9;
+  std::printf("gemm_gflops: %.1f\n", gemm);
+  std::printf("train_steps_per_s_per_gemm_gflops: %.1f\n", r.steps_per_s / gemm);
   std::printf("peak_rss_mb: %.0f\n", r.peak_rss_kb / 1024.0);
   std::printf("train_steps_per_s: %.0f\n", r.steps_per_s);
   return pipeline::Status::Ok();

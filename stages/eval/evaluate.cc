@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <set>
 
 #include "data/env/episode_sampler.h"
@@ -256,8 +257,15 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
     if (all->sr > best_sr || (all->sr == best_sr && all->spl > best_spl))
       best_sr = all->sr, best_spl = all->spl, best = path;
   }
-  j["best"] = best, j["best_sr"] = best_sr, j["best_spl"] = best_spl;
-  std::snprintf(line, sizeof(line), "\nbest: %s (val SR %.2f, SPL %.2f)\n", best.c_str(), best_sr, best_spl);
+  // A copy of the choice beside the run, for `evaluate --checkpoint CKPT.best.h5`.
+  const std::string best_copy = ckpt + ".best.h5", partial = best_copy + ".partial";
+  std::error_code ec;
+  std::filesystem::copy_file(best, partial, std::filesystem::copy_options::overwrite_existing, ec);
+  if (ec || std::rename(partial.c_str(), best_copy.c_str()) != 0)
+    return pipeline::Status::IoError("cannot copy " + best + " to " + best_copy + ": " + ec.message());
+  j["best"] = best, j["best_copy"] = best_copy, j["best_sr"] = best_sr, j["best_spl"] = best_spl;
+  std::snprintf(line, sizeof(line), "\nbest: %s (val SR %.2f, SPL %.2f), copied to %s\n", best.c_str(), best_sr,
+                best_spl, best_copy.c_str());
   md += line;
   if (markdown) *markdown = md;
   return j;

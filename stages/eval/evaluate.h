@@ -51,8 +51,9 @@ pipeline::StatusOr<pipeline::Json> Evaluate(const EvalOptions& opt, std::string*
 
 // `zsnav select`: every snapshot of a training run (CKPT.snapshots/) on the
 // val episodes, greedy, one seed; the best by SR then SPL (the SAVN
-// protocol: choose on val, then evaluate that one on test once). Returns
-// the JSON (checkpoints, best); `markdown` gets the table and the choice.
+// protocol: choose on val, then evaluate that one on test once), copied to
+// CKPT.best.h5. Returns the JSON (checkpoints, best, best_copy); `markdown`
+// gets the table and the choice.
 pipeline::StatusOr<pipeline::Json> SelectCheckpoint(const std::string& world, const std::string& ckpt,
                                                     std::string* markdown);
 

@@ -507,7 +507,7 @@ TrainSettings TrainFor(const data::WorldConfig& cfg) {
     m.img_emb = 32, m.tgt_emb = 32, m.det_emb = 32, m.act_emb = 10, m.mix = 16, m.hidden = 256;
     s.steps = 2000000, s.envs = 8, s.rollout = 20, s.lr = 3e-4;
   } else {  // paper: SAVN's sizes and lr
-    s.steps = 120000000, s.envs = 16, s.rollout = 20, s.lr = 1e-4;
+    s.steps = 120000000, s.envs = 64, s.rollout = 20, s.lr = 1e-4;
   }
   return s;
 }
