@@ -111,10 +111,14 @@ TEST_F(TrainTest, StrictlyZeroShotTargets) {
     bool unknown = false;
     for (int k : r.kinds_trained) {
       EXPECT_NE(k, int(data::TargetKind::kUnseen));
-      if (std::string(targets) == "known") EXPECT_EQ(k, int(data::TargetKind::kKnown));
+      if (std::string(targets) == "known") {
+        EXPECT_EQ(k, int(data::TargetKind::kKnown));
+      }
       unknown = unknown || k == int(data::TargetKind::kUnknown);
     }
-    if (std::string(targets) == "known+unknown") EXPECT_TRUE(unknown);
+    if (std::string(targets) == "known+unknown") {
+      EXPECT_TRUE(unknown);
+    }
   }
   // Training loads only training scenes, which hold no unseen class.
   auto w = LoadNavSplit(world_, 0);
