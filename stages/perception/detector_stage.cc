@@ -41,7 +41,7 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
   } else if (cfg.profile == "default") {
     // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
-    s.steps = 4000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
+    s.steps = 12000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
