@@ -63,11 +63,17 @@ Status WriteCheckpoint(H5File* file, const std::vector<Param<float>*>& params, A
 
 Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
                       const CheckpointExtras& extras) {
+  return SaveCheckpoint(path, params, adam, extras, nullptr);
+}
+
+Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                      const CheckpointExtras& extras, const std::function<Status(H5File*)>& more) {
   const std::string partial = path + ".partial";
   {
     auto f = H5File::Create(partial);
     if (!f.ok()) return f.status();
     ZSNAV_RETURN_IF_ERROR(WriteCheckpoint(&f.value(), params, adam, extras));
+    if (more) ZSNAV_RETURN_IF_ERROR(more(&f.value()));
     ZSNAV_RETURN_IF_ERROR(f.value().SetAttr("/", "zsnav_complete", int64_t{1}));
     ZSNAV_RETURN_IF_ERROR(f.value().Close());
   }

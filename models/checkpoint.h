@@ -10,6 +10,7 @@
 // parameter and both shapes.
 #pragma once
 
+#include <functional>
 #include <map>
 #include <string>
 
@@ -30,6 +31,11 @@ struct CheckpointExtras {
 
 pipeline::Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
                                 const CheckpointExtras& extras);
+// The same, with `more` writing the caller's own root attributes (a model's
+// config, provenance) before the completion flag.
+pipeline::Status SaveCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
+                                const CheckpointExtras& extras,
+                                const std::function<pipeline::Status(pipeline::H5File*)>& more);
 pipeline::Status LoadCheckpoint(const std::string& path, const std::vector<Param<float>*>& params, Adam<float>* adam,
                                 CheckpointExtras* extras);
 // The same inside a file someone else owns (a stage's artifact: the caller

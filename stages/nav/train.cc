@@ -293,18 +293,8 @@ Status WriteModelAttrs(pipeline::H5File* f, const Shared& sh, const Json& run, i
 
 Status SaveFile(const std::string& path, const Shared& sh, const Json& run, int64_t step,
                 const models::CheckpointExtras& extras) {
-  const std::string partial = path + ".partial";
-  {
-    auto f = pipeline::H5File::Create(partial);
-    if (!f.ok()) return f.status();
-    ZSNAV_RETURN_IF_ERROR(models::WriteCheckpoint(&f.value(), sh.params, nullptr, extras));
-    ZSNAV_RETURN_IF_ERROR(WriteModelAttrs(&f.value(), sh, run, step));
-    ZSNAV_RETURN_IF_ERROR(f.value().SetAttr("/", "zsnav_complete", int64_t{1}));
-    ZSNAV_RETURN_IF_ERROR(f.value().Close());
-  }
-  if (std::rename(partial.c_str(), path.c_str()) != 0)
-    return Status::IoError("cannot rename '" + partial + "' to '" + path + "'");
-  return Status::Ok();
+  return models::SaveCheckpoint(path, sh.params, nullptr, extras,
+                                [&](pipeline::H5File* f) { return WriteModelAttrs(f, sh, run, step); });
 }
 
 // Everything a run needs to continue exactly: shared parameters and Adam
