@@ -114,11 +114,9 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data:
                                              const std::string& split, bool perceive) {
   Loaded l;
   if (split == "train") {
-    auto w = LoadNavSplit(dir, 0);
+    auto w = LoadNavSplit(dir, 0, perceive);
     if (!w.ok()) return w.status();
     l.world = w.take();
-    if (!perceive)
-      for (auto& m : l.world.maps) m.resize(0, 0);
     data::TrainingEpisodeSampler sampler(&l.world.scenes, {0, 1}, cfg.max_steps_eval,
                                          pipeline::SplitSeed(cfg.seed, "train-eval", 0));
     if (!sampler.ok()) return pipeline::Status::DataError(dir + ": no reachable target in the training scenes");

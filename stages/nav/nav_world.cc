@@ -117,7 +117,7 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
   return w;
 }
 
-pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split) {
+pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive) {
   auto cfg = LoadWorld(dir);
   if (!cfg.ok()) return cfg.status();
   std::vector<std::string> names;
@@ -125,7 +125,7 @@ pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split) {
     if (s.split == split) names.push_back(s.name);
   if (names.empty())
     return Status::NotFound(dir + ": no scene of split " + std::string(data::kSplits[split]));
-  return LoadNavWorld(dir, names, std::vector<bool>(names.size(), true));
+  return LoadNavWorld(dir, names, std::vector<bool>(names.size(), perceive));
 }
 
 }  // namespace zsnav::stages

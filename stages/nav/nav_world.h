@@ -47,7 +47,8 @@ struct NavWorld {
 // backbone or detector than the world's.
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
                                           const std::vector<bool>& perceive);
-// The world's scenes of one split (0 train, 1 val, 2 test), perceived.
-pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split);
+// The world's scenes of one split (0 train, 1 val, 2 test), perceived
+// unless `perceive` is false (graphs only: the Random and Oracle agents).
+pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive = true);
 
 }  // namespace zsnav::stages
