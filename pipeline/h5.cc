@@ -327,4 +327,55 @@ Status H5File::CheckShape(const std::string& name, const Dims& got, const std::v
   return Status::DataError(Where(name) + ": expected shape " + e + "), got " + DimsString(got));
 }
 
+H5Rows::~H5Rows() {
+  if (space_ >= 0) H5Sclose(space_);
+  if (ds_ >= 0) H5Dclose(ds_);
+}
+
+H5Rows::H5Rows(H5Rows&& o) noexcept
+    : ds_(o.ds_), space_(o.space_), rows_(o.rows_), cols_(o.cols_), where_(std::move(o.where_)) {
+  o.ds_ = o.space_ = -1;
+}
+
+H5Rows& H5Rows::operator=(H5Rows&& o) noexcept {
+  if (this != &o) {
+    this->~H5Rows();
+    ds_ = o.ds_, space_ = o.space_, rows_ = o.rows_, cols_ = o.cols_, where_ = std::move(o.where_);
+    o.ds_ = o.space_ = -1;
+  }
+  return *this;
+}
+
+StatusOr<H5Rows> H5Rows::Open(const H5File& f, const std::string& name) {
+  auto shape = f.Shape<float>(name);
+  if (!shape.ok()) return shape.status();
+  if (shape.value().size() != 2)
+    return Status::DataError(f.path() + ":" + name + ": expected a 2-D dataset, found shape " +
+                             DimsString(shape.value()));
+  Hid dapl{H5Pcreate(H5P_DATASET_ACCESS), H5Pclose};
+  H5Pset_chunk_cache(dapl.id, 0, 0, 1.0);
+  H5Rows r;
+  r.where_ = f.path() + ":" + name;
+  r.ds_ = H5Dopen2(f.id(), name.c_str(), dapl.id);
+  if (r.ds_ < 0) return Status::DataError(r.where_ + ": cannot open the dataset");
+  r.space_ = H5Dget_space(r.ds_);
+  r.rows_ = shape.value()[0], r.cols_ = shape.value()[1];
+  return r;
+}
+
+Status H5Rows::Read(hsize_t row0, hsize_t n, float* out) const {
+  if (n == 0) return Status::Ok();
+  if (row0 + n > rows_)
+    return Status::DataError(where_ + ": rows " + std::to_string(row0) + ".." + std::to_string(row0 + n) +
+                             " asked, the dataset has " + std::to_string(rows_));
+  const hsize_t start[2] = {row0, 0}, count[2] = {n, cols_};
+  // The file space is per reader, and a reader belongs to one thread.
+  if (H5Sselect_hyperslab(space_, H5S_SELECT_SET, start, nullptr, count, nullptr) < 0)
+    return Status::DataError(where_ + ": bad row selection");
+  Hid mspace{H5Screate_simple(2, count, nullptr), H5Sclose};
+  if (H5Dread(ds_, H5T_NATIVE_FLOAT, mspace.id, space_, H5P_DEFAULT, out) < 0)
+    return Status::DataError(where_ + ": read failed (truncated file?)");
+  return Status::Ok();
+}
+
 }  // namespace zsnav::pipeline

@@ -151,16 +151,46 @@ class H5File {
     return ReadRows(name, H5Type<T>::id(), row0, block, out);
   }
 
+  // A shape against `expect` (-1 entries free); the error names the dataset.
+  Status CheckShape(const std::string& name, const Dims& got, const std::vector<long long>& expect) const;
+
  private:
   Status CreateDataset(const std::string& name, hid_t type, const Dims& dims, const DatasetOptions& opt);
   Status WriteRows(const std::string& name, hid_t type, hsize_t row0, const Dims& block, const void* data);
   Status ReadRows(const std::string& name, hid_t type, hsize_t row0, const Dims& block, void* data) const;
   StatusOr<Dims> ShapeOf(const std::string& name, hid_t type, const char* type_name) const;
-  Status CheckShape(const std::string& name, const Dims& got, const std::vector<long long>& expect) const;
   std::string Where(const std::string& name) const { return path_ + ":" + name; }
 
   hid_t id_ = -1;
   std::string path_;
+};
+
+// A 2-D float dataset held open for many small reads of row blocks (the
+// navigation readers stream one state's rows per step): opening it once
+// saves HDF5's name lookup and dataset set-up on every read. The chunk
+// cache is off, since random single-state reads would only churn it.
+// Float16 datasets are converted to float by HDF5 as usual. Holds a
+// reference to the file's HDF5 object, so it outlives the H5File it came
+// from only if that file stays open (keep both together).
+class H5Rows {
+ public:
+  H5Rows() = default;
+  ~H5Rows();
+  H5Rows(H5Rows&& o) noexcept;
+  H5Rows& operator=(H5Rows&& o) noexcept;
+  H5Rows(const H5Rows&) = delete;
+  H5Rows& operator=(const H5Rows&) = delete;
+
+  static StatusOr<H5Rows> Open(const H5File& f, const std::string& name);
+  hsize_t rows() const { return rows_; }
+  hsize_t cols() const { return cols_; }
+  // Rows [row0, row0 + n) into out (n * cols() floats).
+  Status Read(hsize_t row0, hsize_t n, float* out) const;
+
+ private:
+  hid_t ds_ = -1, space_ = -1;
+  hsize_t rows_ = 0, cols_ = 0;
+  std::string where_;
 };
 
 }  // namespace zsnav::pipeline

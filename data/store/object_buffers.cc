@@ -47,7 +47,7 @@ Status WriteObjectBuffers(pipeline::H5File* f, const ObjectBuffers& b, bool floa
   return Status::Ok();
 }
 
-pipeline::StatusOr<ObjectBuffers> ReadObjectBuffers(const pipeline::H5File& f) {
+pipeline::StatusOr<ObjectBuffers> ReadObjectBuffers(const pipeline::H5File& f, bool vectors) {
   ObjectBuffers b;
   auto K = f.GetAttrInt("/", "classes");
   auto d = f.GetAttrInt("/", "dim");
@@ -65,8 +65,16 @@ pipeline::StatusOr<ObjectBuffers> ReadObjectBuffers(const pipeline::H5File& f) {
   ZSNAV_RETURN_IF_ERROR(f.Read("/query", &b.query, &dims, {N}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/score", &b.score, &dims, {N}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/box", &b.box, &dims, {N, 4}));
-  ZSNAV_RETURN_IF_ERROR(f.Read("/feature", &b.feature, &dims, {N, b.dim}));
-  ZSNAV_RETURN_IF_ERROR(f.Read("/appearance", &b.appearance, &dims, {N, b.app_dim}));
+  if (vectors) {
+    ZSNAV_RETURN_IF_ERROR(f.Read("/feature", &b.feature, &dims, {N, b.dim}));
+    ZSNAV_RETURN_IF_ERROR(f.Read("/appearance", &b.appearance, &dims, {N, b.app_dim}));
+  } else {
+    for (const auto& [name, cols] : {std::pair<const char*, long long>{"/feature", b.dim}, {"/appearance", b.app_dim}}) {
+      auto shape = f.Shape<float>(name);
+      if (!shape.ok()) return shape.status();
+      ZSNAV_RETURN_IF_ERROR(f.CheckShape(name, shape.value(), {N, cols}));
+    }
+  }
   ZSNAV_RETURN_IF_ERROR(f.Read("/position", &b.position, &dims, {N, 3}));
   ZSNAV_RETURN_IF_ERROR(f.Read("/distance", &b.distance, &dims, {N}));
   for (long long s = 0; s < S; ++s)

@@ -48,7 +48,9 @@ struct ObjectBuffers {
 };
 
 pipeline::Status WriteObjectBuffers(pipeline::H5File* f, const ObjectBuffers& b, bool float16);
-pipeline::StatusOr<ObjectBuffers> ReadObjectBuffers(const pipeline::H5File& f);
+// vectors = false leaves `feature` and `appearance` unread (their shapes
+// are still checked): a streaming reader reads those rows per state.
+pipeline::StatusOr<ObjectBuffers> ReadObjectBuffers(const pipeline::H5File& f, bool vectors = true);
 
 // MCFM's egocentric coordinates p ∈ R^6 (DAT, Rh-Dang/DAT models/DAT.py):
 //   p = [x_i − x_t, z_i − z_t, sin Δyaw, cos Δyaw, sin Δhorizon, cos Δhorizon]

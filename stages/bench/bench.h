@@ -17,10 +17,6 @@ pipeline::Status BenchRender(const std::string& family, int size, int threads, i
 // known target (class Targets(thor, known)[0]) whose success states are
 // one cell's 16 states; room type 0.
 data::NavData BenchNavScene();
-// The state graph of thor's first paper-profile test kitchen, with one
-// known target (class Targets(thor, known)[0]) whose success states are
-// one cell's 16 states; room type 0.
-data::NavData BenchNavScene();
 // Random actions in the offline environment; prints `env_steps_per_s: X`.
 pipeline::Status BenchEnv(int64_t steps);
 // The NN core on one core; prints gemm_gflops, conv_fwd_efficiency,
@@ -30,11 +26,17 @@ pipeline::Status BenchNn();
 // prints backbone_ms, opencv_dnn_ms and last backbone_vs_opencv.
 pipeline::Status BenchBackbone(int reps);
 // A3C training of `model` at `profile`'s sizes (paper: 512x7x7 maps, 20
-// known classes, d 256, LSTM 512) on a paper-size generated room with
-// random maps and detections, `workers` threads of `envs` environments;
+// known classes, d 256, LSTM 512) on `scenes` copies of a paper-size
+// generated room with random maps and detections (each its own draws),
+// `workers` threads of `envs` environments, the observations in memory or
+// streamed from HDF5 files written under `tmp` (removed afterwards);
 // prints peak_rss_mb and last train_steps_per_s (environment steps of all
 // workers per second, after a warm-up).
-pipeline::Status BenchTrain(const std::string& model, const std::string& profile, int workers, int envs,
-                            int64_t steps);
+struct BenchTrainOptions {
+  std::string model = "baseline", profile = "paper", obs = "memory", tmp = "/tmp/zsnav-bench-train";
+  int workers = 2, envs = 0, scenes = 1;
+  int64_t steps = 40000;
+};
+pipeline::Status BenchTrain(const BenchTrainOptions& o);
 
 }  // namespace zsnav::stages

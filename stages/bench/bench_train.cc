@@ -1,7 +1,8 @@
 // `zsnav bench train`: A3C training throughput at a profile's model size on
-// a paper-size room, with random maps and detections (the network's cost
-// does not depend on their values).
+// paper-size rooms, with random maps and detections (the network's cost
+// does not depend on their values), held in memory or streamed from HDF5.
 #include <cstdio>
+#include <filesystem>
 
 #include "data/catalog/catalog.h"
 #include "stages/bench/bench.h"
@@ -10,22 +11,75 @@
 
 namespace zsnav::stages {
 
-pipeline::Status BenchTrain(const std::string& model, const std::string& profile, int workers, int envs,
-                            int64_t steps) {
-  if (model != "baseline")
-    return pipeline::Status::InvalidArgument("zsnav bench train: --model: expected baseline, got '" + model + "'");
-  auto c = data::WorldConfig::ForProfile("thor", profile);
+using pipeline::Dims;
+using pipeline::Status;
+
+namespace {
+
+// One scene's random detections (three known objects per state) without
+// their feature vectors, which `features` receives (rows × det_dim).
+data::ObjectBuffers RandomBuffers(int S, int classes, int det_dim, pipeline::Rng* rng, std::vector<float>* features) {
+  data::ObjectBuffers b;
+  b.classes = classes, b.dim = det_dim;
+  b.offsets = {0};
+  b.pose.assign(size_t(S) * 4, 0.0f);
+  for (int st = 0; st < S; ++st) {
+    for (int k = 0; k < 3; ++k) {
+      b.cls.push_back(int32_t((st + 7 * k) % classes));
+      for (int q = 0; q < det_dim; ++q) features->push_back(float(rng->Uniform(-1, 1)));
+      for (int q = 0; q < 4; ++q) b.box.push_back(float(rng->Uniform()));
+      b.score.push_back(float(rng->Uniform()));
+    }
+    b.offsets.push_back(int32_t(b.cls.size()));
+  }
+  return b;
+}
+
+// features_<i>.h5 (/features, one chunk per state as the features stage
+// writes it) and buffers_<i>.h5 (/feature), filled block by block.
+Status WriteBenchScene(const std::string& tmp, int i, int S, int dim, const std::vector<float>& det, int det_dim,
+                       pipeline::Rng* rng, std::string* features_path, std::string* buffers_path) {
+  *features_path = tmp + "/features_" + std::to_string(i) + ".h5";
+  *buffers_path = tmp + "/buffers_" + std::to_string(i) + ".h5";
+  auto f = pipeline::H5File::Create(*features_path);
+  if (!f.ok()) return f.status();
+  pipeline::DatasetOptions o;
+  o.chunk = {1, hsize_t(dim)};
+  ZSNAV_RETURN_IF_ERROR(f.value().Create<float>("/features", Dims{hsize_t(S), hsize_t(dim)}, o));
+  std::vector<float> block;
+  for (int s0 = 0; s0 < S; s0 += 256) {
+    const int n = std::min(256, S - s0);
+    block.resize(size_t(n) * size_t(dim));
+    for (float& v : block) v = float(rng->Uniform());
+    ZSNAV_RETURN_IF_ERROR(f.value().WriteBlock("/features", hsize_t(s0), Dims{hsize_t(n), hsize_t(dim)}, block.data()));
+  }
+  ZSNAV_RETURN_IF_ERROR(f.value().Close());
+  auto b = pipeline::H5File::Create(*buffers_path);
+  if (!b.ok()) return b.status();
+  ZSNAV_RETURN_IF_ERROR(
+      b.value().Write("/feature", Dims{hsize_t(det.size() / size_t(det_dim)), hsize_t(det_dim)}, det.data()));
+  return b.value().Close();
+}
+
+}  // namespace
+
+Status BenchTrain(const BenchTrainOptions& opt) {
+  if (opt.model != "baseline")
+    return Status::InvalidArgument("zsnav bench train: --model: expected baseline, got '" + opt.model + "'");
+  if (opt.obs != "memory" && opt.obs != "stream")
+    return Status::InvalidArgument("zsnav bench train: --obs: expected memory or stream, got '" + opt.obs + "'");
+  if (opt.scenes < 1) return Status::InvalidArgument("zsnav bench train: --scenes: expected ≥ 1");
+  auto c = data::WorldConfig::ForProfile("thor", opt.profile);
   if (!c.ok()) return c.status();
   TrainSettings s = TrainFor(c.value());
-  if (envs > 0) s.envs = envs;
+  if (opt.envs > 0) s.envs = opt.envs;
   // The perception sizes of the profile (backbone map, detector width).
   int channels = 512, side = 7, det_dim = 256;
-  if (profile == "default") channels = 128, side = 6, det_dim = 128;
-  if (profile == "tiny") channels = 64, side = 2, det_dim = 64;
+  if (opt.profile == "default") channels = 128, side = 6, det_dim = 128;
+  if (opt.profile == "tiny") channels = 64, side = 2, det_dim = 64;
+  const int dim = channels * side * side;
   NavWorld w;
   w.dir = "(bench)";
-  w.scenes.push_back(BenchNavScene());
-  w.names.push_back(w.scenes[0].scene);
   const data::Catalog& cat = data::Catalog::Embedded();
   w.known = cat.Targets("thor", data::TargetKind::kKnown);
   w.classes = int(w.known.size()), w.attributes = cat.num_attributes();
@@ -34,32 +88,47 @@ pipeline::Status BenchTrain(const std::string& model, const std::string& profile
   std::vector<float> ti(size_t(w.target_dim()), 0.0f);
   ti[0] = 1.0f;
   w.target[size_t(w.known[0])] = ti;
-  const int S = w.scenes[0].num_states();
-  pipeline::Rng rng(1);
-  w.maps.resize(1);
-  w.maps[0].resize(S, channels * side * side);
-  for (Eigen::Index i = 0; i < w.maps[0].size(); ++i) w.maps[0].data()[i] = float(rng.Uniform());
-  data::ObjectBuffers b;
-  b.classes = w.classes, b.dim = det_dim;
-  b.offsets = {0};
-  for (int st = 0; st < S; ++st) {
-    for (int k = 0; k < 3; ++k) {
-      b.cls.push_back(int32_t((st + 7 * k) % w.classes));
-      for (int q = 0; q < det_dim; ++q) b.feature.push_back(float(rng.Uniform(-1, 1)));
-      for (int q = 0; q < 4; ++q) b.box.push_back(float(rng.Uniform()));
-      b.score.push_back(float(rng.Uniform()));
+  w.streamed = opt.obs == "stream";
+  const data::NavData room = BenchNavScene();
+  const int S = room.num_states();
+  if (w.streamed) std::filesystem::create_directories(opt.tmp);
+  double write_s = 0;
+  for (int i = 0; i < opt.scenes; ++i) {
+    w.scenes.push_back(room);
+    w.names.push_back(room.scene + "_" + std::to_string(i));
+    pipeline::Rng rng(pipeline::SplitSeed(1, "bench-train-scene", uint64_t(i)));
+    std::vector<float> det;
+    w.objects.push_back(RandomBuffers(S, w.classes, det_dim, &rng, &det));
+    w.maps.emplace_back();
+    w.feature_paths.emplace_back(), w.buffer_paths.emplace_back();
+    const int64_t map_bytes = int64_t(S) * dim * 4, det_bytes = int64_t(det.size()) * 4;
+    w.stream_bytes += map_bytes + det_bytes;
+    if (w.streamed) {
+      const double t0 = NowSeconds();
+      ZSNAV_RETURN_IF_ERROR(WriteBenchScene(opt.tmp, i, S, dim, det, det_dim, &rng, &w.feature_paths.back(),
+                                            &w.buffer_paths.back()));
+      write_s += NowSeconds() - t0;
+    } else {
+      w.maps.back().resize(S, dim);
+      for (Eigen::Index k = 0; k < w.maps.back().size(); ++k) w.maps.back().data()[k] = float(rng.Uniform());
+      w.objects.back().feature = std::move(det);
+      w.memory_bytes += map_bytes + det_bytes;
     }
-    b.offsets.push_back(int32_t(b.cls.size()));
   }
-  w.objects.push_back(std::move(b));
   TrainOptions o;
-  o.steps = steps, o.workers = workers, o.quiet = true, o.seed = 1;
+  o.steps = opt.steps, o.workers = opt.workers, o.quiet = true, o.seed = 1;
   TrainReport r;
-  ZSNAV_RETURN_IF_ERROR(TrainOn(w, s, o, &r));
+  Status st = TrainOn(w, s, o, &r);
+  if (w.streamed) std::filesystem::remove_all(opt.tmp);
+  ZSNAV_RETURN_IF_ERROR(st);
   const auto& m = w.Fit(s.sizes);
-  std::printf("profile: %s  maps %dx%dx%d  classes %d  det_dim %d  lstm %d->%d\n", profile.c_str(), channels, side,
-              side, w.classes, det_dim, m.lstm_input(), m.hidden);
-  std::printf("workers: %d  envs_per_worker: %d  rollout: %d  scene states: %d\n", workers, s.envs, s.rollout, S);
+  std::printf("profile: %s  maps %dx%dx%d  classes %d  det_dim %d  lstm %d->%d\n", opt.profile.c_str(), channels,
+              side, side, w.classes, det_dim, m.lstm_input(), m.hidden);
+  std::printf("workers: %d  envs_per_worker: %d  rollout: %d  scenes: %d x %d states\n", opt.workers, s.envs,
+              s.rollout, opt.scenes, S);
+  std::printf("obs: %s  maps+detector features %.0f MB (%s)%s\n", opt.obs.c_str(), w.stream_bytes / 1e6,
+              w.streamed ? "on disk, read per step" : "in memory",
+              w.streamed ? ("; files written in " + std::to_string(int(write_s)) + " s").c_str() : "");
   std::printf("steps: %lld  updates: %lld  episodes: %lld  seconds: %.2f\n", (long long)r.steps,
               (long long)r.updates, (long long)r.episodes, r.seconds);
   // This machine's one-core GEMM peak in the same run: these machines vary
@@ -71,7 +140,7 @@ pipeline::Status BenchTrain(const std::string& model, const std::string& profile
   std::printf("train_steps_per_s_per_gemm_gflops: %.1f\n", r.steps_per_s / gemm);
   std::printf("peak_rss_mb: %.0f\n", r.peak_rss_kb / 1024.0);
   std::printf("train_steps_per_s: %.0f\n", r.steps_per_s);
-  return pipeline::Status::Ok();
+  return Status::Ok();
 }
 
 }  // namespace zsnav::stages

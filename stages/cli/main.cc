@@ -190,6 +190,7 @@ int CmdEvaluate(int argc, char** argv) {
       "checkpoint", po::value<std::string>(&o.checkpoint), "--agent baseline: the checkpoint (zsnav train --out)")(
       "split", po::value<std::string>(&o.split)->default_value("test"), "val | test | train (episodes drawn on the training scenes)")(
       "seeds", po::value<int>(&o.seeds)->default_value(3), "evaluation seeds (mean ± std over them)")(
+      "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto | memory | stream (read per step from the HDF5 files)")(
       "out", po::value<std::string>(&o.out), "write the result JSON here");
   po::variables_map vm;
   int code = 0;
@@ -214,6 +215,7 @@ int CmdTrain(int argc, char** argv) {
       "rollout", po::value<int>(&o.rollout)->default_value(0), "steps per update (0: profile's)")(
       "lr", po::value<double>(&o.lr)->default_value(0), "shared Adam learning rate (0: profile's)")(
       "targets", po::value<std::string>(&o.targets)->default_value("known"), "known | known+unknown (the UOT row)")(
+      "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto (stream above 2 GiB) | memory | stream")(
       "checkpoint-every", po::value<int64_t>(&o.checkpoint_every)->default_value(0), "steps (0: a tenth of the budget)")(
       "quiet", "no progress lines");
   po::variables_map vm;
@@ -233,15 +235,16 @@ int CmdTrain(int argc, char** argv) {
 
 int CmdSelect(int argc, char** argv) {
   po::options_description d("zsnav select");
-  std::string world, ckpt, out;
+  std::string world, ckpt, out, obs;
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
       "checkpoints", po::value<std::string>(&ckpt)->required(), "the run's checkpoint path (zsnav train --out)")(
+      "obs", po::value<std::string>(&obs)->default_value("auto"), "observations: auto | memory | stream")(
       "out", po::value<std::string>(&out), "write the result JSON here");
   po::variables_map vm;
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code)) return code;
   std::string md;
-  auto j = stages::SelectCheckpoint(world, ckpt, &md);
+  auto j = stages::SelectCheckpoint(world, ckpt, &md, obs);
   if (!j.ok()) return Fail(j.status());
   if (!out.empty()) {
     Status ws = pipeline::WriteFileAtomic(out, j.value().dump(2) + "\n");
@@ -339,8 +342,7 @@ int CmdCatalog(int argc, char** argv) {
 int CmdBench(int argc, char** argv) {
   po::options_description d("zsnav bench <render|env|nn|backbone|train>");
   std::string what, family, vs = "opencv", model, profile;
-  int workers = 2, envs = 0;
-  int64_t steps_train = 40000;
+  stages::BenchTrainOptions bt;
   int size = 300, threads = 1, max_frames = 4000, batch = 16;
   int64_t steps = 20000000;
   d.add_options()("help,h", "show this help")("what", po::value<std::string>(&what), "render | env | nn")(
@@ -353,9 +355,12 @@ int CmdBench(int argc, char** argv) {
       "vs", po::value<std::string>(&vs)->default_value("opencv"), "backbone: what to compare with (opencv)")(
       "model", po::value<std::string>(&model)->default_value("baseline"), "train: the model")(
       "profile", po::value<std::string>(&profile)->default_value("paper"), "train: model sizes of this profile")(
-      "workers", po::value<int>(&workers)->default_value(2), "train: asynchronous workers")(
-      "envs", po::value<int>(&envs)->default_value(0), "train: environments per worker (0: the profile's)")(
-      "train-steps", po::value<int64_t>(&steps_train)->default_value(40000), "train: environment steps to time");
+      "workers", po::value<int>(&bt.workers)->default_value(2), "train: asynchronous workers")(
+      "envs", po::value<int>(&bt.envs)->default_value(0), "train: environments per worker (0: the profile's)")(
+      "scenes", po::value<int>(&bt.scenes)->default_value(1), "train: rooms, each with its own random maps")(
+      "obs", po::value<std::string>(&bt.obs)->default_value("memory"), "train: memory | stream (HDF5 files under --tmp)")(
+      "tmp", po::value<std::string>(&bt.tmp)->default_value("/tmp/zsnav-bench-train"), "train: folder for the streamed files (removed after)")(
+      "train-steps", po::value<int64_t>(&bt.steps)->default_value(40000), "train: environment steps to time");
   po::positional_options_description pos;
   pos.add("what", 1);
   po::variables_map vm;
@@ -369,7 +374,7 @@ int CmdBench(int argc, char** argv) {
   else if (what == "nn")
     s = stages::BenchNn();
   else if (what == "train")
-    s = stages::BenchTrain(model, profile, workers, envs, steps_train);
+    bt.model = model, bt.profile = profile, s = stages::BenchTrain(bt);
   else if (what == "backbone")
     s = vs == "opencv" ? stages::BenchBackbone(7)
                        : Status::InvalidArgument("zsnav bench backbone: expected --vs opencv, got '" + vs + "'");

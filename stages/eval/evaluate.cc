@@ -111,10 +111,12 @@ struct Loaded {
 // known and unknown targets, the evaluation step limit) from a seed of the
 // world: the "SR on its training scenes" of a run.
 pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data::WorldConfig& cfg,
-                                             const std::string& split, bool perceive) {
+                                             const std::string& split, bool perceive, const std::string& obs) {
+  auto store = ParseObsStore(obs);
+  if (!store.ok()) return store.status();
   Loaded l;
   if (split == "train") {
-    auto w = LoadNavSplit(dir, 0, perceive);
+    auto w = LoadNavSplit(dir, 0, perceive, store.value());
     if (!w.ok()) return w.status();
     l.world = w.take();
     data::TrainingEpisodeSampler sampler(&l.world.scenes, {0, 1}, cfg.max_steps_eval,
@@ -147,7 +149,7 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data:
                                          "]: scene index out of range");
     used[size_t(l.list[i].scene)] = perceive;
   }
-  auto w = LoadNavWorld(dir, eps.value().scenes, used);
+  auto w = LoadNavWorld(dir, eps.value().scenes, used, store.value());
   if (!w.ok()) return w.status();
   l.world = w.take();
   for (size_t i = 0; i < l.list.size(); ++i) {
@@ -211,7 +213,7 @@ pipeline::StatusOr<std::vector<MetricRow>> EvaluateLoaded(const Loaded& l, const
 pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown) {
   auto cfg = LoadWorld(opt.world);
   if (!cfg.ok()) return cfg.status();
-  auto l = LoadForEvaluation(opt.world, cfg.value(), opt.split, opt.agent == "baseline");
+  auto l = LoadForEvaluation(opt.world, cfg.value(), opt.split, opt.agent == "baseline", opt.obs);
   if (!l.ok()) return l.status();
   auto rows = EvaluateLoaded(l.value(), opt);
   if (!rows.ok()) return rows.status();
@@ -221,14 +223,15 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
   return j;
 }
 
-pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::string& ckpt, std::string* markdown) {
+pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::string& ckpt, std::string* markdown,
+                                          const std::string& obs) {
   auto cfg = LoadWorld(world);
   if (!cfg.ok()) return cfg.status();
   const std::vector<std::string> snaps = ListSnapshots(ckpt);
   if (snaps.empty())
     return pipeline::Status::NotFound(ckpt + ": no snapshots in " + ckpt +
                                       ".snapshots/. Hint: zsnav train --out " + ckpt + " writes them.");
-  auto l = LoadForEvaluation(world, cfg.value(), "val", true);
+  auto l = LoadForEvaluation(world, cfg.value(), "val", true, obs);
   if (!l.ok()) return l.status();
   Json j;
   j["world"] = world, j["checkpoints"] = Json::array();

@@ -43,6 +43,7 @@ struct EvalOptions {
   std::string world, agent = "random", split = "test", out;
   std::string checkpoint;  // --agent baseline: the trained model
   int seeds = 3;
+  std::string obs = "auto";  // observations of a learned agent: auto | memory | stream
 };
 
 // Loads the world's episodes and graphs, evaluates, writes the JSON
@@ -55,7 +56,7 @@ pipeline::StatusOr<pipeline::Json> Evaluate(const EvalOptions& opt, std::string*
 // CKPT.best.h5. Returns the JSON (checkpoints, best, best_copy); `markdown`
 // gets the table and the choice.
 pipeline::StatusOr<pipeline::Json> SelectCheckpoint(const std::string& world, const std::string& ckpt,
-                                                    std::string* markdown);
+                                                    std::string* markdown, const std::string& obs = "auto");
 
 std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>& rows);
 

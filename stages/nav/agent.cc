@@ -2,11 +2,13 @@
 
 #include <cstring>
 
+#include "pipeline/check.h"
+
 namespace zsnav::stages {
 
 using F = models::Mat<float>;
 
-BaselineAgent::BaselineAgent(const NavWorld* world, const LoadedModel& m) : world_(world) {
+BaselineAgent::BaselineAgent(const NavWorld* world, const LoadedModel& m) : world_(world), reader_(world) {
   pipeline::Rng rng(0);
   net_ = models::BaselineNet<float>(m.config, &rng);
   auto params = models::CollectParams<float>(&net_);
@@ -23,8 +25,11 @@ void BaselineAgent::Reset(uint64_t) {
 }
 
 int BaselineAgent::Act(const models::AgentInput& in) {
-  world_->FillMap(in.scene, in.state, maps_.data());
-  world_->FillDetections(in.scene, in.state, det_.data());
+  // models::Agent has no error channel: a file that fails mid-evaluation
+  // (it was checked when the world loaded) ends the program with the reason.
+  pipeline::Status st = reader_.FillMap(in.scene, in.state, maps_.data());
+  if (st.ok()) st = reader_.FillDetections(in.scene, in.state, det_.data());
+  ZSNAV_CHECK(st.ok()) << st.ToString();
   const auto& t = world_->Target(in.target_class);
   std::memcpy(tgt_.data(), t.data(), sizeof(float) * t.size());
   prev_.setZero();

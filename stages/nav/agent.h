@@ -22,6 +22,7 @@ class BaselineAgent : public models::Agent {
 
  private:
   const NavWorld* world_;
+  NavReader reader_;
   models::BaselineNet<float> net_;
   models::BaselineNet<float>::Rollout r_;
   models::Mat<float> maps_, tgt_, det_, prev_, h_, c_, logits_, values_;

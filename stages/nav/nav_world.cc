@@ -12,21 +12,80 @@ namespace zsnav::stages {
 
 using pipeline::Status;
 
-void NavWorld::FillMap(int scene, int state, float* out) const {
-  const auto& m = maps[size_t(scene)];
-  std::memcpy(out, m.row(state).data(), sizeof(float) * size_t(m.cols()));
+pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s) {
+  if (s == "auto") return ObsStore::kAuto;
+  if (s == "memory") return ObsStore::kMemory;
+  if (s == "stream") return ObsStore::kStream;
+  return Status::InvalidArgument("observation store: expected auto, memory or stream, got '" + s + "'");
 }
 
-void NavWorld::FillDetections(int scene, int state, float* out) const {
-  const data::ObjectBuffers& b = objects[size_t(scene)];
-  const int row = det_dim + 5;
-  std::fill(out, out + size_t(classes) * size_t(row), 0.0f);
-  for (int r = b.offsets[size_t(state)]; r < b.offsets[size_t(state) + 1]; ++r) {
-    float* o = out + size_t(b.cls[size_t(r)]) * size_t(row);
-    std::memcpy(o, &b.feature[size_t(r) * size_t(det_dim)], sizeof(float) * size_t(det_dim));
-    std::memcpy(o + det_dim, &b.box[size_t(r) * 4], sizeof(float) * 4);
-    o[det_dim + 4] = b.score[size_t(r)];
+const char* ObsStoreName(ObsStore s) {
+  return s == ObsStore::kMemory ? "memory" : s == ObsStore::kStream ? "stream" : "auto";
+}
+
+struct NavReader::Open {
+  pipeline::H5File features, buffers;
+  pipeline::H5Rows maps, feature;
+};
+
+NavReader::NavReader(const NavWorld* world) : world_(world), open_(world->names.size()) {}
+NavReader::~NavReader() = default;
+NavReader::NavReader(NavReader&&) noexcept = default;
+NavReader& NavReader::operator=(NavReader&&) noexcept = default;
+
+Status NavReader::Opened(int scene, Open** out) {
+  auto& o = open_[size_t(scene)];
+  if (!o) {
+    auto n = std::make_unique<Open>();
+    auto ff = pipeline::H5File::Open(world_->feature_paths[size_t(scene)]);
+    if (!ff.ok()) return ff.status();
+    n->features = ff.take();
+    auto fb = pipeline::H5File::Open(world_->buffer_paths[size_t(scene)]);
+    if (!fb.ok()) return fb.status();
+    n->buffers = fb.take();
+    auto m = pipeline::H5Rows::Open(n->features, "/features");
+    if (!m.ok()) return m.status();
+    n->maps = m.take();
+    auto f = pipeline::H5Rows::Open(n->buffers, "/feature");
+    if (!f.ok()) return f.status();
+    n->feature = f.take();
+    o = std::move(n);
   }
+  *out = o.get();
+  return Status::Ok();
+}
+
+Status NavReader::FillMap(int scene, int state, float* out) {
+  if (!world_->streamed) {
+    const auto& m = world_->maps[size_t(scene)];
+    std::memcpy(out, m.row(state).data(), sizeof(float) * size_t(m.cols()));
+    return Status::Ok();
+  }
+  Open* o = nullptr;
+  ZSNAV_RETURN_IF_ERROR(Opened(scene, &o));
+  return o->maps.Read(hsize_t(state), 1, out);
+}
+
+Status NavReader::FillDetections(int scene, int state, float* out) {
+  const NavWorld& w = *world_;
+  const data::ObjectBuffers& b = w.objects[size_t(scene)];
+  const int row = w.det_dim + 5, r0 = b.offsets[size_t(state)], r1 = b.offsets[size_t(state) + 1];
+  const float* feature = b.feature.data() + size_t(r0) * size_t(w.det_dim);
+  if (w.streamed) {
+    Open* o = nullptr;
+    ZSNAV_RETURN_IF_ERROR(Opened(scene, &o));
+    rows_.resize(size_t(r1 - r0) * size_t(w.det_dim));
+    ZSNAV_RETURN_IF_ERROR(o->feature.Read(hsize_t(r0), hsize_t(r1 - r0), rows_.data()));
+    feature = rows_.data();
+  }
+  std::fill(out, out + size_t(w.classes) * size_t(row), 0.0f);
+  for (int r = r0; r < r1; ++r) {
+    float* o = out + size_t(b.cls[size_t(r)]) * size_t(row);
+    std::memcpy(o, feature + size_t(r - r0) * size_t(w.det_dim), sizeof(float) * size_t(w.det_dim));
+    std::memcpy(o + w.det_dim, &b.box[size_t(r) * 4], sizeof(float) * 4);
+    o[w.det_dim + 4] = b.score[size_t(r)];
+  }
+  return Status::Ok();
 }
 
 models::BaselineConfig NavWorld::Fit(models::BaselineConfig c) const {
@@ -35,7 +94,7 @@ models::BaselineConfig NavWorld::Fit(models::BaselineConfig c) const {
 }
 
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
-                                          const std::vector<bool>& perceive) {
+                                          const std::vector<bool>& perceive, ObsStore store) {
   auto cfg = LoadWorld(dir);
   if (!cfg.ok()) return cfg.status();
   const data::Catalog& cat = data::Catalog::Embedded();
@@ -72,6 +131,7 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
   }
   w.maps.resize(names.size());
   w.objects.resize(names.size());
+  w.feature_paths.resize(names.size()), w.buffer_paths.resize(names.size());
   for (size_t i = 0; i < names.size(); ++i) {
     auto gi = pipeline::CheckArtifact(paths.graph(names[i]), "graph", kGraphSchema);
     if (!gi.ok()) return gi.status();
@@ -94,14 +154,14 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
       return Status::DataError(f.path() + ": channels/map_side " + std::to_string(c.value()) + "/" +
                                std::to_string(side.value()) + ", other scenes have " + std::to_string(w.channels) +
                                "/" + std::to_string(w.side));
-    std::vector<float> v;
     const long long dim = (long long)w.channels * w.side * w.side;
-    ZSNAV_RETURN_IF_ERROR(f.Read("/features", &v, nullptr, {S, dim}));
-    w.maps[i] = Eigen::Map<models::Mat<float>>(v.data(), S, dim);
+    auto shape = f.Shape<float>("/features");
+    if (!shape.ok()) return shape.status();
+    ZSNAV_RETURN_IF_ERROR(f.CheckShape("/features", shape.value(), {S, dim}));
     auto bh = OpenDerived(BuffersPath(dir, names[i]), "buffers", kBuffersSchema, DetectorPath(dir), "detector",
                           kDetectorSchema);
     if (!bh.ok()) return bh.status();
-    auto ob = data::ReadObjectBuffers(bh.value().file);
+    auto ob = data::ReadObjectBuffers(bh.value().file, /*vectors=*/false);
     if (!ob.ok()) return ob.status();
     const data::ObjectBuffers& b = ob.value();
     if (b.num_states() != S || b.classes != w.classes)
@@ -113,11 +173,36 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
       return Status::DataError(bh.value().file.path() + ": dim " + std::to_string(b.dim) + ", other scenes have " +
                                std::to_string(w.det_dim));
     w.objects[i] = ob.take();
+    w.objects[i].query.clear(), w.objects[i].position.clear(), w.objects[i].distance.clear();
+    w.objects[i].query.shrink_to_fit(), w.objects[i].position.shrink_to_fit(), w.objects[i].distance.shrink_to_fit();
+    w.feature_paths[i] = f.path(), w.buffer_paths[i] = bh.value().file.path();
+    const data::ObjectBuffers& kept = w.objects[i];
+    const int64_t vectors = 4 * (int64_t(S) * dim + int64_t(kept.rows()) * w.det_dim);
+    w.stream_bytes += vectors;
+    w.memory_bytes += vectors + 4 * int64_t(kept.pose.size() + kept.offsets.size() + kept.rows() * 6);
+  }
+  w.streamed = store == ObsStore::kStream || (store == ObsStore::kAuto && w.memory_bytes > kStreamAboveBytes);
+  if (w.streamed) {
+    w.memory_bytes -= w.stream_bytes;
+    return w;
+  }
+  // In memory: the maps and the detector features, scene by scene.
+  for (size_t i = 0; i < names.size(); ++i) {
+    if (!perceive[i]) continue;
+    auto ff = pipeline::H5File::Open(w.feature_paths[i]);
+    if (!ff.ok()) return ff.status();
+    std::vector<float> v;
+    const long long S = w.scenes[i].num_states(), dim = (long long)w.channels * w.side * w.side;
+    ZSNAV_RETURN_IF_ERROR(ff.value().Read("/features", &v, nullptr, {S, dim}));
+    w.maps[i] = Eigen::Map<models::Mat<float>>(v.data(), S, dim);
+    auto fb = pipeline::H5File::Open(w.buffer_paths[i]);
+    if (!fb.ok()) return fb.status();
+    ZSNAV_RETURN_IF_ERROR(fb.value().Read("/feature", &w.objects[i].feature, nullptr, {w.objects[i].rows(), w.det_dim}));
   }
   return w;
 }
 
-pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive) {
+pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive, ObsStore store) {
   auto cfg = LoadWorld(dir);
   if (!cfg.ok()) return cfg.status();
   std::vector<std::string> names;
@@ -125,7 +210,7 @@ pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, boo
     if (s.split == split) names.push_back(s.name);
   if (names.empty())
     return Status::NotFound(dir + ": no scene of split " + std::string(data::kSplits[split]));
-  return LoadNavWorld(dir, names, std::vector<bool>(names.size(), perceive));
+  return LoadNavWorld(dir, names, std::vector<bool>(names.size(), perceive), store);
 }
 
 }  // namespace zsnav::stages

@@ -1,12 +1,21 @@
 // What a learned navigation agent sees of a world: the scenes' state graphs
 // (for the environment) and, per state, the backbone map (features/) and
-// the detector's known objects (buffers/), held in memory; the target
-// indicator of every class. Shared read-only by every worker thread.
+// the detector's known objects (buffers/); the target indicator of every
+// class. Shared read-only by every worker thread; each thread reads the
+// observations through its own NavReader.
+//
+// Where the observations live (ObsStore): in memory, loaded once (tiny and
+// default: 0.5 GB at default), or streamed, one state's map and detector
+// features read from the HDF5 files at each step (the SAVN code's way, and
+// the paper profile's: its 80 training scenes' maps are ≈ 40 GB). A
+// streamed world keeps only the detections' small columns (offsets, class,
+// box, score) in memory. Both give the same numbers, bit for bit.
 //
 // Strict zero-shot: an unknown or unseen target reaches the agent only as
 // the "unlabeled" slot of the one-hot plus its attribute vector.
 #pragma once
 
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -17,13 +26,25 @@
 
 namespace zsnav::stages {
 
+enum class ObsStore { kAuto, kMemory, kStream };
+// kAuto streams when the in-memory copy would be larger than this.
+constexpr int64_t kStreamAboveBytes = int64_t{2} << 30;
+pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s);  // auto | memory | stream
+const char* ObsStoreName(ObsStore s);
+
 struct NavWorld {
   std::string dir;
   std::vector<std::string> names;
   std::vector<data::NavData> scenes;
-  // Per scene (empty when not loaded): (S, C·cells) maps, the buffers.
+  // Per scene (empty when not perceived): (S, C·cells) maps (in memory
+  // only), the buffers (without `feature` when streamed; `appearance`,
+  // which the agents do not use, is never kept).
   std::vector<models::Mat<float>> maps;
   std::vector<data::ObjectBuffers> objects;
+  bool streamed = false;
+  std::vector<std::string> feature_paths, buffer_paths;  // per perceived scene
+  int64_t memory_bytes = 0;     // observation bytes held in memory
+  int64_t stream_bytes = 0;     // of them, what streaming leaves on disk (maps and detector features)
   int channels = 0, side = 0, classes = 0, attributes = 0, det_dim = 0;
   std::vector<int> known;                 // catalog ids of the known classes, in index order
   std::vector<std::vector<float>> target;  // per catalog class id: TI ++ attributes ("" for non-targets)
@@ -33,22 +54,41 @@ struct NavWorld {
 
   int target_dim() const { return classes + 1 + attributes; }
   int det_input() const { return classes * (det_dim + 5); }
-  bool perceived(int scene) const { return maps[size_t(scene)].size() > 0; }
-  // One state's observation rows (float spans of map_dim / det_input).
-  void FillMap(int scene, int state, float* out) const;
-  void FillDetections(int scene, int state, float* out) const;
+  bool perceived(int scene) const { return objects[size_t(scene)].num_states() > 0; }
   const std::vector<float>& Target(int class_id) const { return target[size_t(class_id)]; }
   // A Baseline of this world's sizes, the rest from `sizes`.
   models::BaselineConfig Fit(models::BaselineConfig sizes) const;
+};
+
+// One thread's access to a NavWorld's observations: copies from memory, or
+// reads a streamed scene's rows through files it opens at first use and
+// keeps open (HDF5 serialises the reads of all threads).
+class NavReader {
+ public:
+  explicit NavReader(const NavWorld* world);
+  ~NavReader();
+  NavReader(NavReader&&) noexcept;
+  NavReader& operator=(NavReader&&) noexcept;
+  // One state's observation rows (float spans of map_dim / det_input).
+  pipeline::Status FillMap(int scene, int state, float* out);
+  pipeline::Status FillDetections(int scene, int state, float* out);
+
+ private:
+  struct Open;
+  pipeline::Status Opened(int scene, Open** out);
+  const NavWorld* world_;
+  std::vector<std::unique_ptr<Open>> open_;
+  std::vector<float> rows_;
 };
 
 // Loads the graphs of `names` (scenes of the world) and, where perceive[i],
 // their features and object buffers, refusing files made from another
 // backbone or detector than the world's.
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
-                                          const std::vector<bool>& perceive);
+                                          const std::vector<bool>& perceive, ObsStore store = ObsStore::kAuto);
 // The world's scenes of one split (0 train, 1 val, 2 test), perceived
 // unless `perceive` is false (graphs only: the Random and Oracle agents).
-pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive = true);
+pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive = true,
+                                          ObsStore store = ObsStore::kAuto);
 
 }  // namespace zsnav::stages

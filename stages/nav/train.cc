@@ -50,6 +50,7 @@ struct Worker {
   std::vector<float> returns;  // reward so far of the current episode
   F h, c;
   std::unique_ptr<data::TrainingEpisodeSampler> sampler;
+  std::unique_ptr<NavReader> reader;
   pipeline::Rng rng{0};
   int64_t fixed_next = 0;
   int64_t steps = 0, updates = 0;  // this run
@@ -125,12 +126,14 @@ void Rollout(Shared* sh, Worker* w, Net::Rollout* r, Net::Rollout* boot) {
   auto fill = [&](int n) {
     const data::OfflineEnv& env = w->envs[size_t(n)];
     const int scene = env.episode().scene, state = env.state();
-    world.FillMap(scene, state, maps.row(n).data());
-    world.FillDetections(scene, state, det.row(n).data());
+    Status st = w->reader->FillMap(scene, state, maps.row(n).data());
+    if (st.ok()) st = w->reader->FillDetections(scene, state, det.row(n).data());
+    if (!st.ok()) return SetError(sh, st), false;
     const auto& t = world.Target(env.episode().target_class);
     std::memcpy(tgt.row(n).data(), t.data(), sizeof(float) * t.size());
     prev.row(n).setZero();
     if (w->prev[size_t(n)] >= 0) prev(n, w->prev[size_t(n)]) = 1.0f;
+    return true;
   };
   sh->adam->Pull(w->params);
   w->net.Begin(E, T, r);
@@ -146,7 +149,7 @@ void Rollout(Shared* sh, Worker* w, Net::Rollout* r, Net::Rollout* boot) {
         w->prev[size_t(n)] = -1, w->returns[size_t(n)] = 0;
         resets[size_t(t)][size_t(n)] = 1;
       }
-      fill(n);
+      if (!fill(n)) return;
     }
     w->net.Step({&maps, &tgt, &det, &prev}, &w->h, &w->c, &logits, &values, r);
     all_logits.middleRows(t * E, E) = logits;
@@ -174,7 +177,7 @@ void Rollout(Shared* sh, Worker* w, Net::Rollout* r, Net::Rollout* boot) {
   for (int n = 0; n < E; ++n) any = any || !w->envs[size_t(n)].done();
   if (any) {
     for (int n = 0; n < E; ++n)
-      if (!w->envs[size_t(n)].done()) fill(n);
+      if (!w->envs[size_t(n)].done() && !fill(n)) return;
     F hb = w->h, cb = w->c;
     w->net.Begin(E, 1, boot, r);
     w->net.Step({&maps, &tgt, &det, &prev}, &hb, &cb, &logits, &values, boot);
@@ -588,6 +591,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
     w->net = sh.net;
     w->params = models::CollectParams<float>(&w->net);
     for (int n = 0; n < s.envs; ++n) w->envs.emplace_back(&world.scenes);
+    w->reader = std::make_unique<NavReader>(&world);
     w->prev.assign(size_t(s.envs), -1);
     w->returns.assign(size_t(s.envs), 0.0f);
     w->h = F::Zero(s.envs, sh.net.config().hidden), w->c = w->h;
@@ -697,7 +701,9 @@ Status Train(const TrainOptions& o, TrainReport* report) {
   if (opt.lr > 0) s.lr = opt.lr;
   if (opt.clip > 0) s.clip = opt.clip;
   // Strict zero-shot: only training scenes (which hold no unseen class).
-  auto world = LoadNavSplit(o.world, 0);
+  auto store = ParseObsStore(o.obs);
+  if (!store.ok()) return store.status();
+  auto world = LoadNavSplit(o.world, 0, true, store.value());
   if (!world.ok()) return world.status();
   return TrainOn(world.value(), s, opt, report);
 }

@@ -50,6 +50,7 @@ struct TrainOptions {
   double lr = 0, clip = 0;    // 0: the profile's
   int64_t checkpoint_every = 0, log_every = 0;  // 0: a tenth, a hundredth of the budget
   std::string targets = "known";  // "known" (the paper's Baseline) or "known+unknown" (its UOT row)
+  std::string obs = "auto";       // observations: auto | memory | stream (NavWorld's ObsStore)
   bool quiet = false;
   // Tests: train on these episodes (scene = index among the training
   // scenes), cycled per worker, instead of sampled ones.

@@ -92,6 +92,45 @@ TEST(H5File, RoundTripAndShapeErrors) {
   EXPECT_FALSE(f.value().Read("/missing", &v).ok());
 }
 
+TEST(H5Rows, ReadsRowBlocksAsTheWholeReadDoes) {
+  std::string dir = testing::FreshDir("spine_h5rows");
+  std::vector<float> v(7 * 5);
+  for (size_t i = 0; i < v.size(); ++i) v[i] = 0.25f * float(i) - 3.0f;  // exact in float16
+  {
+    auto f = H5File::Create(dir + "/r.h5");
+    ASSERT_TRUE(f.ok());
+    DatasetOptions chunked;
+    chunked.chunk = {1, 5};
+    DatasetOptions half = chunked;
+    half.float16 = true;
+    ASSERT_TRUE(f.value().Write("/contiguous", Dims{7, 5}, v.data()).ok());
+    ASSERT_TRUE(f.value().Write("/chunked", Dims{7, 5}, v.data(), chunked).ok());
+    ASSERT_TRUE(f.value().Write("/half", Dims{7, 5}, v.data(), half).ok());
+    ASSERT_TRUE(f.value().Write("/flat", Dims{35}, v.data()).ok());
+    ASSERT_TRUE(f.value().Close().ok());
+  }
+  auto f = H5File::Open(dir + "/r.h5");
+  ASSERT_TRUE(f.ok());
+  for (const char* name : {"/contiguous", "/chunked", "/half"}) {
+    auto r = H5Rows::Open(f.value(), name);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_EQ(r.value().rows(), 7u);
+    EXPECT_EQ(r.value().cols(), 5u);
+    for (hsize_t row0 : {0, 3, 6}) {
+      const hsize_t n = row0 == 6 ? 1 : 2;
+      std::vector<float> out(n * 5, -1.0f);
+      ASSERT_TRUE(r.value().Read(row0, n, out.data()).ok());
+      for (size_t i = 0; i < out.size(); ++i) EXPECT_EQ(out[i], v[row0 * 5 + i]) << name << " row " << row0;
+    }
+    Status past = r.value().Read(6, 2, std::vector<float>(10).data());
+    ASSERT_FALSE(past.ok());
+    EXPECT_NE(past.ToString().find(std::string("r.h5:") + name), std::string::npos) << past.ToString();
+  }
+  auto flat = H5Rows::Open(f.value(), "/flat");
+  ASSERT_FALSE(flat.ok());
+  EXPECT_NE(flat.status().ToString().find("2-D"), std::string::npos) << flat.status().ToString();
+}
+
 TEST(H5File, TruncatedAndForeignFilesAreDataErrors) {
   std::string dir = testing::FreshDir("spine_bad");
   { std::ofstream(dir + "/foreign.h5") << "this is not hdf5"; }

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <cstring>
 #include <csignal>
 #include <cstdlib>
 #include <thread>
@@ -212,6 +213,65 @@ TEST_F(TrainTest, EvaluationIsReproducible) {
   ASSERT_TRUE(sel.ok()) << sel.status().ToString();
   EXPECT_FALSE(sel.value()["best"].get<std::string>().empty());
   EXPECT_EQ(sel.value()["checkpoints"].size(), ListSnapshots(dir + "/b.h5").size());
+}
+
+// Streamed observations (read per step from the HDF5 files) are the
+// in-memory ones bit for bit: the same rows, the same training, the same
+// evaluation; a file that disappears mid-run stops training, naming it.
+TEST_F(TrainTest, StreamedObservationsEqualInMemory) {
+  auto mem = LoadNavSplit(world_, 0, true, ObsStore::kMemory);
+  auto str = LoadNavSplit(world_, 0, true, ObsStore::kStream);
+  ASSERT_TRUE(mem.ok()) << mem.status().ToString();
+  ASSERT_TRUE(str.ok()) << str.status().ToString();
+  EXPECT_FALSE(mem.value().streamed);
+  EXPECT_TRUE(str.value().streamed);
+  EXPECT_TRUE(str.value().maps[0].size() == 0 && str.value().objects[0].feature.empty());
+  EXPECT_LT(str.value().memory_bytes, mem.value().memory_bytes);
+  const auto m = mem.value().Fit({}), n = str.value().Fit({});
+  ASSERT_EQ(m.map_dim(), n.map_dim());
+  NavReader rm(&mem.value()), rs(&str.value());
+  std::vector<float> a(size_t(m.map_dim())), b(a.size()), da(size_t(m.det_input())), db(da.size());
+  int rows = 0;
+  for (int sc = 0; sc < int(mem.value().scenes.size()); ++sc)
+    for (int st = 0; st < mem.value().scenes[size_t(sc)].num_states(); st += 7) {
+      ASSERT_TRUE(rm.FillMap(sc, st, a.data()).ok());
+      ASSERT_TRUE(rs.FillMap(sc, st, b.data()).ok());
+      ASSERT_TRUE(rm.FillDetections(sc, st, da.data()).ok());
+      ASSERT_TRUE(rs.FillDetections(sc, st, db.data()).ok());
+      ASSERT_EQ(0, std::memcmp(a.data(), b.data(), sizeof(float) * a.size())) << "scene " << sc << " state " << st;
+      ASSERT_EQ(0, std::memcmp(da.data(), db.data(), sizeof(float) * da.size())) << "scene " << sc << " state " << st;
+      rows += mem.value().objects[size_t(sc)].offsets[size_t(st) + 1] - mem.value().objects[size_t(sc)].offsets[size_t(st)];
+    }
+  EXPECT_GT(rows, 0);  // some detections were compared
+
+  const std::string dir = testing::FreshDir("train_stream");
+  TrainReport r;
+  TrainOptions om = Options(dir + "/m.h5", 3200), os = Options(dir + "/s.h5", 3200);
+  om.obs = "memory", os.obs = "stream";
+  ASSERT_TRUE(Train(om, &r).ok());
+  ASSERT_TRUE(Train(os, &r).ok());
+  auto pm = Params(om.out), ps = Params(os.out);
+  ASSERT_EQ(pm.size(), ps.size());
+  for (size_t i = 0; i < pm.size(); ++i) EXPECT_TRUE(pm[i] == ps[i]) << "parameter " << i << " differs";
+  EvalOptions e;
+  e.world = world_, e.agent = "baseline", e.split = "val", e.seeds = 1, e.checkpoint = om.out;
+  e.obs = "memory";
+  auto em = Evaluate(e, nullptr);
+  e.obs = "stream";
+  auto es = Evaluate(e, nullptr);
+  ASSERT_TRUE(em.ok()) << em.status().ToString();
+  ASSERT_TRUE(es.ok()) << es.status().ToString();
+  EXPECT_EQ(em.value().dump(), es.value().dump());
+  e.obs = "disk";
+  EXPECT_NE(Evaluate(e, nullptr).status().ToString().find("'disk'"), std::string::npos);
+
+  NavWorld gone = str.take();
+  for (auto& p : gone.feature_paths) p = dir + "/moved_away.h5";
+  TrainOptions o;
+  o.steps = 1000, o.workers = 1, o.quiet = true;
+  Status s = TrainOn(gone, TrainFor(LoadWorld(world_).value()), o, &r);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.ToString().find("moved_away.h5"), std::string::npos) << s.ToString();
 }
 
 TEST_F(TrainTest, NonFiniteInputsStopWithStepAndModule) {
