@@ -197,15 +197,17 @@ class TransformerDecoderLayer {
   TransformerDecoderLayer(int d, int heads, int ffn, pipeline::Rng* rng, bool pre_norm = false)
       : sa_(d, heads, rng), ca_(d, heads, rng), ff_(d, ffn, rng), n1_(d), n2_(d), n3_(d), pre_(pre_norm) {}
 
+  // `self_mask` (Lq, Lq), optional, is added to the self-attention scores
+  // (DN-DETR's mask between matching and denoising queries).
   void Forward(const Mat<S>& tgt, const Mat<S>& memory, const Mat<S>& pos, const Mat<S>& query_pos, Mat<S>* out,
-               Cache* c) const {
+               Cache* c, const Mat<S>* self_mask = nullptr) const {
     Cache local;
     Cache& k = c ? *c : local;
     Mat<S> a1, a2, f;
     const Mat<S> kmem = memory + pos;
     if (!pre_) {
       Mat<S> q = tgt + query_pos, t1, t2;
-      sa_.Forward(q, q, tgt, &a1, &k.sa);
+      sa_.Forward(q, q, tgt, &a1, &k.sa, self_mask);
       n1_.Forward(tgt + a1, &t1, &k.n1);
       ca_.Forward(t1 + query_pos, kmem, memory, &a2, &k.ca);
       n2_.Forward(t1 + a2, &t2, &k.n2);
@@ -215,7 +217,7 @@ class TransformerDecoderLayer {
       Mat<S> s1, s2, s3;
       n1_.Forward(tgt, &s1, &k.n1);
       Mat<S> q = s1 + query_pos;
-      sa_.Forward(q, q, s1, &a1, &k.sa);
+      sa_.Forward(q, q, s1, &a1, &k.sa, self_mask);
       Mat<S> t1 = tgt + a1;
       n2_.Forward(t1, &s2, &k.n2);
       ca_.Forward(s2 + query_pos, kmem, memory, &a2, &k.ca);

@@ -14,6 +14,17 @@
 // Normalisers are batch-wide and known before the forward pass, so images
 // go forward and backward one at a time.
 //
+// Denoising training (DN-DETR, Li et al. 2022), when dn_groups > 0: beside
+// the matching queries, every ground-truth box enters the decoder in
+// dn_groups noised copies (corners moved by up to dn_box_noise of half the
+// box's width / height, the label replaced by a random class with
+// probability dn_label_noise / 2), with the noised class's learned
+// embedding as content, the noised box's centre as position and its logit
+// as the anchor; each copy learns to reconstruct its own ground truth
+// (class and box, no matching). A self-attention mask keeps the matching
+// queries from seeing them and each group from seeing the others.
+// Inference has the matching queries alone.
+//
 // The detector has an output for each known class and for no-object, none
 // for unlabeled objects: unknown and unseen classes are background to it.
 #pragma once
@@ -39,6 +50,8 @@ struct DetectorConfig {
   // predicts offsets near its own place. DETR's slow convergence comes
   // largely from queries having to learn where to look; this removes it.
   bool anchors = true;
+  int dn_groups = 0;  // denoising groups in training (0: none)
+  double dn_box_noise = 0.4, dn_label_noise = 0.2;
 };
 
 // A ground-truth box: known-class index and (cx, cy, w, h) in [0, 1].
@@ -56,9 +69,56 @@ struct SetLossWeights {
 struct SetLossTerms {
   double ce = 0, l1 = 0, giou = 0;  // already divided by the batch normalisers
   std::vector<int> match;           // per target, the query it is matched to
+  double dn = 0;                    // TrainImage: the denoising loss of every layer
 };
 
 inline double Sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
+
+template <typename S>
+Mat<double> SoftmaxRows(const Mat<S>& logits) {
+  Mat<double> prob(logits.rows(), logits.cols());
+  for (Eigen::Index q = 0; q < logits.rows(); ++q) {
+    double m = -1e300, z = 0;
+    for (Eigen::Index k = 0; k < logits.cols(); ++k) m = std::max(m, double(logits(q, k)));
+    for (Eigen::Index k = 0; k < logits.cols(); ++k) z += (prob(q, k) = std::exp(double(logits(q, k)) - m));
+    prob.row(q) /= z;
+  }
+  return prob;
+}
+
+// The loss of a fixed assignment: row q has class cls[q] (K1 − 1:
+// no-object, weighted w.no_object), and each (row, target) pair an L1 and
+// a GIoU term against that target's box. `prob` is the softmax of the logits.
+template <typename S>
+void AssignedLoss(const Mat<double>& prob, const Mat<S>& boxes, const std::vector<DetTarget>& targets,
+                  const std::vector<int>& cls, const std::vector<std::pair<int, int>>& pairs, const SetLossWeights& w,
+                  double ce_norm, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes, SetLossTerms* out) {
+  const int Q = int(prob.rows()), K1 = int(prob.cols());
+  dlogits->setZero(Q, K1);
+  dboxes->setZero(Q, 4);
+  for (int q = 0; q < Q; ++q) {
+    const double wq = cls[size_t(q)] == K1 - 1 ? w.no_object : 1.0, s = w.ce * wq / ce_norm;
+    out->ce += -s * std::log(std::max(prob(q, cls[size_t(q)]), 1e-300));
+    for (int k = 0; k < K1; ++k) (*dlogits)(q, k) = S(s * (prob(q, k) - (k == cls[size_t(q)] ? 1.0 : 0.0)));
+  }
+  for (const auto& [q, t] : pairs) {
+    const Box& tc = targets[size_t(t)].cxcywh;
+    const Box qc{double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))};
+    for (int k = 0; k < 4; ++k) {
+      const double d = qc[size_t(k)] - tc[size_t(k)];
+      out->l1 += w.l1 * std::fabs(d) / num_boxes;
+      (*dboxes)(q, k) += S(w.l1 * (d > 0 ? 1 : d < 0 ? -1 : 0) / num_boxes);
+    }
+    Box da;
+    const double g = Giou(CxcywhToXyxy(qc), CxcywhToXyxy(tc), &da);
+    out->giou += w.giou * (1 - g) / num_boxes;
+    const double s = -w.giou / num_boxes;  // d(1 − GIoU) = −dGIoU
+    (*dboxes)(q, 0) += S(s * (da[0] + da[2]));
+    (*dboxes)(q, 1) += S(s * (da[1] + da[3]));
+    (*dboxes)(q, 2) += S(s * 0.5 * (da[2] - da[0]));
+    (*dboxes)(q, 3) += S(s * 0.5 * (da[3] - da[1]));
+  }
+}
 
 // The matching and loss of one layer: logits (Q, K+1), boxes (Q, 4) cxcywh
 // after the sigmoid; writes dlogits and dboxes (same shapes). `ce_norm` is
@@ -68,13 +128,7 @@ SetLossTerms SetLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vecto
                      const SetLossWeights& w, double ce_norm, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes) {
   const int Q = int(logits.rows()), K1 = int(logits.cols()), T = int(targets.size());
   ZSNAV_CHECK_LE(T, Q) << "SetLoss(): more targets than queries";
-  Mat<double> prob(Q, K1);
-  for (int q = 0; q < Q; ++q) {
-    double m = -1e300, z = 0;
-    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
-    for (int k = 0; k < K1; ++k) z += (prob(q, k) = std::exp(double(logits(q, k)) - m));
-    prob.row(q) /= z;
-  }
+  const Mat<double> prob = SoftmaxRows(logits);
   SetLossTerms out;
   if (T > 0) {
     Mat<double> cost(T, Q);
@@ -90,32 +144,30 @@ SetLossTerms SetLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vecto
     out.match = HungarianMatch(cost);
   }
   std::vector<int> cls(size_t(Q), K1 - 1);
-  for (int t = 0; t < T; ++t) cls[size_t(out.match[size_t(t)])] = targets[size_t(t)].cls;
-  dlogits->setZero(Q, K1);
-  dboxes->setZero(Q, 4);
-  for (int q = 0; q < Q; ++q) {
-    const double wq = cls[size_t(q)] == K1 - 1 ? w.no_object : 1.0, s = w.ce * wq / ce_norm;
-    out.ce += -s * std::log(std::max(prob(q, cls[size_t(q)]), 1e-300));
-    for (int k = 0; k < K1; ++k) (*dlogits)(q, k) = S(s * (prob(q, k) - (k == cls[size_t(q)] ? 1.0 : 0.0)));
-  }
+  std::vector<std::pair<int, int>> pairs;
   for (int t = 0; t < T; ++t) {
-    const int q = out.match[size_t(t)];
-    const Box& tc = targets[size_t(t)].cxcywh;
-    const Box qc{double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))};
-    for (int k = 0; k < 4; ++k) {
-      const double d = qc[size_t(k)] - tc[size_t(k)];
-      out.l1 += w.l1 * std::fabs(d) / num_boxes;
-      (*dboxes)(q, k) += S(w.l1 * (d > 0 ? 1 : d < 0 ? -1 : 0) / num_boxes);
-    }
-    Box da;
-    const double g = Giou(CxcywhToXyxy(qc), CxcywhToXyxy(tc), &da);
-    out.giou += w.giou * (1 - g) / num_boxes;
-    const double s = -w.giou / num_boxes;  // d(1 − GIoU) = −dGIoU
-    (*dboxes)(q, 0) += S(s * (da[0] + da[2]));
-    (*dboxes)(q, 1) += S(s * (da[1] + da[3]));
-    (*dboxes)(q, 2) += S(s * 0.5 * (da[2] - da[0]));
-    (*dboxes)(q, 3) += S(s * 0.5 * (da[3] - da[1]));
+    cls[size_t(out.match[size_t(t)])] = targets[size_t(t)].cls;
+    pairs.push_back({out.match[size_t(t)], t});
   }
+  AssignedLoss(prob, boxes, targets, cls, pairs, w, ce_norm, num_boxes, dlogits, dboxes, &out);
+  return out;
+}
+
+// The denoising loss of one layer: rows g·T + t (g < groups) reconstruct
+// targets[t] (its true class, its box); normalised by groups × the batch's
+// boxes for both the cross-entropy and the box terms.
+template <typename S>
+SetLossTerms DenoiseLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vector<DetTarget>& targets, int groups,
+                         const SetLossWeights& w, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes) {
+  const int T = int(targets.size());
+  ZSNAV_CHECK_EQ(logits.rows(), Eigen::Index(groups) * T) << "DenoiseLoss(): rows";
+  std::vector<int> cls(size_t(groups * T));
+  std::vector<std::pair<int, int>> pairs;
+  for (int g = 0; g < groups; ++g)
+    for (int t = 0; t < T; ++t) cls[size_t(g * T + t)] = targets[size_t(t)].cls, pairs.push_back({g * T + t, t});
+  SetLossTerms out;
+  const double norm = double(groups) * num_boxes;
+  AssignedLoss(SoftmaxRows(logits), boxes, targets, cls, pairs, w, norm, norm, dlogits, dboxes, &out);
   return out;
 }
 
@@ -125,6 +177,16 @@ class Detector {
   struct Output {
     std::vector<Mat<S>> logits, boxes;  // per decoder layer; back() is the prediction
     Mat<S> features;                    // (Q, d) the last layer's normalised decoder output
+  };
+  // Denoising queries of one training image (MakeDenoising): per group g and
+  // target t, row g·T + t of content (the noised label's embedding),
+  // position (sine of the noised centre) and anchor (logit of the noised
+  // box), and the self-attention mask over matching + denoising queries.
+  struct Denoising {
+    int groups = 0, targets = 0;
+    std::vector<int> labels;  // the noised label of each row
+    Mat<S> content, pos, anchor, mask;
+    int rows() const { return groups * targets; }
   };
   struct Cache {
     typename Linear<S>::Cache proj;
@@ -148,6 +210,10 @@ class Detector {
     for (int i = 0; i < c.dec_layers; ++i) dec_.emplace_back(c.d, c.heads, c.ffn, rng);
     query_.Init("query_embed.weight", c.queries, c.d);
     for (Eigen::Index i = 0; i < query_.value.size(); ++i) query_.value.data()[i] = S(rng->Normal());
+    if (c.dn_groups > 0) {  // drawn after every other weight: dn_groups = 0 gives the same network as before
+      label_.Init("label_enc.weight", c.classes, c.d);
+      for (Eigen::Index i = 0; i < label_.value.size(); ++i) label_.value.data()[i] = S(rng->Normal());
+    }
     pos_ = SinePositionEmbedding<S>(c.map_side, c.map_side, c.d / 2);
     anchor_logit_ = Mat<S>::Zero(c.queries, 4);
     if (c.anchors) {
@@ -168,9 +234,52 @@ class Detector {
   int outputs() const { return cls_.out(); }        // classes + 1 (no-object)
   int tokens() const { return cfg_.map_side * cfg_.map_side; }
 
-  // One image: `map` is its channel-major row of C*h*w values.
-  void Forward(const S* map, Output* out, Cache* c) const {
+  // Noised copies of `targets` (DN-DETR) from `rng`; none without targets.
+  Denoising MakeDenoising(const std::vector<DetTarget>& targets, pipeline::Rng* rng) const {
+    Denoising dn;
+    const int G = cfg_.dn_groups, T = int(targets.size()), Q = cfg_.queries;
+    if (G <= 0 || T == 0) return dn;
+    dn.groups = G, dn.targets = T;
+    const int N = G * T, side = cfg_.map_side;
+    dn.content.resize(N, cfg_.d), dn.pos.resize(N, cfg_.d), dn.anchor.resize(N, 4);
+    dn.labels.resize(size_t(N));
+    auto logit = [](double v) {
+      v = std::clamp(v, 1e-3, 1 - 1e-3);
+      return std::log(v / (1 - v));
+    };
+    for (int r = 0; r < N; ++r) {
+      const DetTarget& t = targets[size_t(r % T)];
+      int label = t.cls;
+      if (rng->Uniform() < 0.5 * cfg_.dn_label_noise) label = int(rng->Below(uint64_t(cfg_.classes)));
+      dn.labels[size_t(r)] = label;
+      dn.content.row(r) = label_.Eff().row(label);
+      Box b = CxcywhToXyxy(t.cxcywh);
+      const double hw2[4] = {t.cxcywh[2] / 2, t.cxcywh[3] / 2, t.cxcywh[2] / 2, t.cxcywh[3] / 2};
+      for (int k = 0; k < 4; ++k)
+        b[size_t(k)] = std::clamp(b[size_t(k)] + rng->Uniform(-1, 1) * cfg_.dn_box_noise * hw2[k], 0.0, 1.0);
+      const double cx = 0.5 * (b[0] + b[2]), cy = 0.5 * (b[1] + b[3]);
+      const double w = std::max(b[2] - b[0], 1e-3), h = std::max(b[3] - b[1], 1e-3);
+      dn.anchor(r, 0) = S(logit(cx)), dn.anchor(r, 1) = S(logit(cy));
+      dn.anchor(r, 2) = S(logit(w)), dn.anchor(r, 3) = S(logit(h));
+      // The anchors' convention: a point of the image at the memory's place.
+      SineEmbedPoint<S>((cy + 0.5 / side) * 2 * M_PI, (cx + 0.5 / side) * 2 * M_PI, cfg_.d / 2, 10000.0,
+                        dn.pos.row(r));
+    }
+    // Matching queries see matching queries only; group g sees them and itself.
+    const S blocked = S(-1e9);
+    dn.mask = Mat<S>::Zero(Q + N, Q + N);
+    dn.mask.block(0, Q, Q, N).setConstant(blocked);
+    for (int g = 0; g < G; ++g)
+      for (int h = 0; h < G; ++h)
+        if (g != h) dn.mask.block(Q + g * T, Q + h * T, T, T).setConstant(blocked);
+    return dn;
+  }
+
+  // One image: `map` is its channel-major row of C*h*w values. With `dn`,
+  // the outputs have the Q matching rows then dn->rows() denoising rows.
+  void Forward(const S* map, Output* out, Cache* c, const Denoising* dn = nullptr) const {
     const int C = cfg_.channels, hw = tokens(), L = cfg_.dec_layers;
+    const int Q = cfg_.queries, N = dn ? dn->rows() : 0;
     Mat<S> tok = Eigen::Map<const Mat<S>>(map, C, hw).transpose();
     Mat<S> mem;
     proj_.Forward(tok, &mem, c ? &c->proj : nullptr);
@@ -182,13 +291,18 @@ class Detector {
       enc_[i].Forward(mem, pos_, &next, c ? &c->enc[i] : nullptr);
       mem = std::move(next);
     }
-    Mat<S> tgt = Mat<S>::Zero(cfg_.queries, cfg_.d);
+    Mat<S> tgt = Mat<S>::Zero(Q + N, cfg_.d), qpos(Q + N, cfg_.d), anchor(Q + N, 4);
+    qpos.topRows(Q) = query_.Eff(), anchor.topRows(Q) = anchor_logit_;
+    if (N > 0) {
+      tgt.bottomRows(N) = dn->content, qpos.bottomRows(N) = dn->pos, anchor.bottomRows(N) = dn->anchor;
+    }
+    const Mat<S>* mask = N > 0 ? &dn->mask : nullptr;
     out->logits.resize(size_t(L));
     out->boxes.resize(size_t(L));
     for (int l = 0; l < L; ++l) {
       const size_t i = size_t(l);
       Mat<S> next, o, h1, h2, z;
-      dec_[i].Forward(tgt, mem, pos_, query_.Eff(), &next, c ? &c->dec[i] : nullptr);
+      dec_[i].Forward(tgt, mem, pos_, qpos, &next, c ? &c->dec[i] : nullptr, mask);
       tgt = std::move(next);
       norm_.Forward(tgt, &o, c ? &c->norm[i] : nullptr);
       cls_.Forward(o, &out->logits[i], c ? &c->cls[i] : nullptr);
@@ -197,7 +311,7 @@ class Detector {
       b2_.Forward(r1, &h2, c ? &c->b2[i] : nullptr);
       Mat<S> r2 = h2.cwiseMax(S(0));
       b3_.Forward(r2, &z, c ? &c->b3[i] : nullptr);
-      z += anchor_logit_;
+      z += anchor;
       out->boxes[i] = z.unaryExpr([](S v) { return S(1) / (S(1) + std::exp(-v)); });
       if (c) c->h1[i] = std::move(h1), c->h2[i] = std::move(h2);
       if (l == L - 1) out->features = std::move(o);
@@ -207,9 +321,9 @@ class Detector {
   // Gradients of every layer's logits and (post-sigmoid) boxes; accumulates
   // into the parameters. `out` is the Forward's output.
   void Backward(const Output& out, const std::vector<Mat<S>>& dlogits, const std::vector<Mat<S>>& dboxes,
-                const Cache& c) {
-    const int L = cfg_.dec_layers;
-    Mat<S> dtgt = Mat<S>::Zero(cfg_.queries, cfg_.d), dmem = Mat<S>::Zero(tokens(), cfg_.d);
+                const Cache& c, const Denoising* dn = nullptr) {
+    const int L = cfg_.dec_layers, Q = cfg_.queries, N = dn ? dn->rows() : 0;
+    Mat<S> dtgt = Mat<S>::Zero(Q + N, cfg_.d), dmem = Mat<S>::Zero(tokens(), cfg_.d);
     for (int l = L - 1; l >= 0; --l) {
       const size_t i = size_t(l);
       Mat<S> dz = dboxes[i].cwiseProduct(out.boxes[i].cwiseProduct((S(1) - out.boxes[i].array()).matrix()));
@@ -226,9 +340,12 @@ class Detector {
       Mat<S> dprev, dm, dqp;
       dec_[i].Backward(dtgt, c.dec[i], &dprev, &dm, &dqp);
       dmem += dm;
-      query_.grad += dqp;
-      dtgt = std::move(dprev);  // the first layer's input is the zero target: dropped
+      query_.grad += dqp.topRows(Q);  // the denoising positions are fixed
+      dtgt = std::move(dprev);
     }
+    // The first layer's input: zeros for the matching queries, the label
+    // embeddings for the denoising ones.
+    for (int r = 0; r < N; ++r) label_.grad.row(dn->labels[size_t(r)]) += dtgt.row(Q + r);
     for (size_t i = enc_.size(); i-- > 0;) {
       Mat<S> dprev;
       enc_[i].Backward(dmem, c.enc[i], &dprev);
@@ -239,16 +356,32 @@ class Detector {
 
   // Forward, set loss of every layer, backward, for one image of a batch;
   // returns the last layer's terms (the auxiliary ones are trained too).
+  // With dn_groups > 0 and `noise`, the denoising queries are drawn from it
+  // and trained too (their loss in the result's `dn`).
   SetLossTerms TrainImage(const S* map, const std::vector<DetTarget>& targets, const SetLossWeights& w,
-                          double ce_norm, double num_boxes) {
+                          double ce_norm, double num_boxes, pipeline::Rng* noise = nullptr) {
+    Denoising dn;
+    if (noise) dn = MakeDenoising(targets, noise);
+    const int Q = cfg_.queries, N = dn.rows();
     Output out;
     Cache c;
-    Forward(map, &out, &c);
+    Forward(map, &out, &c, N > 0 ? &dn : nullptr);
     std::vector<Mat<S>> dl(out.logits.size()), db(out.boxes.size());
     SetLossTerms last;
-    for (size_t l = 0; l < out.logits.size(); ++l)
-      last = SetLoss(out.logits[l], out.boxes[l], targets, w, ce_norm, num_boxes, &dl[l], &db[l]);
-    Backward(out, dl, db, c);
+    double dn_loss = 0;
+    for (size_t l = 0; l < out.logits.size(); ++l) {
+      last = SetLoss<S>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), targets, w, ce_norm, num_boxes, &dl[l],
+                        &db[l]);
+      if (N == 0) continue;
+      Mat<S> dld, dbd;
+      const SetLossTerms t = DenoiseLoss<S>(out.logits[l].bottomRows(N), out.boxes[l].bottomRows(N), targets,
+                                            dn.groups, w, num_boxes, &dld, &dbd);
+      dn_loss += t.ce + t.l1 + t.giou;
+      dl[l].conservativeResize(Q + N, Eigen::NoChange), db[l].conservativeResize(Q + N, Eigen::NoChange);
+      dl[l].bottomRows(N) = dld, db[l].bottomRows(N) = dbd;
+    }
+    Backward(out, dl, db, c, N > 0 ? &dn : nullptr);
+    last.dn = dn_loss;
     return last;
   }
 
@@ -261,6 +394,10 @@ class Detector {
     norm_.VisitParameters(v, Join(p, "transformer.decoder.norm"));
     query_.name = Join(p, "query_embed.weight");
     v->Visit(&query_);
+    if (cfg_.dn_groups > 0) {  // training only: the denoising queries' class embedding
+      label_.name = Join(p, "label_enc.weight");
+      v->Visit(&label_);
+    }
     cls_.VisitParameters(v, Join(p, "class_embed"));
     b1_.VisitParameters(v, Join(p, "bbox_embed.layers.0"));
     b2_.VisitParameters(v, Join(p, "bbox_embed.layers.1"));
@@ -274,7 +411,7 @@ class Detector {
   std::vector<TransformerDecoderLayer<S>> dec_;
   LayerNorm<S> norm_;
   Linear<S> cls_, b1_, b2_, b3_;
-  Param<S> query_;
+  Param<S> query_, label_;
   Mat<S> pos_, anchor_logit_;  // anchor_logit_: (Q, 4) constant, zero without anchors
 };
 

@@ -36,14 +36,15 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
   auto& n = s.net;
   if (cfg.profile == "paper") {
     // DETR's own: lr 1e-4, clip 0.1, the drop at 2/3 of the schedule.
-    n.d = 256, n.heads = 8, n.ffn = 2048, n.enc_layers = 6, n.dec_layers = 6, n.queries = 100;
+    n.d = 256, n.heads = 8, n.ffn = 2048, n.enc_layers = 6, n.dec_layers = 6, n.queries = 100, n.dn_groups = 5;
     s.steps = 60000, s.batch = 32, s.min_pixels = 100, s.lr = 1e-4, s.clip = 0.1, s.lr_drop = 2.0 / 3;
   } else if (cfg.profile == "default") {
     // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
+    n.dn_groups = 3;
     s.steps = 12000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
   } else {
-    n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12;
+    n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
   }
   return s;
@@ -85,7 +86,7 @@ namespace {
 
 std::string DetectorConfigJson(const DetectorSettings& s) {
   const auto& n = s.net;
-  return Json{{"d", n.d},
+  Json j{{"d", n.d},
               {"heads", n.heads},
               {"ffn", n.ffn},
               {"enc_layers", n.enc_layers},
@@ -103,8 +104,11 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
               {"lr_drop", s.lr_drop},
               {"min_pixels", s.min_pixels},
               {"present_threshold", s.present_threshold},
-              {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer"}}
-      .dump();
+              {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer"}};
+  // Only denoising runs carry its keys: other runs keep their fingerprints.
+  if (n.dn_groups > 0)
+    j["denoising"] = {{"groups", n.dn_groups}, {"box_noise", n.dn_box_noise}, {"label_noise", n.dn_label_noise}};
+  return j.dump();
 }
 
 // The backbone map's shape, from the features file's attributes.
@@ -234,7 +238,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   const int64_t row = int64_t(ds.net.channels) * ds.net.map_side * ds.net.map_side;
   models::Mat<float> x(ds.batch, row);
   std::vector<const DetectorSample*> batch(size_t(ds.batch));
-  std::vector<float> losses, ce, l1, giou;
+  std::vector<float> losses, ce, l1, giou, dnl;
   for (int step = 0; step < ds.steps; ++step) {
     pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "detector/batch", uint64_t(step)));
     double ce_norm = 0, nb = 0;
@@ -251,8 +255,11 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
     auto work = [&](int t) {
       models::ZeroGrad<float>(&workers[size_t(t)]);
       for (int b = t; b < ds.batch; b += T)
+      {
+        pipeline::Rng noise(pipeline::SplitSeed(cfg.seed, "detector/dn", uint64_t(step) * uint64_t(ds.batch) + uint64_t(b)));
         terms[size_t(b)] =
-            workers[size_t(t)].TrainImage(x.row(b).data(), batch[size_t(b)]->targets, lw, ce_norm, nb);
+            workers[size_t(t)].TrainImage(x.row(b).data(), batch[size_t(b)]->targets, lw, ce_norm, nb, &noise);
+      }
     };
     std::vector<std::thread> pool;
     for (int t = 1; t < T; ++t) pool.emplace_back(work, t);
@@ -263,14 +270,16 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
       for (int t = 1; t < T; ++t) params[i]->grad += wparams[size_t(t)][i]->grad;
     }
     double sce = 0, sl1 = 0, sg = 0;
-    for (const auto& tm : terms) sce += tm.ce, sl1 += tm.l1, sg += tm.giou;
+    double sdn = 0;
+    for (const auto& tm : terms) sce += tm.ce, sl1 += tm.l1, sg += tm.giou, sdn += tm.dn;
     const double loss = sce + sl1 + sg;
-    if (!std::isfinite(loss)) return Status::DataError("detector: non-finite loss at step " + std::to_string(step));
+    if (!std::isfinite(loss + sdn)) return Status::DataError("detector: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     models::ClipGradNorm(params, ds.clip);
     adam.SetLearningRate(step >= int(ds.lr_drop * ds.steps) ? ds.lr / 10 : ds.lr);
     adam.Step();
     losses.push_back(float(loss)), ce.push_back(float(sce)), l1.push_back(float(sl1)), giou.push_back(float(sg));
+    dnl.push_back(float(sdn));
     if (opt.progress) opt.progress->Update(step + 1, ds.steps);
   }
   pipeline::ArtifactWriter aw;
@@ -282,6 +291,10 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_ce", ce));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_l1", l1));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_giou", giou));
+  if (ds.net.dn_groups > 0) {
+    ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_dn", dnl));
+    ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "dn_groups", int64_t{ds.net.dn_groups}));
+  }
   const auto& n = ds.net;
   const std::pair<const char*, int> attrs[] = {{"d", n.d},
                                                {"heads", n.heads},
@@ -320,6 +333,12 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
     *a.second = int(v.value());
   }
   c.anchors = anchors != 0;
+  // Written only by denoising training (its label embedding is stored too).
+  if (f.HasAttr("/", "dn_groups")) {
+    auto g = f.GetAttrInt("/", "dn_groups");
+    if (!g.ok()) return g.status();
+    c.dn_groups = int(g.value());
+  }
   pipeline::Rng init(0);
   models::Detector<float> net(c, &init);
   models::CheckpointExtras ex;

@@ -55,6 +55,71 @@ TEST(GradCheck, DetectorSetLossAndParameters) {
   EXPECT_EQ(det.outputs(), 4);
 }
 
+// DN-DETR's denoising queries: every parameter (the label embedding too)
+// against finite differences through both losses, and the mask: the
+// matching queries' predictions do not change when denoising queries join.
+TEST(GradCheck, DetectorDenoisingQueries) {
+  DetectorConfig cfg = SmallConfig();
+  cfg.dn_groups = 2;
+  cfg.dn_label_noise = 1.0;  // half the labels flipped: both paths exercised
+  pipeline::Rng rng(3);
+  Detector<double> det(cfg, &rng);
+  const Mat<double> map = RandomMat(1, 6 * 4, 11);
+  std::vector<DetTarget> t{{0, {0.3, 0.4, 0.2, 0.3}}, {2, {0.7, 0.6, 0.3, 0.2}}};
+  SetLossWeights w;
+  const double ce_norm = 2 + 0.1 * 2, nb = 2;
+  const int Q = cfg.queries;
+  auto loss = [&]() {
+    pipeline::Rng noise(9);
+    const auto dn = det.MakeDenoising(t, &noise);
+    Detector<double>::Output out;
+    det.Forward(map.data(), &out, nullptr, &dn);
+    double L = 0;
+    Mat<double> dl, db;
+    for (size_t l = 0; l < out.logits.size(); ++l) {
+      auto s = SetLoss<double>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), t, w, ce_norm, nb, &dl, &db);
+      auto d = DenoiseLoss<double>(out.logits[l].bottomRows(dn.rows()), out.boxes[l].bottomRows(dn.rows()), t,
+                                   dn.groups, w, nb, &dl, &db);
+      L += s.ce + s.l1 + s.giou + d.ce + d.l1 + d.giou;
+    }
+    return L;
+  };
+  auto params = CollectParams<double>(&det);
+  bool has_label = false;
+  std::vector<GradCheckEntry> e;
+  for (auto* p : params) {
+    e.push_back({p->name, &p->value, &p->grad});
+    has_label = has_label || p->name == "label_enc.weight";
+  }
+  EXPECT_TRUE(has_label);
+  GradCheck gc;
+  auto rep = gc.Check(e, loss, [&]() {
+    ZeroGrad<double>(&det);
+    pipeline::Rng noise(9);
+    auto terms = det.TrainImage(map.data(), t, w, ce_norm, nb, &noise);
+    EXPECT_GT(terms.dn, 0.0);
+  });
+  EXPECT_TRUE(rep.ok) << rep.table;
+  EXPECT_GT(rep.checked, 300);
+
+  pipeline::Rng noise(9);
+  const auto dn = det.MakeDenoising(t, &noise);
+  ASSERT_EQ(dn.rows(), 4);
+  bool flipped = false;
+  for (int r = 0; r < dn.rows(); ++r) flipped = flipped || dn.labels[size_t(r)] != t[size_t(r % 2)].cls;
+  EXPECT_TRUE(flipped) << "label noise 1.0 should flip some of four labels";
+  Detector<double>::Output with, without;
+  det.Forward(map.data(), &with, nullptr, &dn);
+  det.Forward(map.data(), &without, nullptr);
+  ASSERT_EQ(with.logits.back().rows(), Q + 4);
+  for (size_t l = 0; l < with.logits.size(); ++l) {
+    EXPECT_LT((with.logits[l].topRows(Q) - without.logits[l]).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT((with.boxes[l].topRows(Q) - without.boxes[l]).cwiseAbs().maxCoeff(), 1e-12);
+  }
+  // No targets, no denoising queries.
+  EXPECT_EQ(det.MakeDenoising({}, &noise).rows(), 0);
+}
+
 TEST(AveragePrecision, HandCases) {
   // One image, two ground truths of class 0; three detections: a hit, a
   // duplicate of it (FP) and a hit on the second, in that score order.

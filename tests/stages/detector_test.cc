@@ -142,6 +142,12 @@ TEST_F(DetectorTest, StagesAreDeterministicAndBuffersHaveTheirShapes) {
   force.force = true;
   ASSERT_TRUE(RunDetectorStage(dir, cfg, force, &skipped).ok());
   EXPECT_TRUE(testing::ReadBytes(DetectorPath(dir)) == det_bytes);
+  // The denoising groups are recorded and read back (their label embedding
+  // is among the weights).
+  auto loaded = LoadDetector(dir);
+  ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+  EXPECT_GT(DetectorFor(cfg).net.dn_groups, 0);
+  EXPECT_EQ(loaded.value().config().dn_groups, DetectorFor(cfg).net.dn_groups);
   const auto spec = data::ListScenes(cfg)[0];
   const std::string buf_bytes = testing::ReadBytes(BuffersPath(dir, spec.name));
   ASSERT_TRUE(RunBuffersStage(dir, cfg, spec, force, &skipped).ok());
