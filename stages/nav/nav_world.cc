@@ -19,10 +19,6 @@ pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s) {
   return Status::InvalidArgument("observation store: expected auto, memory or stream, got '" + s + "'");
 }
 
-const char* ObsStoreName(ObsStore s) {
-  return s == ObsStore::kMemory ? "memory" : s == ObsStore::kStream ? "stream" : "auto";
-}
-
 struct NavReader::Open {
   pipeline::H5File features, buffers;
   pipeline::H5Rows maps, feature;
@@ -70,13 +66,15 @@ Status NavReader::FillDetections(int scene, int state, float* out) {
   const NavWorld& w = *world_;
   const data::ObjectBuffers& b = w.objects[size_t(scene)];
   const int row = w.det_dim + 5, r0 = b.offsets[size_t(state)], r1 = b.offsets[size_t(state) + 1];
-  const float* feature = b.feature.data() + size_t(r0) * size_t(w.det_dim);
+  const float* feature = nullptr;  // rows r0..r1 of the detector features
   if (w.streamed) {
     Open* o = nullptr;
     ZSNAV_RETURN_IF_ERROR(Opened(scene, &o));
     rows_.resize(size_t(r1 - r0) * size_t(w.det_dim));
     ZSNAV_RETURN_IF_ERROR(o->feature.Read(hsize_t(r0), hsize_t(r1 - r0), rows_.data()));
     feature = rows_.data();
+  } else if (r1 > r0) {
+    feature = b.feature.data() + size_t(r0) * size_t(w.det_dim);
   }
   std::fill(out, out + size_t(w.classes) * size_t(row), 0.0f);
   for (int r = r0; r < r1; ++r) {

@@ -30,7 +30,6 @@ enum class ObsStore { kAuto, kMemory, kStream };
 // kAuto streams when the in-memory copy would be larger than this.
 constexpr int64_t kStreamAboveBytes = int64_t{2} << 30;
 pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s);  // auto | memory | stream
-const char* ObsStoreName(ObsStore s);
 
 struct NavWorld {
   std::string dir;
