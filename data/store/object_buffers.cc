@@ -69,7 +69,8 @@ pipeline::StatusOr<ObjectBuffers> ReadObjectBuffers(const pipeline::H5File& f, b
     ZSNAV_RETURN_IF_ERROR(f.Read("/feature", &b.feature, &dims, {N, b.dim}));
     ZSNAV_RETURN_IF_ERROR(f.Read("/appearance", &b.appearance, &dims, {N, b.app_dim}));
   } else {
-    for (const auto& [name, cols] : {std::pair<const char*, long long>{"/feature", b.dim}, {"/appearance", b.app_dim}}) {
+    for (const auto& [name, cols] :
+         {std::pair<const char*, long long>{"/feature", b.dim}, {"/appearance", b.app_dim}}) {
       auto shape = f.Shape<float>(name);
       if (!shape.ok()) return shape.status();
       ZSNAV_RETURN_IF_ERROR(f.CheckShape(name, shape.value(), {N, cols}));

@@ -176,7 +176,7 @@ class Detector {
  public:
   struct Output {
     std::vector<Mat<S>> logits, boxes;  // per decoder layer; back() is the prediction
-    Mat<S> features;                    // (Q, d) the last layer's normalised decoder output
+    Mat<S> features;  // (Q, d) the last layer's normalised decoder output (Q + denoising rows in training)
   };
   // Denoising queries of one training image (MakeDenoising): per group g and
   // target t, row g·T + t of content (the noised label's embedding),
@@ -218,14 +218,12 @@ class Detector {
     anchor_logit_ = Mat<S>::Zero(c.queries, 4);
     if (c.anchors) {
       const int g = int(std::ceil(std::sqrt(double(c.queries)))), rows = (c.queries + g - 1) / g;
-      const double side = 1.0 / g, logit_wh = std::log(side / (1 - side));
+      const double logit_wh = Logit(1.0 / g);
       for (int q = 0; q < c.queries; ++q) {
         const double u = ((q % g) + 0.5) / g, v = ((q / g) + 0.5) / rows;
-        anchor_logit_(q, 0) = S(std::log(u / (1 - u))), anchor_logit_(q, 1) = S(std::log(v / (1 - v)));
+        anchor_logit_(q, 0) = S(Logit(u)), anchor_logit_(q, 1) = S(Logit(v));
         anchor_logit_(q, 2) = anchor_logit_(q, 3) = S(logit_wh);
-        // The memory's embedding convention: cell k of a side-h map sits at (k + 1) / h.
-        SineEmbedPoint<S>((v + 0.5 / c.map_side) * 2 * M_PI, (u + 0.5 / c.map_side) * 2 * M_PI, c.d / 2, 10000.0,
-                          query_.value.row(q));
+        EmbedPoint(u, v, query_.value.row(q));
       }
     }
   }
@@ -240,13 +238,9 @@ class Detector {
     const int G = cfg_.dn_groups, T = int(targets.size()), Q = cfg_.queries;
     if (G <= 0 || T == 0) return dn;
     dn.groups = G, dn.targets = T;
-    const int N = G * T, side = cfg_.map_side;
+    const int N = G * T;
     dn.content.resize(N, cfg_.d), dn.pos.resize(N, cfg_.d), dn.anchor.resize(N, 4);
     dn.labels.resize(size_t(N));
-    auto logit = [](double v) {
-      v = std::clamp(v, 1e-3, 1 - 1e-3);
-      return std::log(v / (1 - v));
-    };
     for (int r = 0; r < N; ++r) {
       const DetTarget& t = targets[size_t(r % T)];
       int label = t.cls;
@@ -259,11 +253,9 @@ class Detector {
         b[size_t(k)] = std::clamp(b[size_t(k)] + rng->Uniform(-1, 1) * cfg_.dn_box_noise * hw2[k], 0.0, 1.0);
       const double cx = 0.5 * (b[0] + b[2]), cy = 0.5 * (b[1] + b[3]);
       const double w = std::max(b[2] - b[0], 1e-3), h = std::max(b[3] - b[1], 1e-3);
-      dn.anchor(r, 0) = S(logit(cx)), dn.anchor(r, 1) = S(logit(cy));
-      dn.anchor(r, 2) = S(logit(w)), dn.anchor(r, 3) = S(logit(h));
-      // The anchors' convention: a point of the image at the memory's place.
-      SineEmbedPoint<S>((cy + 0.5 / side) * 2 * M_PI, (cx + 0.5 / side) * 2 * M_PI, cfg_.d / 2, 10000.0,
-                        dn.pos.row(r));
+      dn.anchor(r, 0) = S(Logit(cx)), dn.anchor(r, 1) = S(Logit(cy));
+      dn.anchor(r, 2) = S(Logit(w)), dn.anchor(r, 3) = S(Logit(h));
+      EmbedPoint(cx, cy, dn.pos.row(r));
     }
     // Matching queries see matching queries only; group g sees them and itself.
     const S blocked = S(-1e9);
@@ -358,8 +350,8 @@ class Detector {
   // returns the last layer's terms (the auxiliary ones are trained too).
   // With dn_groups > 0 and `noise`, the denoising queries are drawn from it
   // and trained too (their loss in the result's `dn`).
-  SetLossTerms TrainImage(const S* map, const std::vector<DetTarget>& targets, const SetLossWeights& w,
-                          double ce_norm, double num_boxes, pipeline::Rng* noise = nullptr) {
+  SetLossTerms TrainImage(const S* map, const std::vector<DetTarget>& targets, const SetLossWeights& w, double ce_norm,
+                          double num_boxes, pipeline::Rng* noise = nullptr) {
     Denoising dn;
     if (noise) dn = MakeDenoising(targets, noise);
     const int Q = cfg_.queries, N = dn.rows();
@@ -370,12 +362,12 @@ class Detector {
     SetLossTerms last;
     double dn_loss = 0;
     for (size_t l = 0; l < out.logits.size(); ++l) {
-      last = SetLoss<S>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), targets, w, ce_norm, num_boxes, &dl[l],
-                        &db[l]);
+      last =
+          SetLoss<S>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), targets, w, ce_norm, num_boxes, &dl[l], &db[l]);
       if (N == 0) continue;
       Mat<S> dld, dbd;
-      const SetLossTerms t = DenoiseLoss<S>(out.logits[l].bottomRows(N), out.boxes[l].bottomRows(N), targets,
-                                            dn.groups, w, num_boxes, &dld, &dbd);
+      const SetLossTerms t = DenoiseLoss<S>(out.logits[l].bottomRows(N), out.boxes[l].bottomRows(N), targets, dn.groups,
+                                            w, num_boxes, &dld, &dbd);
       dn_loss += t.ce + t.l1 + t.giou;
       dl[l].conservativeResize(Q + N, Eigen::NoChange), db[l].conservativeResize(Q + N, Eigen::NoChange);
       dl[l].bottomRows(N) = dld, db[l].bottomRows(N) = dbd;
@@ -405,6 +397,19 @@ class Detector {
   }
 
  private:
+  static double Logit(double v) {
+    v = std::clamp(v, 1e-3, 1 - 1e-3);
+    return std::log(v / (1 - v));
+  }
+  // The sine embedding of image point (u, v) in [0, 1]² at the memory's
+  // place for it (cell k of a side-h map sits at (k + 1) / h): the anchor
+  // queries' initial positions and the denoising queries' fixed ones.
+  template <typename Row>
+  void EmbedPoint(double u, double v, Row&& out) const {
+    const double h = cfg_.map_side;
+    SineEmbedPoint<S>((v + 0.5 / h) * 2 * M_PI, (u + 0.5 / h) * 2 * M_PI, cfg_.d / 2, 10000.0, out);
+  }
+
   DetectorConfig cfg_;
   Linear<S> proj_;
   std::vector<TransformerEncoderLayer<S>> enc_;

@@ -105,8 +105,8 @@ Status BenchTrain(const BenchTrainOptions& opt) {
     w.stream_bytes += map_bytes + det_bytes;
     if (w.streamed) {
       const double t0 = NowSeconds();
-      ZSNAV_RETURN_IF_ERROR(WriteBenchScene(opt.tmp, i, S, dim, det, det_dim, &rng, &w.feature_paths.back(),
-                                            &w.buffer_paths.back()));
+      ZSNAV_RETURN_IF_ERROR(
+          WriteBenchScene(opt.tmp, i, S, dim, det, det_dim, &rng, &w.feature_paths.back(), &w.buffer_paths.back()));
       write_s += NowSeconds() - t0;
     } else {
       w.maps.back().resize(S, dim);
@@ -122,10 +122,10 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   if (w.streamed) std::filesystem::remove_all(opt.tmp);
   ZSNAV_RETURN_IF_ERROR(st);
   const auto& m = w.Fit(s.sizes);
-  std::printf("profile: %s  maps %dx%dx%d  classes %d  det_dim %d  lstm %d->%d\n", opt.profile.c_str(), channels,
-              side, side, w.classes, det_dim, m.lstm_input(), m.hidden);
-  std::printf("workers: %d  envs_per_worker: %d  rollout: %d  scenes: %d x %d states\n", opt.workers, s.envs,
-              s.rollout, opt.scenes, S);
+  std::printf("profile: %s  maps %dx%dx%d  classes %d  det_dim %d  lstm %d->%d\n", opt.profile.c_str(), channels, side,
+              side, w.classes, det_dim, m.lstm_input(), m.hidden);
+  std::printf("workers: %d  envs_per_worker: %d  rollout: %d  scenes: %d x %d states\n", opt.workers, s.envs, s.rollout,
+              opt.scenes, S);
   std::printf("obs: %s  maps+detector features %.0f MB (%s)%s\n", opt.obs.c_str(), w.stream_bytes / 1e6,
               w.streamed ? "on disk, read per step" : "in memory",
               w.streamed ? ("; files written in " + std::to_string(int(write_s)) + " s").c_str() : "");

@@ -195,7 +195,8 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
     w.maps[i] = Eigen::Map<models::Mat<float>>(v.data(), S, dim);
     auto fb = pipeline::H5File::Open(w.buffer_paths[i]);
     if (!fb.ok()) return fb.status();
-    ZSNAV_RETURN_IF_ERROR(fb.value().Read("/feature", &w.objects[i].feature, nullptr, {w.objects[i].rows(), w.det_dim}));
+    ZSNAV_RETURN_IF_ERROR(
+        fb.value().Read("/feature", &w.objects[i].feature, nullptr, {w.objects[i].rows(), w.det_dim}));
   }
   return w;
 }

@@ -42,8 +42,8 @@ struct NavWorld {
   std::vector<data::ObjectBuffers> objects;
   bool streamed = false;
   std::vector<std::string> feature_paths, buffer_paths;  // per perceived scene
-  int64_t memory_bytes = 0;     // observation bytes held in memory
-  int64_t stream_bytes = 0;     // of them, what streaming leaves on disk (maps and detector features)
+  int64_t memory_bytes = 0;                              // observation bytes held in memory
+  int64_t stream_bytes = 0;  // of them, what streaming leaves on disk (maps and detector features)
   int channels = 0, side = 0, classes = 0, attributes = 0, det_dim = 0;
   std::vector<int> known;                 // catalog ids of the known classes, in index order
   std::vector<std::vector<float>> target;  // per catalog class id: TI ++ attributes ("" for non-targets)

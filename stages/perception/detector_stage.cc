@@ -87,24 +87,24 @@ namespace {
 std::string DetectorConfigJson(const DetectorSettings& s) {
   const auto& n = s.net;
   Json j{{"d", n.d},
-              {"heads", n.heads},
-              {"ffn", n.ffn},
-              {"enc_layers", n.enc_layers},
-              {"dec_layers", n.dec_layers},
-              {"queries", n.queries},
-              {"anchors", n.anchors},
-              {"channels", n.channels},
-              {"map_side", n.map_side},
-              {"classes", n.classes},
-              {"steps", s.steps},
-              {"batch", s.batch},
-              {"threads", s.threads},
-              {"lr", s.lr},
-              {"clip", s.clip},
-              {"lr_drop", s.lr_drop},
-              {"min_pixels", s.min_pixels},
-              {"present_threshold", s.present_threshold},
-              {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer"}};
+         {"heads", n.heads},
+         {"ffn", n.ffn},
+         {"enc_layers", n.enc_layers},
+         {"dec_layers", n.dec_layers},
+         {"queries", n.queries},
+         {"anchors", n.anchors},
+         {"channels", n.channels},
+         {"map_side", n.map_side},
+         {"classes", n.classes},
+         {"steps", s.steps},
+         {"batch", s.batch},
+         {"threads", s.threads},
+         {"lr", s.lr},
+         {"clip", s.clip},
+         {"lr_drop", s.lr_drop},
+         {"min_pixels", s.min_pixels},
+         {"present_threshold", s.present_threshold},
+         {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer"}};
   // Only denoising runs carry its keys: other runs keep their fingerprints.
   if (n.dn_groups > 0)
     j["denoising"] = {{"groups", n.dn_groups}, {"box_noise", n.dn_box_noise}, {"label_noise", n.dn_label_noise}};
@@ -254,9 +254,9 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
     std::vector<models::SetLossTerms> terms(size_t(ds.batch));
     auto work = [&](int t) {
       models::ZeroGrad<float>(&workers[size_t(t)]);
-      for (int b = t; b < ds.batch; b += T)
-      {
-        pipeline::Rng noise(pipeline::SplitSeed(cfg.seed, "detector/dn", uint64_t(step) * uint64_t(ds.batch) + uint64_t(b)));
+      for (int b = t; b < ds.batch; b += T) {
+        pipeline::Rng noise(
+            pipeline::SplitSeed(cfg.seed, "detector/dn", uint64_t(step) * uint64_t(ds.batch) + uint64_t(b)));
         terms[size_t(b)] =
             workers[size_t(t)].TrainImage(x.row(b).data(), batch[size_t(b)]->targets, lw, ce_norm, nb, &noise);
       }
@@ -273,7 +273,8 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
     double sdn = 0;
     for (const auto& tm : terms) sce += tm.ce, sl1 += tm.l1, sg += tm.giou, sdn += tm.dn;
     const double loss = sce + sl1 + sg;
-    if (!std::isfinite(loss + sdn)) return Status::DataError("detector: non-finite loss at step " + std::to_string(step));
+    if (!std::isfinite(loss + sdn))
+      return Status::DataError("detector: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     models::ClipGradNorm(params, ds.clip);
     adam.SetLearningRate(step >= int(ds.lr_drop * ds.steps) ? ds.lr / 10 : ds.lr);

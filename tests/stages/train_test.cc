@@ -1,14 +1,16 @@
 // Navigation learning on the perceived tiny world: the A3C loss by hand,
 // Hogwild bookkeeping, overfitting one episode, exact resume, evaluation
 // determinism, strict zero-shot, non-finite stops and the CLI.
+#include "stages/nav/train.h"
+
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
-#include <cstring>
 #include <csignal>
 #include <cstdlib>
+#include <cstring>
 #include <thread>
 
 #include "models/nn/losses.h"
@@ -16,7 +18,6 @@
 #include "stages/eval/evaluate.h"
 #include "stages/nav/agent.h"
 #include "stages/nav/nav_world.h"
-#include "stages/nav/train.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
 #include "tests/support/osmesa_skip.h"
@@ -240,7 +241,8 @@ TEST_F(TrainTest, StreamedObservationsEqualInMemory) {
       ASSERT_TRUE(rs.FillDetections(sc, st, db.data()).ok());
       ASSERT_EQ(0, std::memcmp(a.data(), b.data(), sizeof(float) * a.size())) << "scene " << sc << " state " << st;
       ASSERT_EQ(0, std::memcmp(da.data(), db.data(), sizeof(float) * da.size())) << "scene " << sc << " state " << st;
-      rows += mem.value().objects[size_t(sc)].offsets[size_t(st) + 1] - mem.value().objects[size_t(sc)].offsets[size_t(st)];
+      rows +=
+          mem.value().objects[size_t(sc)].offsets[size_t(st) + 1] - mem.value().objects[size_t(sc)].offsets[size_t(st)];
     }
   EXPECT_GT(rows, 0);  // some detections were compared
 
