@@ -7,6 +7,9 @@ PROFILE ?= default
 FAMILY  ?= thor
 SEED    ?= 1
 WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
+# A failing command before `| tail` fails its recipe.
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
 
 .PHONY: deps build test test-unit smoke demo world world-plan perception bench clean golden-update asan lint format
 
@@ -41,7 +44,7 @@ perception: world
 # budget (resumes if interrupted), the best checkpoint on val, then test once.
 CKPT ?= $(WORLD)/baseline.h5
 demo: perception
-	@$(ZSNAV) train --world $(WORLD) --model baseline --out $(CKPT) --quiet
+	@$(ZSNAV) train --world $(WORLD) --model baseline --out $(CKPT) --quiet --restart-stale
 	@$(ZSNAV) select --world $(WORLD) --checkpoints $(CKPT) --out $(WORLD)/select_baseline.json | tail -1
 	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $(WORLD)/eval_random_test.json
 	@$(ZSNAV) evaluate --world $(WORLD) --agent baseline --checkpoint $(CKPT).best.h5 --split test --seeds 1 \

@@ -1,13 +1,25 @@
 // Attention: multi-head attention, DETR's transformer encoder and decoder
 // layers (post-norm as DETR; pre-norm as an option), and DETR's sine
-// positional embedding. One sequence per call: rows are tokens (L, d).
+// positional embedding. Rows are tokens (L, d): one sequence per call, or
+// several stacked (a batch), each attending only within its AttentionBlock,
+// so that the projections and FFNs of the whole batch are single GEMMs.
 #pragma once
 
 #include <cmath>
+#include <vector>
 
 #include "models/nn/layers.h"
 
 namespace zsnav::models {
+
+// Query rows [q0, q0 + nq) attend to key rows [k0, k0 + nk) only, with an
+// optional (nq, nk) mask added to their scores. The blocks of one call
+// cover every query row once.
+template <typename S>
+struct AttentionBlock {
+  Eigen::Index q0 = 0, nq = 0, k0 = 0, nk = 0;
+  const Mat<S>* mask = nullptr;
+};
 
 template <typename S>
 class MultiHeadAttention {
@@ -15,35 +27,45 @@ class MultiHeadAttention {
   struct Cache {
     typename Linear<S>::Cache cq, ck, cv, co;
     Mat<S> q, k, v;         // projections (L, d)
-    std::vector<Mat<S>> p;  // per head attention weights (Lq, Lk)
+    std::vector<AttentionBlock<S>> blocks;
+    std::vector<Mat<S>> p;  // per block and head (block·heads + head) attention weights (nq, nk)
   };
   MultiHeadAttention() = default;
   MultiHeadAttention(int d, int heads, pipeline::Rng* rng)
       : d_(d), h_(heads), wq_(d, d, rng), wk_(d, d, rng), wv_(d, d, rng), wo_(d, d, rng) {
     ZSNAV_CHECK_EQ(d % heads, 0) << "MultiHeadAttention: d must divide by heads";
   }
-  // `mask` (Lq, Lk), optional, is added to the scores (-inf blocks).
+  // `mask` (Lq, Lk), optional, is added to the scores (-inf blocks). With
+  // `blocks`, attention is within each block (their masks; `mask` unused).
   void Forward(const Mat<S>& qi, const Mat<S>& ki, const Mat<S>& vi, Mat<S>* out, Cache* c,
-               const Mat<S>* mask = nullptr) const {
+               const Mat<S>* mask = nullptr, const std::vector<AttentionBlock<S>>* blocks = nullptr) const {
     Cache local;
     Cache& k = c ? *c : local;
     wq_.Forward(qi, &k.q, &k.cq);
     wk_.Forward(ki, &k.k, &k.ck);
     wv_.Forward(vi, &k.v, &k.cv);
+    if (blocks) {
+      k.blocks = *blocks;
+    } else {
+      k.blocks.assign(1, AttentionBlock<S>{0, qi.rows(), 0, ki.rows(), mask});
+    }
     const int dh = d_ / h_;
     const S scale = S(1) / std::sqrt(S(dh));
     Mat<S> o(qi.rows(), d_);
-    k.p.resize(size_t(h_));
-    for (int h = 0; h < h_; ++h) {
-      Mat<S> s = k.q.middleCols(h * dh, dh) * k.k.middleCols(h * dh, dh).transpose() * scale;
-      if (mask) s += *mask;
-      for (Eigen::Index r = 0; r < s.rows(); ++r) {
-        const S m = s.row(r).maxCoeff();
-        s.row(r) = (s.row(r).array() - m).exp().matrix();
-        s.row(r) /= s.row(r).sum();
+    k.p.resize(k.blocks.size() * size_t(h_));
+    for (size_t b = 0; b < k.blocks.size(); ++b) {
+      const AttentionBlock<S>& bl = k.blocks[b];
+      for (int h = 0; h < h_; ++h) {
+        Mat<S> s = k.q.block(bl.q0, h * dh, bl.nq, dh) * k.k.block(bl.k0, h * dh, bl.nk, dh).transpose() * scale;
+        if (bl.mask) s += *bl.mask;
+        for (Eigen::Index r = 0; r < s.rows(); ++r) {
+          const S m = s.row(r).maxCoeff();
+          s.row(r) = (s.row(r).array() - m).exp().matrix();
+          s.row(r) /= s.row(r).sum();
+        }
+        o.block(bl.q0, h * dh, bl.nq, dh).noalias() = s * k.v.block(bl.k0, h * dh, bl.nk, dh);
+        k.p[b * size_t(h_) + size_t(h)] = std::move(s);
       }
-      o.middleCols(h * dh, dh).noalias() = s * k.v.middleCols(h * dh, dh);
-      k.p[size_t(h)] = std::move(s);
     }
     wo_.Forward(o, out, &k.co);
   }
@@ -52,18 +74,22 @@ class MultiHeadAttention {
     wo_.Backward(dout, k.co, &dO);
     const int dh = d_ / h_;
     const S scale = S(1) / std::sqrt(S(dh));
-    Mat<S> dQ(k.q.rows(), d_), dK(k.k.rows(), d_), dV(k.v.rows(), d_);
-    for (int h = 0; h < h_; ++h) {
-      const Mat<S>& P = k.p[size_t(h)];
-      auto dOh = dO.middleCols(h * dh, dh);
-      Mat<S> dP = dOh * k.v.middleCols(h * dh, dh).transpose();
-      dV.middleCols(h * dh, dh).noalias() = P.transpose() * dOh;
-      Mat<S> ds = P.cwiseProduct(dP);
-      Vec<S> rs = ds.rowwise().sum().transpose();
-      ds -= (P.array().colwise() * rs.transpose().array()).matrix();
-      ds *= scale;
-      dQ.middleCols(h * dh, dh).noalias() = ds * k.k.middleCols(h * dh, dh);
-      dK.middleCols(h * dh, dh).noalias() = ds.transpose() * k.q.middleCols(h * dh, dh);
+    Mat<S> dQ(k.q.rows(), d_), dK, dV;
+    dK.setZero(k.k.rows(), d_), dV.setZero(k.v.rows(), d_);
+    for (size_t b = 0; b < k.blocks.size(); ++b) {
+      const AttentionBlock<S>& bl = k.blocks[b];
+      for (int h = 0; h < h_; ++h) {
+        const Mat<S>& P = k.p[b * size_t(h_) + size_t(h)];
+        auto dOh = dO.block(bl.q0, h * dh, bl.nq, dh);
+        Mat<S> dP = dOh * k.v.block(bl.k0, h * dh, bl.nk, dh).transpose();
+        dV.block(bl.k0, h * dh, bl.nk, dh).noalias() += P.transpose() * dOh;
+        Mat<S> ds = P.cwiseProduct(dP);
+        Vec<S> rs = ds.rowwise().sum().transpose();
+        ds -= (P.array().colwise() * rs.transpose().array()).matrix();
+        ds *= scale;
+        dQ.block(bl.q0, h * dh, bl.nq, dh).noalias() = ds * k.k.block(bl.k0, h * dh, bl.nk, dh);
+        dK.block(bl.k0, h * dh, bl.nk, dh).noalias() += ds.transpose() * k.q.block(bl.q0, h * dh, bl.nq, dh);
+      }
     }
     wq_.Backward(dQ, k.cq, dq);
     wk_.Backward(dK, k.ck, dk);
@@ -126,13 +152,15 @@ class TransformerEncoderLayer {
   TransformerEncoderLayer(int d, int heads, int ffn, pipeline::Rng* rng, bool pre_norm = false)
       : att_(d, heads, rng), ff_(d, ffn, rng), n1_(d), n2_(d), pre_(pre_norm) {}
 
-  void Forward(const Mat<S>& src, const Mat<S>& pos, Mat<S>* out, Cache* c) const {
+  // `blocks` (optional): the stacked sequences' self-attention blocks.
+  void Forward(const Mat<S>& src, const Mat<S>& pos, Mat<S>* out, Cache* c,
+               const std::vector<AttentionBlock<S>>* blocks = nullptr) const {
     Cache local;
     Cache& k = c ? *c : local;
     Mat<S> a, f;
     if (!pre_) {
       Mat<S> q = src + pos, x1;
-      att_.Forward(q, q, src, &a, &k.att);
+      att_.Forward(q, q, src, &a, &k.att, nullptr, blocks);
       n1_.Forward(src + a, &x1, &k.n1);
       ff_.Forward(x1, &f, &k.ff);
       n2_.Forward(x1 + f, out, &k.n2);
@@ -140,7 +168,7 @@ class TransformerEncoderLayer {
       Mat<S> s2, s3;
       n1_.Forward(src, &s2, &k.n1);
       Mat<S> q = s2 + pos;
-      att_.Forward(q, q, s2, &a, &k.att);
+      att_.Forward(q, q, s2, &a, &k.att, nullptr, blocks);
       Mat<S> x1 = src + a;
       n2_.Forward(x1, &s3, &k.n2);
       ff_.Forward(s3, &f, &k.ff);
@@ -198,18 +226,22 @@ class TransformerDecoderLayer {
       : sa_(d, heads, rng), ca_(d, heads, rng), ff_(d, ffn, rng), n1_(d), n2_(d), n3_(d), pre_(pre_norm) {}
 
   // `self_mask` (Lq, Lq), optional, is added to the self-attention scores
-  // (DN-DETR's mask between matching and denoising queries).
+  // (DN-DETR's mask between matching and denoising queries). Stacked
+  // sequences: `self_blocks` among the queries (with their masks) and
+  // `cross_blocks` from the queries to the memory rows.
   void Forward(const Mat<S>& tgt, const Mat<S>& memory, const Mat<S>& pos, const Mat<S>& query_pos, Mat<S>* out,
-               Cache* c, const Mat<S>* self_mask = nullptr) const {
+               Cache* c, const Mat<S>* self_mask = nullptr,
+               const std::vector<AttentionBlock<S>>* self_blocks = nullptr,
+               const std::vector<AttentionBlock<S>>* cross_blocks = nullptr) const {
     Cache local;
     Cache& k = c ? *c : local;
     Mat<S> a1, a2, f;
     const Mat<S> kmem = memory + pos;
     if (!pre_) {
       Mat<S> q = tgt + query_pos, t1, t2;
-      sa_.Forward(q, q, tgt, &a1, &k.sa, self_mask);
+      sa_.Forward(q, q, tgt, &a1, &k.sa, self_mask, self_blocks);
       n1_.Forward(tgt + a1, &t1, &k.n1);
-      ca_.Forward(t1 + query_pos, kmem, memory, &a2, &k.ca);
+      ca_.Forward(t1 + query_pos, kmem, memory, &a2, &k.ca, nullptr, cross_blocks);
       n2_.Forward(t1 + a2, &t2, &k.n2);
       ff_.Forward(t2, &f, &k.ff);
       n3_.Forward(t2 + f, out, &k.n3);
@@ -217,10 +249,10 @@ class TransformerDecoderLayer {
       Mat<S> s1, s2, s3;
       n1_.Forward(tgt, &s1, &k.n1);
       Mat<S> q = s1 + query_pos;
-      sa_.Forward(q, q, s1, &a1, &k.sa, self_mask);
+      sa_.Forward(q, q, s1, &a1, &k.sa, self_mask, self_blocks);
       Mat<S> t1 = tgt + a1;
       n2_.Forward(t1, &s2, &k.n2);
-      ca_.Forward(s2 + query_pos, kmem, memory, &a2, &k.ca);
+      ca_.Forward(s2 + query_pos, kmem, memory, &a2, &k.ca, nullptr, cross_blocks);
       Mat<S> t2 = t1 + a2;
       n3_.Forward(t2, &s3, &k.n3);
       ff_.Forward(s3, &f, &k.ff);

@@ -3,12 +3,14 @@
 // Conv2d: im2col + one GEMM per image (W (OC, C*KH*KW) times the column
 // matrix); 1x1 convolutions at stride 1 skip im2col (the image is already
 // its column matrix). Buffers live in the module's workspace (mutable,
-// reused) so that no call allocates after the first.
+// reused) so that no call allocates after the first. Under IntraOpThreads
+// the images are split between threads (models/nn/parallel.h).
 #pragma once
 
 #include <algorithm>
 #include <limits>
 
+#include "models/nn/parallel.h"
 #include "models/nn/tensor.h"
 
 namespace zsnav::models {
@@ -74,6 +76,32 @@ void Im2ColRows(const S* img, const ConvShape& s, int y0, int y1, S* cols) {
       }
 }
 
+// The adjoint of Im2ColRows: accumulates a (K, (y1 - y0) * OW) block of
+// column gradients into the image gradient, segment by segment.
+template <typename S>
+void Col2ImRows(const S* cols, const ConvShape& s, int y0, int y1, S* img) {
+  const int ow = s.ow(), n = (y1 - y0) * ow;
+  for (int c = 0; c < s.c; ++c)
+    for (int ky = 0; ky < s.kh; ++ky)
+      for (int kx = 0; kx < s.kw; ++kx) {
+        const S* row = cols + ((c * s.kh + ky) * s.kw + kx) * n;
+        const int off = kx - s.pad;
+        const int xa = off >= 0 ? 0 : (-off + s.stride - 1) / s.stride;
+        const int xb = std::min(ow, (s.w - 1 - off) / s.stride + 1);
+        for (int y = y0; y < y1; ++y) {
+          const int iy = y * s.stride - s.pad + ky;
+          if (iy < 0 || iy >= s.h) continue;
+          const S* o = row + (y - y0) * ow;
+          S* out = img + (c * s.h + iy) * s.w + off;
+          if (s.stride == 1) {
+            for (int x = xa; x < xb; ++x) out[x] += o[x];
+          } else {
+            for (int x = xa; x < xb; ++x) out[x * s.stride] += o[x];
+          }
+        }
+      }
+}
+
 // The adjoint of Im2Col: accumulates cols into an image gradient.
 template <typename S>
 void Col2Im(const S* cols, const ConvShape& s, S* img) {
@@ -114,47 +142,73 @@ class Conv2d {
     y->resize(x.rows(), s_.out_size());
     using MapM = Eigen::Map<Mat<S>>;
     using CMapM = Eigen::Map<const Mat<S>>;
-    if (!pointwise()) cols_.resize(K, P);
-    for (Eigen::Index n = 0; n < x.rows(); ++n) {
-      MapM out(y->row(n).data(), s_.oc, P);
-      if (pointwise()) {
-        out.noalias() = weight.Eff() * CMapM(x.row(n).data(), K, P);
-      } else {
-        // Output rows in bands whose column block stays in L2 (~1 MB).
-        const int ow = s_.ow(), oh = s_.oh();
-        const int band = std::max(1, std::min(oh, int((1 << 20) / sizeof(S)) / std::max(1, K * ow)));
-        for (int y0 = 0; y0 < oh; y0 += band) {
-          const int y1 = std::min(oh, y0 + band), np = (y1 - y0) * ow;
-          Im2ColRows(x.row(n).data(), s_, y0, y1, cols_.data());
-          out.middleCols(y0 * ow, np).noalias() = weight.Eff() * CMapM(cols_.data(), K, np);
+    const int T = Workspaces(x.rows());
+    ParallelChunks(x.rows(), T, [&](int t, Eigen::Index n0, Eigen::Index n1) {
+      Mat<S>& cols = ws_[size_t(t)].cols;
+      if (!pointwise()) cols.resize(K, P);
+      for (Eigen::Index n = n0; n < n1; ++n) {
+        MapM out(y->row(n).data(), s_.oc, P);
+        if (pointwise()) {
+          out.noalias() = weight.Eff() * CMapM(x.row(n).data(), K, P);
+        } else {
+          // Output rows in bands whose column block stays in L2 (~1 MB).
+          const int ow = s_.ow(), oh = s_.oh();
+          const int band = Band();
+          for (int y0 = 0; y0 < oh; y0 += band) {
+            const int y1 = std::min(oh, y0 + band), np = (y1 - y0) * ow;
+            Im2ColRows(x.row(n).data(), s_, y0, y1, cols.data());
+            out.middleCols(y0 * ow, np).noalias() = weight.Eff() * CMapM(cols.data(), K, np);
+          }
         }
+        if (has_bias_) out.colwise() += bias.Eff().row(0).transpose();
       }
-      if (has_bias_) out.colwise() += bias.Eff().row(0).transpose();
-    }
+    });
     if (cache) cache->x = x;
   }
 
+  // With T > 1 threads each chunk's weight and bias gradients are summed
+  // apart, then added in chunk order.
   void Backward(const Mat<S>& dy, const Cache& c, Mat<S>* dx) {
     const int P = s_.oh() * s_.ow(), K = s_.c * s_.kh * s_.kw;
     using CMapM = Eigen::Map<const Mat<S>>;
     using MapM = Eigen::Map<Mat<S>>;
     if (dx) dx->setZero(dy.rows(), s_.in_size());
-    if (!pointwise()) cols_.resize(K, P), dcols_.resize(K, P);
-    for (Eigen::Index n = 0; n < dy.rows(); ++n) {
-      CMapM g(dy.row(n).data(), s_.oc, P);
-      if (has_bias_) bias.grad.row(0) += g.rowwise().sum().transpose();
-      if (pointwise()) {
-        weight.grad.noalias() += g * CMapM(c.x.row(n).data(), K, P).transpose();
-        if (dx) MapM(dx->row(n).data(), K, P).noalias() = weight.Eff().transpose() * g;
-      } else {
-        Im2Col(c.x.row(n).data(), s_, cols_.data());
-        weight.grad.noalias() += g * cols_.transpose();
-        if (dx) {
-          dcols_.noalias() = weight.Eff().transpose() * g;
-          Col2Im(dcols_.data(), s_, dx->row(n).data());
+    const int T = Workspaces(dy.rows());
+    ParallelChunks(dy.rows(), T, [&](int t, Eigen::Index n0, Eigen::Index n1) {
+      Workspace& w = ws_[size_t(t)];
+      Mat<S>& gw = T == 1 ? weight.grad : w.gw;
+      Mat<S>& gb = T == 1 ? bias.grad : w.gb;
+      if (T > 1) gw.setZero(weight.grad.rows(), weight.grad.cols()), gb.setZero(1, s_.oc);
+      if (!pointwise()) w.cols.resize(K, P), w.dcols.resize(K, P);
+      for (Eigen::Index n = n0; n < n1; ++n) {
+        CMapM g(dy.row(n).data(), s_.oc, P);
+        if (has_bias_) gb.row(0) += g.rowwise().sum().transpose();
+        if (pointwise()) {
+          gw.noalias() += g * CMapM(c.x.row(n).data(), K, P).transpose();
+          if (dx) MapM(dx->row(n).data(), K, P).noalias() = weight.Eff().transpose() * g;
+        } else {
+          // In output-row bands, as Forward (the column block stays in L2).
+          const int ow = s_.ow(), oh = s_.oh();
+          const int band = Band();
+          for (int y0 = 0; y0 < oh; y0 += band) {
+            const int y1 = std::min(oh, y0 + band), np = (y1 - y0) * ow;
+            const auto gband = g.middleCols(y0 * ow, np);
+            Im2ColRows(c.x.row(n).data(), s_, y0, y1, w.cols.data());
+            gw.noalias() += gband * CMapM(w.cols.data(), K, np).transpose();
+            if (dx) {
+              MapM dc(w.dcols.data(), K, np);
+              dc.noalias() = weight.Eff().transpose() * gband;
+              Col2ImRows(w.dcols.data(), s_, y0, y1, dx->row(n).data());
+            }
+          }
         }
       }
-    }
+    });
+    if (T > 1)
+      for (int t = 0; t < T; ++t) {
+        weight.grad += ws_[size_t(t)].gw;
+        if (has_bias_) bias.grad += ws_[size_t(t)].gb;
+      }
   }
   void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {
     VisitWeightBias(v, prefix, &weight, has_bias_ ? &bias : nullptr);
@@ -162,9 +216,24 @@ class Conv2d {
   Param<S> weight, bias;
 
  private:
+  struct Workspace {
+    Mat<S> cols, dcols, gw, gb;
+  };
+  // Output rows per band: the band's column block is ~1 MB.
+  int Band() const {
+    const int K = s_.c * s_.kh * s_.kw;
+    return std::max(1, std::min(s_.oh(), int((1 << 20) / sizeof(S)) / std::max(1, K * s_.ow())));
+  }
+  // The threads used for `rows` images; one workspace each.
+  int Workspaces(Eigen::Index rows) const {
+    const int T = int(std::max<Eigen::Index>(1, std::min<Eigen::Index>(IntraOpThreadCount(), rows)));
+    if (ws_.size() < size_t(T)) ws_.resize(size_t(T));
+    return T;
+  }
+
   ConvShape s_;
   bool has_bias_ = true;
-  mutable Mat<S> cols_, dcols_;  // workspace, reused across calls
+  mutable std::vector<Workspace> ws_;  // per thread, reused across calls
 };
 
 enum class PoolKind { kMax, kAvg };

@@ -20,9 +20,10 @@ struct BackboneConfig {
   int classes = 20;  // known classes of the pretraining head
 };
 
-class Backbone {
+template <typename S>
+class BackboneT {
  public:
-  Backbone(const BackboneConfig& c, pipeline::Rng* rng)
+  BackboneT(const BackboneConfig& c, pipeline::Rng* rng)
       : cfg_(c), trunk_(c.input, c.width, rng), head_(trunk_.out_channels(), c.classes, rng) {
     gap_.c = trunk_.out_channels();
     gap_.hw = trunk_.out_hw() * trunk_.out_hw();
@@ -40,43 +41,45 @@ class Backbone {
   }
 
   // Feature maps (N, C*h*w) in inference mode (running BN statistics).
-  void Features(const Mat<float>& x, Mat<float>* maps) { trunk_.Forward(x, maps, nullptr, false); }
+  void Features(const Mat<S>& x, Mat<S>* maps) { trunk_.Forward(x, maps, nullptr, false); }
 
   // One pretraining step's loss and gradients (accumulated) for a batch with
   // multi-label targets (N, classes) in {0, 1}.
-  float TrainLoss(const Mat<float>& x, const Mat<float>& targets) {
-    typename ResNet18<float>::Cache tc;
-    typename Linear<float>::Cache hc;
-    Mat<float> maps, pooled, logits, dlogits, dpooled, dmaps, dx;
+  S TrainLoss(const Mat<S>& x, const Mat<S>& targets) {
+    typename ResNet18<S>::Cache tc;
+    typename Linear<S>::Cache hc;
+    Mat<S> maps, pooled, logits, dlogits, dpooled, dmaps;
     trunk_.Forward(x, &maps, &tc, true);
     gap_.Forward(maps, &pooled);
     head_.Forward(pooled, &logits, &hc);
-    const float loss = BceWithLogits(logits, targets, &dlogits);
+    const S loss = BceWithLogits(logits, targets, &dlogits);
     head_.Backward(dlogits, hc, &dpooled);
     gap_.Backward(dpooled, &dmaps);
-    trunk_.Backward(dmaps, tc, &dx);
+    trunk_.Backward(dmaps, tc, nullptr);  // the frames need no gradient
     return loss;
   }
   // Head logits in inference mode (for tests and evaluation).
-  void Logits(const Mat<float>& x, Mat<float>* logits) {
-    Mat<float> maps, pooled;
+  void Logits(const Mat<S>& x, Mat<S>* logits) {
+    Mat<S> maps, pooled;
     trunk_.Forward(x, &maps, nullptr, false);
     gap_.Forward(maps, &pooled);
     head_.Forward(pooled, logits, nullptr);
   }
 
-  void VisitParameters(ParameterVisitor<float>* v, const std::string& p) {
+  void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
     trunk_.VisitParameters(v, p);
     head_.VisitParameters(v, Join(p, "head"));
   }
-  void ExportBuffers(std::map<std::string, Mat<float>>* out) const { trunk_.ExportBuffers(out); }
-  void ImportBuffers(const std::map<std::string, Mat<float>>& in) { trunk_.ImportBuffers(in); }
+  void ExportBuffers(std::map<std::string, Mat<S>>* out) const { trunk_.ExportBuffers(out); }
+  void ImportBuffers(const std::map<std::string, Mat<S>>& in) { trunk_.ImportBuffers(in); }
 
  private:
   BackboneConfig cfg_;
-  ResNet18<float> trunk_;
-  GlobalAvgPool<float> gap_;
-  Linear<float> head_;
+  ResNet18<S> trunk_;
+  GlobalAvgPool<S> gap_;
+  Linear<S> head_;
 };
+
+using Backbone = BackboneT<float>;
 
 }  // namespace zsnav::models

@@ -188,7 +188,16 @@ class Detector {
     Mat<S> content, pos, anchor, mask;
     int rows() const { return groups * targets; }
   };
+  // The rows of a batch (ForwardBatch): image b's tokens are memory rows
+  // [b·tokens, (b+1)·tokens), its decoder rows [rows[b], rows[b+1]): the Q
+  // matching queries, then its denoising rows.
+  struct Layout {
+    std::vector<Eigen::Index> rows{0};
+    std::vector<AttentionBlock<S>> enc, self, cross;
+    int images() const { return int(rows.size()) - 1; }
+  };
   struct Cache {
+    Layout layout;
     typename Linear<S>::Cache proj;
     std::vector<typename TransformerEncoderLayer<S>::Cache> enc;
     std::vector<typename TransformerDecoderLayer<S>::Cache> dec;
@@ -270,9 +279,34 @@ class Detector {
   // One image: `map` is its channel-major row of C*h*w values. With `dn`,
   // the outputs have the Q matching rows then dn->rows() denoising rows.
   void Forward(const S* map, Output* out, Cache* c, const Denoising* dn = nullptr) const {
-    const int C = cfg_.channels, hw = tokens(), L = cfg_.dec_layers;
-    const int Q = cfg_.queries, N = dn ? dn->rows() : 0;
-    Mat<S> tok = Eigen::Map<const Mat<S>>(map, C, hw).transpose();
+    ForwardBatch({map}, out, c, dn ? std::vector<const Denoising*>{dn} : std::vector<const Denoising*>{});
+  }
+
+  // B images in one pass: every projection, FFN and head is one GEMM over
+  // the batch's rows, attention stays within each image (Layout). `dns` is
+  // empty or has one entry per image (null: no denoising rows). Output rows
+  // are image-major, as the layout's; `features` has them all.
+  void ForwardBatch(const std::vector<const S*>& maps, Output* out, Cache* c,
+                    const std::vector<const Denoising*>& dns = {}) const {
+    const int C = cfg_.channels, hw = tokens(), L = cfg_.dec_layers, Q = cfg_.queries;
+    const int B = int(maps.size());
+    ZSNAV_CHECK(dns.empty() || int(dns.size()) == B) << "Detector::ForwardBatch(): one denoising entry per image";
+    Layout local;
+    Layout& lay = c ? c->layout : local;
+    lay.rows.assign(1, 0), lay.enc.clear(), lay.self.clear(), lay.cross.clear();
+    for (int b = 0; b < B; ++b) {
+      const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
+      const Eigen::Index r0 = lay.rows.back(), n = Q + (dn ? dn->rows() : 0), m0 = Eigen::Index(b) * hw;
+      lay.rows.push_back(r0 + n);
+      lay.enc.push_back({m0, hw, m0, hw, nullptr});
+      lay.self.push_back({r0, n, r0, n, dn && dn->rows() > 0 ? &dn->mask : nullptr});
+      lay.cross.push_back({r0, n, m0, hw, nullptr});
+    }
+    const Eigen::Index R = lay.rows.back();
+    Mat<S> tok(Eigen::Index(B) * hw, C);
+    for (int b = 0; b < B; ++b)
+      tok.middleRows(Eigen::Index(b) * hw, hw) = Eigen::Map<const Mat<S>>(maps[size_t(b)], C, hw).transpose();
+    const Mat<S> pos = B == 1 ? pos_ : Mat<S>(pos_.replicate(B, 1));
     Mat<S> mem;
     proj_.Forward(tok, &mem, c ? &c->proj : nullptr);
     if (c) c->enc.resize(enc_.size()), c->dec.resize(size_t(L)), c->norm.resize(size_t(L));
@@ -280,21 +314,24 @@ class Detector {
     if (c) c->h1.resize(size_t(L)), c->h2.resize(size_t(L));
     for (size_t i = 0; i < enc_.size(); ++i) {
       Mat<S> next;
-      enc_[i].Forward(mem, pos_, &next, c ? &c->enc[i] : nullptr);
+      enc_[i].Forward(mem, pos, &next, c ? &c->enc[i] : nullptr, &lay.enc);
       mem = std::move(next);
     }
-    Mat<S> tgt = Mat<S>::Zero(Q + N, cfg_.d), qpos(Q + N, cfg_.d), anchor(Q + N, 4);
-    qpos.topRows(Q) = query_.Eff(), anchor.topRows(Q) = anchor_logit_;
-    if (N > 0) {
-      tgt.bottomRows(N) = dn->content, qpos.bottomRows(N) = dn->pos, anchor.bottomRows(N) = dn->anchor;
+    Mat<S> tgt = Mat<S>::Zero(R, cfg_.d), qpos(R, cfg_.d), anchor(R, 4);
+    for (int b = 0; b < B; ++b) {
+      const Eigen::Index r0 = lay.rows[size_t(b)], n = lay.rows[size_t(b) + 1] - r0 - Q;
+      qpos.middleRows(r0, Q) = query_.Eff(), anchor.middleRows(r0, Q) = anchor_logit_;
+      if (n == 0) continue;
+      const Denoising& dn = *dns[size_t(b)];
+      tgt.middleRows(r0 + Q, n) = dn.content, qpos.middleRows(r0 + Q, n) = dn.pos;
+      anchor.middleRows(r0 + Q, n) = dn.anchor;
     }
-    const Mat<S>* mask = N > 0 ? &dn->mask : nullptr;
     out->logits.resize(size_t(L));
     out->boxes.resize(size_t(L));
     for (int l = 0; l < L; ++l) {
       const size_t i = size_t(l);
       Mat<S> next, o, h1, h2, z;
-      dec_[i].Forward(tgt, mem, pos_, qpos, &next, c ? &c->dec[i] : nullptr, mask);
+      dec_[i].Forward(tgt, mem, pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self, &lay.cross);
       tgt = std::move(next);
       norm_.Forward(tgt, &o, c ? &c->norm[i] : nullptr);
       cls_.Forward(o, &out->logits[i], c ? &c->cls[i] : nullptr);
@@ -314,8 +351,15 @@ class Detector {
   // into the parameters. `out` is the Forward's output.
   void Backward(const Output& out, const std::vector<Mat<S>>& dlogits, const std::vector<Mat<S>>& dboxes,
                 const Cache& c, const Denoising* dn = nullptr) {
-    const int L = cfg_.dec_layers, Q = cfg_.queries, N = dn ? dn->rows() : 0;
-    Mat<S> dtgt = Mat<S>::Zero(Q + N, cfg_.d), dmem = Mat<S>::Zero(tokens(), cfg_.d);
+    BackwardBatch(out, dlogits, dboxes, c, dn ? std::vector<const Denoising*>{dn} : std::vector<const Denoising*>{});
+  }
+  // The same for ForwardBatch (its `dns`).
+  void BackwardBatch(const Output& out, const std::vector<Mat<S>>& dlogits, const std::vector<Mat<S>>& dboxes,
+                     const Cache& c, const std::vector<const Denoising*>& dns = {}) {
+    const int L = cfg_.dec_layers, Q = cfg_.queries;
+    const Layout& lay = c.layout;
+    const int B = lay.images();
+    Mat<S> dtgt = Mat<S>::Zero(lay.rows.back(), cfg_.d), dmem = Mat<S>::Zero(Eigen::Index(B) * tokens(), cfg_.d);
     for (int l = L - 1; l >= 0; --l) {
       const size_t i = size_t(l);
       Mat<S> dz = dboxes[i].cwiseProduct(out.boxes[i].cwiseProduct((S(1) - out.boxes[i].array()).matrix()));
@@ -332,12 +376,17 @@ class Detector {
       Mat<S> dprev, dm, dqp;
       dec_[i].Backward(dtgt, c.dec[i], &dprev, &dm, &dqp);
       dmem += dm;
-      query_.grad += dqp.topRows(Q);  // the denoising positions are fixed
+      for (int b = 0; b < B; ++b)  // the denoising positions are fixed
+        query_.grad += dqp.middleRows(lay.rows[size_t(b)], Q);
       dtgt = std::move(dprev);
     }
     // The first layer's input: zeros for the matching queries, the label
     // embeddings for the denoising ones.
-    for (int r = 0; r < N; ++r) label_.grad.row(dn->labels[size_t(r)]) += dtgt.row(Q + r);
+    for (int b = 0; b < B; ++b) {
+      const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
+      const Eigen::Index r0 = lay.rows[size_t(b)] + Q;
+      for (int r = 0; dn && r < dn->rows(); ++r) label_.grad.row(dn->labels[size_t(r)]) += dtgt.row(r0 + r);
+    }
     for (size_t i = enc_.size(); i-- > 0;) {
       Mat<S> dprev;
       enc_[i].Backward(dmem, c.enc[i], &dprev);
@@ -352,28 +401,51 @@ class Detector {
   // and trained too (their loss in the result's `dn`).
   SetLossTerms TrainImage(const S* map, const std::vector<DetTarget>& targets, const SetLossWeights& w, double ce_norm,
                           double num_boxes, pipeline::Rng* noise = nullptr) {
-    Denoising dn;
-    if (noise) dn = MakeDenoising(targets, noise);
-    const int Q = cfg_.queries, N = dn.rows();
+    return TrainBatch({map}, {&targets}, w, ce_norm, num_boxes,
+                      noise ? std::vector<pipeline::Rng*>{noise} : std::vector<pipeline::Rng*>{})[0];
+  }
+  // TrainImage for several images of a batch in one pass (ForwardBatch):
+  // the same losses and, up to the order of sums, the same gradients as
+  // TrainImage image by image. `noise` is empty or one per image.
+  std::vector<SetLossTerms> TrainBatch(const std::vector<const S*>& maps,
+                                       const std::vector<const std::vector<DetTarget>*>& targets,
+                                       const SetLossWeights& w, double ce_norm, double num_boxes,
+                                       const std::vector<pipeline::Rng*>& noise = {}) {
+    const int B = int(maps.size()), Q = cfg_.queries;
+    ZSNAV_CHECK(int(targets.size()) == B && (noise.empty() || int(noise.size()) == B))
+        << "Detector::TrainBatch(): one target list (and noise) per image";
+    std::vector<Denoising> dn(size_t(noise.empty() ? 0 : B));
+    std::vector<const Denoising*> dns;
+    for (size_t b = 0; b < dn.size(); ++b) {
+      dn[b] = MakeDenoising(*targets[b], noise[b]);
+      dns.push_back(dn[b].rows() > 0 ? &dn[b] : nullptr);
+    }
     Output out;
     Cache c;
-    Forward(map, &out, &c, N > 0 ? &dn : nullptr);
+    ForwardBatch(maps, &out, &c, dns);
+    const auto& rows = c.layout.rows;
     std::vector<Mat<S>> dl(out.logits.size()), db(out.boxes.size());
-    SetLossTerms last;
-    double dn_loss = 0;
+    std::vector<SetLossTerms> last(static_cast<size_t>(B));
+    std::vector<double> dn_loss(size_t(B), 0.0);
     for (size_t l = 0; l < out.logits.size(); ++l) {
-      last =
-          SetLoss<S>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), targets, w, ce_norm, num_boxes, &dl[l], &db[l]);
-      if (N == 0) continue;
-      Mat<S> dld, dbd;
-      const SetLossTerms t = DenoiseLoss<S>(out.logits[l].bottomRows(N), out.boxes[l].bottomRows(N), targets, dn.groups,
-                                            w, num_boxes, &dld, &dbd);
-      dn_loss += t.ce + t.l1 + t.giou;
-      dl[l].conservativeResize(Q + N, Eigen::NoChange), db[l].conservativeResize(Q + N, Eigen::NoChange);
-      dl[l].bottomRows(N) = dld, db[l].bottomRows(N) = dbd;
+      dl[l].resize(out.logits[l].rows(), out.logits[l].cols()), db[l].resize(out.boxes[l].rows(), 4);
+      for (int b = 0; b < B; ++b) {
+        const Eigen::Index r0 = rows[size_t(b)], N = rows[size_t(b) + 1] - r0 - Q;
+        const auto& t = *targets[size_t(b)];
+        Mat<S> dlq, dbq;
+        last[size_t(b)] = SetLoss<S>(out.logits[l].middleRows(r0, Q), out.boxes[l].middleRows(r0, Q), t, w, ce_norm,
+                                     num_boxes, &dlq, &dbq);
+        dl[l].middleRows(r0, Q) = dlq, db[l].middleRows(r0, Q) = dbq;
+        if (N == 0) continue;
+        Mat<S> dld, dbd;
+        const SetLossTerms d = DenoiseLoss<S>(out.logits[l].middleRows(r0 + Q, N), out.boxes[l].middleRows(r0 + Q, N),
+                                              t, dn[size_t(b)].groups, w, num_boxes, &dld, &dbd);
+        dn_loss[size_t(b)] += d.ce + d.l1 + d.giou;
+        dl[l].middleRows(r0 + Q, N) = dld, db[l].middleRows(r0 + Q, N) = dbd;
+      }
     }
-    Backward(out, dl, db, c, N > 0 ? &dn : nullptr);
-    last.dn = dn_loss;
+    BackwardBatch(out, dl, db, c, dns);
+    for (int b = 0; b < B; ++b) last[size_t(b)].dn = dn_loss[size_t(b)];
     return last;
   }
 

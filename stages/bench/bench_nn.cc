@@ -13,6 +13,7 @@
 #include "models/nn/losses.h"
 #include "models/nn/lstm.h"
 #include "models/nn/resnet.h"
+#include "models/perception/detector.h"
 #include "stages/bench/bench.h"
 #include "stages/bench/timing.h"
 
@@ -181,6 +182,45 @@ pipeline::Status BenchNn() {
     std::printf("transformer_encoder_fwd_bwd_us: %.1f\n", t * 1e6);
     t = MedianSeconds([&] { dec.Forward(q, src, pos, qp, &out, nullptr); }, 21);
     std::printf("transformer_decoder_fwd_us: %.1f\n", t * 1e6);
+  }
+  // The default profile's detector training on one worker's 8 images (d
+  // 128, 2 + 3 layers, 16 queries, 3 denoising groups, a 6x6 map of 128
+  // channels, 3 boxes each): image by image against one batched pass.
+  {
+    models::DetectorConfig dc;
+    dc.channels = 128, dc.map_side = 6, dc.classes = 20, dc.d = 128, dc.heads = 8, dc.ffn = 256;
+    dc.enc_layers = 2, dc.dec_layers = 3, dc.queries = 16, dc.dn_groups = 3;
+    pipeline::Rng rd(16);
+    models::Detector<float> det(dc, &rd);
+    const int B = 8;
+    F maps = Random(B, 128 * 36, 17);
+    std::vector<std::vector<models::DetTarget>> tg(static_cast<size_t>(B));
+    for (int b = 0; b < B; ++b)
+      for (int k = 0; k < 3; ++k) tg[size_t(b)].push_back({(b + 7 * k) % 20, {0.2 + 0.2 * k, 0.5, 0.15, 0.2}});
+    models::SetLossWeights w;
+    std::vector<const float*> mp;
+    std::vector<const std::vector<models::DetTarget>*> tp;
+    for (int b = 0; b < B; ++b) mp.push_back(maps.row(b).data()), tp.push_back(&tg[size_t(b)]);
+    const double one = MedianSeconds(
+        [&] {
+          for (int b = 0; b < B; ++b) {
+            pipeline::Rng noise{uint64_t(b)};
+            det.TrainImage(mp[size_t(b)], tg[size_t(b)], w, 30.0, 24.0, &noise);
+          }
+        },
+        7);
+    const double batched = MedianSeconds(
+        [&] {
+          std::vector<pipeline::Rng> noise;
+          std::vector<pipeline::Rng*> np;
+          for (int b = 0; b < B; ++b) noise.emplace_back(uint64_t(b));
+          for (auto& n : noise) np.push_back(&n);
+          det.TrainBatch(mp, tp, w, 30.0, 24.0, np);
+        },
+        7);
+    std::printf("detector_train_8_images_ms: %.2f\n", one * 1e3);
+    std::printf("detector_train_8_images_batched_ms: %.2f\n", batched * 1e3);
+    std::printf("detector_batched_speedup: %.2f\n", one / batched);
   }
   // The Baseline's training step, counted in environment steps.
   BaselineCompute net;

@@ -216,6 +216,7 @@ int CmdTrain(int argc, char** argv) {
       "lr", po::value<double>(&o.lr)->default_value(0), "shared Adam learning rate (0: profile's)")(
       "targets", po::value<std::string>(&o.targets)->default_value("known"), "known | known+unknown (the UOT row)")(
       "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto (stream above 2 GiB) | memory | stream")(
+      "restart-stale", po::bool_switch(&o.restart_stale), "a --out trained on other perception: move it aside, train anew")(
       "checkpoint-every", po::value<int64_t>(&o.checkpoint_every)->default_value(0), "steps (0: a tenth of the budget)")(
       "quiet", "no progress lines");
   po::variables_map vm;

@@ -4,6 +4,7 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <filesystem>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -365,6 +366,39 @@ Status Checkpoint(Shared* sh, const std::vector<std::unique_ptr<Worker>>& worker
   return SaveFile(out, *sh, run, step, FullState(sh, workers));
 }
 
+// Ok when `out` was trained on the world's perception; else refused or,
+// with `restart`, the run's files moved aside (see train.h).
+Status CheckRunPerception(const std::string& out, const NavWorld& world, bool restart, bool quiet) {
+  std::string bb, dt;
+  {
+    auto f = pipeline::H5File::Open(out);
+    if (!f.ok()) return f.status();
+    auto b = f.value().GetAttrString("/", "backbone_fingerprint");
+    if (!b.ok()) return b.status();
+    auto d = f.value().GetAttrString("/", "detector_fingerprint");
+    if (!d.ok()) return d.status();
+    bb = b.value(), dt = d.value();
+  }
+  if (bb == world.backbone_fingerprint && dt == world.detector_fingerprint) return Status::Ok();
+  const std::string aside = out + ".stale-" + dt;
+  const std::string what = out + ": trained on backbone " + bb + " / detector " + dt + ", but the world " + world.dir +
+                           " now has backbone " + world.backbone_fingerprint + " / detector " +
+                           world.detector_fingerprint;
+  if (!restart)
+    return Status::DataError(what + ". Hint: --restart-stale moves that run's files to " + aside +
+                             "/ and trains anew (or pass another --out).");
+  if (!pipeline::MakeDirs(aside)) return Status::IoError("cannot create " + aside);
+  for (const std::string& p : {out + ".best.h5", CurvesCsv(out), CurvesPng(out), SnapshotDir(out), out}) {
+    if (!pipeline::FileExists(p)) continue;
+    const std::string to = aside + "/" + std::filesystem::path(p).filename().string();
+    std::error_code ec;
+    std::filesystem::rename(p, to, ec);
+    if (ec) return Status::IoError("cannot move " + p + " to " + to + ": " + ec.message());
+  }
+  if (!quiet) std::fprintf(stderr, "[train] %s; moved that run to %s/, training anew\n", what.c_str(), aside.c_str());
+  return Status::Ok();
+}
+
 Status Resume(const std::string& path, Shared* sh, std::vector<std::unique_ptr<Worker>>* workers, const Json& run) {
   auto f = pipeline::H5File::Open(path);
   if (!f.ok()) return f.status();
@@ -608,6 +642,8 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   run["workers"] = opt.workers;
   std::vector<CurveRow> curve;
   report->start_step = 0;
+  if (!opt.out.empty() && pipeline::FileExists(opt.out))
+    ZSNAV_RETURN_IF_ERROR(CheckRunPerception(opt.out, world, opt.restart_stale, opt.quiet));
   if (!opt.out.empty() && pipeline::FileExists(opt.out)) {
     ZSNAV_RETURN_IF_ERROR(Resume(opt.out, &sh, &workers, run));
     report->start_step = sh.steps.load();

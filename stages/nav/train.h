@@ -18,6 +18,11 @@
 //                        a run resumes from it when it exists
 //   CKPT.snapshots/step_<N>.h5  parameters at each checkpoint (zsnav select)
 //   CKPT.curves.csv, CKPT.curves.png  learning curves
+//
+// A CKPT trained on other perception (the world's backbone or detector was
+// retrained since) is refused, naming both; with restart_stale the run's
+// files (those above and select's CKPT.best.h5) move into
+// CKPT.stale-<its detector fingerprint>/ and training starts anew.
 #pragma once
 
 #include <string>
@@ -51,6 +56,7 @@ struct TrainOptions {
   int64_t checkpoint_every = 0, log_every = 0;  // 0: a tenth, a hundredth of the budget
   std::string targets = "known";  // "known" (the paper's Baseline) or "known+unknown" (its UOT row)
   std::string obs = "auto";       // observations: auto | memory | stream (NavWorld's ObsStore)
+  bool restart_stale = false;     // a CKPT of other perception: move it aside and start anew (else refused)
   bool quiet = false;
   // Tests: train on these episodes (scene = index among the training
   // scenes), cycled per worker, instead of sampled ones.

@@ -42,7 +42,7 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
     n.dn_groups = 3;
-    s.steps = 12000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
+    s.steps = 18000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
@@ -252,14 +252,21 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
     }
     nb = std::max(nb, 1.0);
     std::vector<models::SetLossTerms> terms(size_t(ds.batch));
+    // Each worker takes images t, t + T, ... of the batch in one pass.
     auto work = [&](int t) {
       models::ZeroGrad<float>(&workers[size_t(t)]);
+      std::vector<const float*> maps;
+      std::vector<const std::vector<models::DetTarget>*> targets;
+      std::vector<pipeline::Rng> noise;
+      std::vector<pipeline::Rng*> noise_ptr;
       for (int b = t; b < ds.batch; b += T) {
-        pipeline::Rng noise(
+        maps.push_back(x.row(b).data()), targets.push_back(&batch[size_t(b)]->targets);
+        noise.emplace_back(
             pipeline::SplitSeed(cfg.seed, "detector/dn", uint64_t(step) * uint64_t(ds.batch) + uint64_t(b)));
-        terms[size_t(b)] =
-            workers[size_t(t)].TrainImage(x.row(b).data(), batch[size_t(b)]->targets, lw, ce_norm, nb, &noise);
       }
+      for (auto& n : noise) noise_ptr.push_back(&n);
+      const auto got = workers[size_t(t)].TrainBatch(maps, targets, lw, ce_norm, nb, noise_ptr);
+      for (size_t i = 0; i < got.size(); ++i) terms[size_t(t) + i * size_t(T)] = got[i];
     };
     std::vector<std::thread> pool;
     for (int t = 1; t < T; ++t) pool.emplace_back(work, t);

@@ -8,6 +8,7 @@
 #include "data/world/scene.h"
 #include "models/checkpoint.h"
 #include "models/nn/optim.h"
+#include "models/nn/parallel.h"
 #include "models/perception/backbone.h"
 #include "pipeline/artifact.h"
 #include "pipeline/json_config.h"
@@ -45,6 +46,7 @@ std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
               {"batch", s.batch},
               {"lr", s.lr},
               {"classes", classes},
+              {"threads", s.threads},
               {"normalise", "(v/255-0.5)/0.25"}}
       .dump();
 }
@@ -138,6 +140,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   const int side = bs.input, row = 3 * side * side;
   models::Mat<float> x(bs.batch, row), y(bs.batch, K);
   std::vector<float> losses;
+  models::IntraOpThreads threads(bs.threads);
   for (int step = 0; step < bs.steps; ++step) {
     pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "backbone/batch", uint64_t(step)));
     for (int b = 0; b < bs.batch; ++b) {

@@ -26,6 +26,7 @@ constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1, kDetectorSchema = 2,
 
 struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
+  int threads = 2;  // the convolutions split each batch's frames between them
   double lr = 1e-3;
 };
 // tiny: 64² input, width 8; default: 96², width 16; paper: ResNet-18 at 224²

@@ -120,6 +120,63 @@ TEST(GradCheck, DetectorDenoisingQueries) {
   EXPECT_EQ(det.MakeDenoising({}, &noise).rows(), 0);
 }
 
+// The batched pass (the training fast path) against image by image (the
+// gradient-checked path): outputs, losses and every parameter's gradient,
+// with denoising queries, an image without targets and ragged row counts.
+TEST(Detector, BatchedTrainingEqualsImageByImage) {
+  DetectorConfig cfg = SmallConfig();
+  cfg.dn_groups = 2;
+  cfg.dn_label_noise = 0.5;
+  pipeline::Rng rng(5);
+  Detector<double> one(cfg, &rng), batched = one;
+  std::vector<Mat<double>> maps;
+  for (int b = 0; b < 3; ++b) maps.push_back(RandomMat(1, 6 * 4, 20 + b));
+  const std::vector<std::vector<DetTarget>> t{
+      {{0, {0.3, 0.4, 0.2, 0.3}}, {2, {0.7, 0.6, 0.3, 0.2}}}, {}, {{1, {0.5, 0.5, 0.4, 0.6}}}};
+  SetLossWeights w;
+  const double ce_norm = 3 + 0.1 * 9, nb = 3;
+  ZeroGrad<double>(&one);
+  ZeroGrad<double>(&batched);
+  std::vector<SetLossTerms> per;
+  for (int b = 0; b < 3; ++b) {
+    pipeline::Rng noise(40 + uint64_t(b));
+    per.push_back(one.TrainImage(maps[size_t(b)].data(), t[size_t(b)], w, ce_norm, nb, &noise));
+  }
+  std::vector<pipeline::Rng> noises;
+  for (int b = 0; b < 3; ++b) noises.emplace_back(40 + uint64_t(b));
+  const auto all = batched.TrainBatch({maps[0].data(), maps[1].data(), maps[2].data()}, {&t[0], &t[1], &t[2]}, w,
+                                      ce_norm, nb, {&noises[0], &noises[1], &noises[2]});
+  ASSERT_EQ(all.size(), 3u);
+  for (int b = 0; b < 3; ++b) {
+    EXPECT_NEAR(all[size_t(b)].ce, per[size_t(b)].ce, 1e-12) << b;
+    EXPECT_NEAR(all[size_t(b)].l1, per[size_t(b)].l1, 1e-12) << b;
+    EXPECT_NEAR(all[size_t(b)].giou, per[size_t(b)].giou, 1e-12) << b;
+    EXPECT_NEAR(all[size_t(b)].dn, per[size_t(b)].dn, 1e-12) << b;
+  }
+  EXPECT_GT(all[0].dn, 0.0);
+  EXPECT_EQ(all[1].dn, 0.0);
+  auto pa = CollectParams<double>(&one), pb = CollectParams<double>(&batched);
+  ASSERT_EQ(pa.size(), pb.size());
+  for (size_t i = 0; i < pa.size(); ++i) {
+    const double scale = std::max(1.0, pa[i]->grad.cwiseAbs().maxCoeff());
+    EXPECT_LT((pa[i]->grad - pb[i]->grad).cwiseAbs().maxCoeff(), 1e-12 * scale) << pa[i]->name;
+    EXPECT_GT(pa[i]->grad.cwiseAbs().maxCoeff(), 0.0) << pa[i]->name;
+  }
+  // Inference: the batch's rows are the images' rows, in order.
+  Detector<double>::Output whole;
+  one.ForwardBatch({maps[0].data(), maps[1].data(), maps[2].data()}, &whole, nullptr);
+  for (int b = 0; b < 3; ++b) {
+    Detector<double>::Output single;
+    one.Forward(maps[size_t(b)].data(), &single, nullptr);
+    for (size_t l = 0; l < single.logits.size(); ++l) {
+      EXPECT_LT((whole.logits[l].middleRows(b * cfg.queries, cfg.queries) - single.logits[l]).cwiseAbs().maxCoeff(),
+                1e-12);
+      EXPECT_LT((whole.boxes[l].middleRows(b * cfg.queries, cfg.queries) - single.boxes[l]).cwiseAbs().maxCoeff(),
+                1e-12);
+    }
+  }
+}
+
 TEST(AveragePrecision, HandCases) {
   // One image, two ground truths of class 0; three detections: a hit, a
   // duplicate of it (FP) and a hit on the second, in that score order.

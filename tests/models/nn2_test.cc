@@ -1,6 +1,8 @@
 // Gradient checks (label gradcheck) of BatchNorm2d, the ResNet BasicBlock,
 // multi-head attention, DETR's encoder and decoder layers (post- and
-// pre-norm) and SAVN's temporal convolution; the sine embedding's values.
+// pre-norm), SAVN's temporal convolution and the backbone's pretraining
+// loss; the sine embedding's values; banded and threaded convolutions
+// against their references.
 #include <gtest/gtest.h>
 
 #include <set>
@@ -11,6 +13,7 @@
 #include "models/nn/conv1d.h"
 #include "models/nn/optim.h"
 #include "models/nn/resnet.h"
+#include "models/perception/backbone.h"
 #include "tests/support/grad_check.h"
 
 namespace zsnav::models {
@@ -193,6 +196,86 @@ TEST(GradCheck, TemporalConv1dOfSavnsLearnedLoss) {
   tc.Forward(x, &y1, nullptr);
   tc.Forward(x2, &y2, nullptr);
   for (int t = 0; t < 15; ++t) EXPECT_EQ(y1(0, t), y2(0, t));
+}
+
+TEST(GradCheck, BackbonePretrainingLoss) {
+  pipeline::Rng rng(31);
+  BackboneT<double> net({64, 2, 3}, &rng);  // a 2-wide member at 64x64: 16 x 2x2 out, 3 classes
+  M x = RandomMat(3, 3 * 64 * 64, 32), y = M::Zero(3, 3);
+  y(0, 1) = y(1, 0) = y(1, 2) = 1;
+  // The head, and the trunk's first and last tensors (the gradient flows
+  // back through the whole trunk; every trunk module has its own check).
+  std::vector<GradCheckEntry> entries;
+  for (auto* p : CollectParams<double>(&net))
+    if (p->name.find("head") != std::string::npos || p->name == "conv1.weight" || p->name == "bn1.weight" ||
+        p->name == "layer4.1.conv2.weight" || p->name == "layer4.1.bn2.bias")
+      entries.push_back({p->name, &p->value, &p->grad});
+  ASSERT_EQ(entries.size(), 6u);
+  testing::GradCheckOptions o;
+  o.max_elements = 30;
+  o.eps = 1e-5;
+  o.abs_floor = 1e-7;
+  o.tolerance = 1e-5;
+  // The loss of a training step (on a copy: BatchNorm's running statistics
+  // move), the gradients from TrainLoss itself.
+  auto rep = GradCheck(o).Check(
+      entries, [&] { return BackboneT<double>(net).TrainLoss(x, y); },
+      [&] {
+        ZeroGrad<double>(&net);
+        net.TrainLoss(x, y);
+      });
+  EXPECT_TRUE(rep.ok) << rep.table;
+  EXPECT_GT(rep.checked, 100);
+}
+
+// The banded column builders (the fast path) against the whole-image ones.
+TEST(Conv2d, BandedColumnsEqualWholeImageColumns) {
+  for (const ConvShape& s : {ConvShape{3, 9, 8, 5, 3, 3, 2, 1}, ConvShape{2, 11, 7, 4, 7, 7, 2, 3},
+                             ConvShape{4, 6, 6, 3, 3, 3, 1, 1}, ConvShape{2, 6, 5, 3, 1, 1, 2, 0}}) {
+    const int K = s.c * s.kh * s.kw, P = s.oh() * s.ow(), ow = s.ow();
+    M img = RandomMat(1, s.in_size(), 51), whole(K, P), dcols = RandomMat(K, P, 52);
+    Im2Col(img.data(), s, whole.data());
+    M dimg = M::Zero(1, s.in_size()), dbanded = M::Zero(1, s.in_size());
+    Col2Im(dcols.data(), s, dimg.data());
+    for (int band : {1, 2, s.oh()}) {
+      dbanded.setZero();
+      for (int y0 = 0; y0 < s.oh(); y0 += band) {
+        const int y1 = std::min(s.oh(), y0 + band), np = (y1 - y0) * ow;
+        M part(K, np);
+        Im2ColRows(img.data(), s, y0, y1, part.data());
+        EXPECT_EQ(part, whole.middleCols(y0 * ow, np)) << "band " << band << " rows " << y0;
+        M dpart = dcols.middleCols(y0 * ow, np);
+        Col2ImRows(dpart.data(), s, y0, y1, dbanded.data());
+      }
+      EXPECT_LT((dbanded - dimg).cwiseAbs().maxCoeff(), 1e-14) << "band " << band;
+    }
+  }
+}
+
+TEST(Conv2d, ThreadedImagesEqualOneThread) {
+  for (const ConvShape& s : {ConvShape{3, 9, 8, 5, 3, 3, 2, 1}, ConvShape{4, 5, 5, 6, 1, 1, 1, 0}}) {
+    pipeline::Rng rng(41);
+    Conv2d<double> one(s, &rng), three = one;
+    M x = RandomMat(7, s.in_size(), 42), dy = RandomMat(7, s.out_size(), 43);
+    M y1, y3, dx1, dx3;
+    Conv2d<double>::Cache c1, c3;
+    one.Forward(x, &y1, &c1);
+    one.weight.grad.setZero(), one.bias.grad.setZero();
+    one.Backward(dy, c1, &dx1);
+    {
+      IntraOpThreads t(3);
+      EXPECT_EQ(IntraOpThreadCount(), 3);
+      three.Forward(x, &y3, &c3);
+      three.weight.grad.setZero(), three.bias.grad.setZero();
+      three.Backward(dy, c3, &dx3);
+    }
+    EXPECT_EQ(IntraOpThreadCount(), 1);
+    EXPECT_EQ(y1, y3) << "forward: each image is computed as with one thread";
+    EXPECT_EQ(dx1, dx3);
+    EXPECT_LT((one.weight.grad - three.weight.grad).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT((one.bias.grad - three.bias.grad).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_GT(one.weight.grad.norm(), 1e-3);
+  }
 }
 
 TEST(GradCheck, ResNet18FamilyMemberAndTorchvisionNames) {

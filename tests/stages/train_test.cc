@@ -310,6 +310,29 @@ TEST_F(TrainTest, CheckpointOfAnotherPerceptionIsRefused) {
   // Not a checkpoint at all.
   auto bad = LoadModel(world_ + "/world.json");
   EXPECT_FALSE(bad.ok());
+  // Training into a run of other perception: refused naming both, or with
+  // restart_stale moved aside whole and trained anew.
+  {
+    auto f = pipeline::H5File::Open(dir + "/b.h5", /*writable=*/true);
+    ASSERT_TRUE(f.ok());
+    ASSERT_TRUE(f.value().SetAttr("/", "detector_fingerprint", std::string("0123")).ok());
+  }
+  TrainOptions again = Options(dir + "/b.h5", 3200);
+  s = Train(again, &r);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.ToString().find("detector 0123"), std::string::npos) << s.ToString();
+  EXPECT_NE(s.ToString().find("--restart-stale"), std::string::npos) << s.ToString();
+  again.restart_stale = true;
+  ASSERT_TRUE(Train(again, &r).ok());
+  EXPECT_EQ(r.start_step, 0);
+  EXPECT_EQ(r.steps, 3200);
+  const std::string aside = dir + "/b.h5.stale-0123";
+  for (const char* f : {"/b.h5", "/b.h5.curves.csv", "/b.h5.snapshots"})
+    EXPECT_TRUE(pipeline::FileExists(aside + f)) << aside << f;
+  auto old_run = LoadModel(aside + "/b.h5");
+  ASSERT_TRUE(old_run.ok());
+  EXPECT_EQ(old_run.value().step, 1600);
+  EXPECT_EQ(LoadModel(dir + "/b.h5").value().step, 3200);
 }
 
 // The CLI: a run killed mid-way (SIGKILL) resumes from its last checkpoint.

@@ -1,0 +1,50 @@
+// Intra-op parallelism for layers that loop over a batch's images (Conv2d):
+// they split the images into contiguous chunks, one per thread. The count
+// is per calling thread and per scope (IntraOpThreads), 1 by default, so
+// that code which runs its own workers (A3C, the detector stage) is
+// unchanged. Results depend on the count only through the order in which
+// the chunks' weight gradients are summed (fixed for a fixed count).
+#pragma once
+
+#include <algorithm>
+#include <thread>
+#include <vector>
+
+namespace zsnav::models {
+
+inline int& IntraOpThreadCount() {
+  thread_local int n = 1;
+  return n;
+}
+
+// Sets this thread's intra-op count for the object's lifetime.
+class IntraOpThreads {
+ public:
+  explicit IntraOpThreads(int n) : saved_(IntraOpThreadCount()) { IntraOpThreadCount() = std::max(1, n); }
+  ~IntraOpThreads() { IntraOpThreadCount() = saved_; }
+  IntraOpThreads(const IntraOpThreads&) = delete;
+  IntraOpThreads& operator=(const IntraOpThreads&) = delete;
+
+ private:
+  int saved_;
+};
+
+// The chunks [begin, end) of n items for `threads` threads: chunk t starts
+// at t·n/threads. Runs f(t, begin, end) for each non-empty chunk, chunk 0
+// on the calling thread; the others on threads of their own (with an
+// intra-op count of 1), joined before returning.
+template <typename F>
+void ParallelChunks(long n, int threads, F&& f) {
+  threads = int(std::max(1L, std::min<long>(threads, n)));
+  if (threads == 1) {
+    if (n > 0) f(0, 0L, n);
+    return;
+  }
+  std::vector<std::thread> pool;
+  for (int t = 1; t < threads; ++t)
+    pool.emplace_back([&f, t, n, threads] { f(t, long(t) * n / threads, long(t + 1) * n / threads); });
+  f(0, 0L, n / threads);
+  for (auto& th : pool) th.join();
+}
+
+}  // namespace zsnav::models
