@@ -4,12 +4,12 @@
 #include <sys/stat.h>
 
 #include <algorithm>
-#include <filesystem>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <mutex>
 #include <opencv2/imgcodecs.hpp>
@@ -642,6 +642,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   run["workers"] = opt.workers;
   std::vector<CurveRow> curve;
   report->start_step = 0;
+  // A run of other perception is refused or moved aside (then not resumed).
   if (!opt.out.empty() && pipeline::FileExists(opt.out))
     ZSNAV_RETURN_IF_ERROR(CheckRunPerception(opt.out, world, opt.restart_stale, opt.quiet));
   if (!opt.out.empty() && pipeline::FileExists(opt.out)) {

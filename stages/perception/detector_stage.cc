@@ -39,7 +39,8 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     n.d = 256, n.heads = 8, n.ffn = 2048, n.enc_layers = 6, n.dec_layers = 6, n.queries = 100, n.dn_groups = 5;
     s.steps = 60000, s.batch = 32, s.min_pixels = 100, s.lr = 1e-4, s.clip = 0.1, s.lr_drop = 2.0 / 3;
   } else if (cfg.profile == "default") {
-    // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps).
+    // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps),
+    // image by image; batched 14.2 (18,000 steps in 21 min).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
     n.dn_groups = 3;
     s.steps = 18000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
