@@ -24,7 +24,8 @@ struct ConvShape {
   int out_size() const { return oc * oh() * ow(); }
 };
 
-// cols (C*KH*KW, OH*OW) of one image.
+// cols (C*KH*KW, OH*OW) of one image, a test per element: the slow
+// reference the banded Im2ColRows (what Conv2d runs) is tested against.
 template <typename S>
 void Im2Col(const S* img, const ConvShape& s, S* cols) {
   const int oh = s.oh(), ow = s.ow();
@@ -102,7 +103,8 @@ void Col2ImRows(const S* cols, const ConvShape& s, int y0, int y1, S* img) {
       }
 }
 
-// The adjoint of Im2Col: accumulates cols into an image gradient.
+// The adjoint of Im2Col: accumulates cols into an image gradient (the
+// reference for Col2ImRows).
 template <typename S>
 void Col2Im(const S* cols, const ConvShape& s, S* img) {
   const int oh = s.oh(), ow = s.ow();
