@@ -27,12 +27,14 @@ pipeline::StatusOr<WorldConfig> WorldConfig::ForProfile(const std::string& famil
     c.image_width = c.image_height = 64;
     c.min_visible_pixels = 3;
     c.episodes_per_room_type = 8;
+    c.perception_scenes = 1, c.perception_views = 48;
   } else if (profile == "default") {
     c.train_scenes = robo ? 8 : 4, c.val_scenes = robo ? 2 : 2, c.test_scenes = robo ? 3 : 2;
     c.room_min = 3.0, c.room_max = 4.5;
     c.image_width = c.image_height = 96;
     c.min_visible_pixels = 6;
     c.episodes_per_room_type = 40;
+    c.perception_scenes = robo ? 32 : 16, c.perception_views = 300;
   } else if (profile == "paper") {
     c.train_scenes = robo ? 60 : 20, c.val_scenes = 5, c.test_scenes = robo ? 10 : 5;
     c.room_min = 3.5, c.room_max = 6.5;
@@ -58,6 +60,8 @@ Status WorldConfig::MergeJson(const Json& j, const std::string& where) {
   f.Get("train_scenes", &train_scenes);
   f.Get("val_scenes", &val_scenes);
   f.Get("test_scenes", &test_scenes);
+  f.Get("perception_scenes", &perception_scenes);
+  f.Get("perception_views", &perception_views);
   f.Get("room_min", &room_min);
   f.Get("room_max", &room_max);
   f.Get("rooms_min", &rooms_min);
@@ -91,6 +95,8 @@ Json WorldConfig::ToJson() const {
               {"train_scenes", train_scenes},
               {"val_scenes", val_scenes},
               {"test_scenes", test_scenes},
+              {"perception_scenes", perception_scenes},
+              {"perception_views", perception_views},
               {"room_min", room_min},
               {"room_max", room_max},
               {"rooms_min", rooms_min},
@@ -132,6 +138,9 @@ bool WorldConfig::Validate(std::string* e) const {
     return fail("val_scenes: expected 1.." + std::to_string(max_val) + ", got " + std::to_string(val_scenes));
   if (test_scenes < 1 || test_scenes > max_test)
     return fail("test_scenes: expected 1.." + std::to_string(max_test) + ", got " + std::to_string(test_scenes));
+  if (perception_scenes < 0 || perception_scenes > 100)
+    return fail("perception_scenes: expected 0..100, got " + std::to_string(perception_scenes));
+  if (perception_views < 1) return fail("perception_views: expected >= 1, got " + std::to_string(perception_views));
   if (!(room_min >= 2.0 && room_max >= room_min && room_max <= 12.0))
     return fail("room_min/room_max: expected 2 <= room_min <= room_max <= 12 metres, got " + std::to_string(room_min) +
                 "/" + std::to_string(room_max));
@@ -222,6 +231,30 @@ std::vector<SceneSpec> ListScenes(const WorldConfig& cfg) {
         out.push_back(sp);
       }
   }
+  return out;
+}
+
+std::vector<SceneSpec> ListPerceptionScenes(const WorldConfig& cfg) {
+  std::vector<SceneSpec> out;
+  if (!cfg.scene_names.empty() || !cfg.source.empty()) return out;
+  const bool thor = cfg.family == "thor";
+  const int base[4] = {0, 200, 300, 400};
+  for (int t = 0; t < (thor ? 4 : 1); ++t)
+    for (int i = 0; i < cfg.perception_scenes; ++i) {
+      SceneSpec sp;
+      sp.name = thor ? "Perception" + std::to_string(base[t] + i + 1) : "Perception_Train" + std::to_string(i + 1);
+      sp.split = 0, sp.room_type = thor ? t : -1, sp.perception = true;
+      sp.seed = pipeline::SplitSeed(cfg.seed, "perception-scene", pipeline::Fnv1a(sp.name));
+      out.push_back(sp);
+    }
+  return out;
+}
+
+std::vector<SceneSpec> ListPerceptionTrainingScenes(const WorldConfig& cfg) {
+  std::vector<SceneSpec> out;
+  for (const auto& s : ListScenes(cfg))
+    if (s.split == 0) out.push_back(s);
+  for (const auto& s : ListPerceptionScenes(cfg)) out.push_back(s);
   return out;
 }
 

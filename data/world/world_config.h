@@ -17,6 +17,12 @@ struct WorldConfig {
   uint64_t seed = 1;
   // Scenes per split: per room type for thor, apartments for robothor.
   int train_scenes = 4, val_scenes = 2, test_scenes = 2;
+  // Perception-only training scenes (per room type for thor, apartments for
+  // robothor): generated as training scenes (no unseen class), rendered at
+  // perception_views seeded states each, and used only by the backbone and
+  // detector stages, for more object instances than the navigation scenes
+  // hold. Navigation, episodes and export never see them.
+  int perception_scenes = 0, perception_views = 300;
   double room_min = 3.0, room_max = 4.5;  // room side lengths, metres
   int rooms_min = 2, rooms_max = 3;       // robothor: rooms per apartment
   // Camera and agent (AI2-THOR offline data: 0.25 m, 45 deg, horizons 0/30).
@@ -57,14 +63,22 @@ int SplitIndex(const std::string& split);  // -1 when not a split
 
 // One scene of a world: its name (AI2-THOR's naming), split and room types.
 struct SceneSpec {
-  std::string name;   // FloorPlan1, FloorPlan201, FloorPlan_Train1_1, ...
-  int split = 0;      // 0 train, 1 val, 2 test
-  int room_type = 0;  // thor: the room's type; robothor: -1 (mixed)
-  uint64_t seed = 0;  // SplitSeed(world seed, "scene", index)
+  std::string name;         // FloorPlan1, FloorPlan201, FloorPlan_Train1_1, ...
+  int split = 0;            // 0 train, 1 val, 2 test
+  bool perception = false;  // a perception-only training scene (no graph, no episodes)
+  int room_type = 0;        // thor: the room's type; robothor: -1 (mixed)
+  uint64_t seed = 0;        // SplitSeed(world seed, "scene", index)
 };
 
 // The scenes of a world, in a fixed order (scene_names when imported).
 std::vector<SceneSpec> ListScenes(const WorldConfig& cfg);
+// The perception-only training scenes: Perception<N> (thor, N numbered as
+// FloorPlan<N> per room type) or Perception_Train<i> (robothor); none in an
+// imported world.
+std::vector<SceneSpec> ListPerceptionScenes(const WorldConfig& cfg);
+// The scenes the perception stages train on: the navigation training scenes,
+// then the perception-only ones.
+std::vector<SceneSpec> ListPerceptionTrainingScenes(const WorldConfig& cfg);
 // Split and room type from an AI2-THOR scene name: FloorPlan<N> (thor: N%100
 // in 1-20 train, 21-25 val, 26-30 test; N/100 the room type), or
 // FloorPlan_Train*/Val1_* (val)/Val2_*, Val3_* (test) for robothor. False

@@ -7,8 +7,8 @@
 #include <thread>
 
 #include "data/catalog/catalog.h"
-#include "data/store/frames.h"
 #include "data/render/renderer.h"
+#include "data/store/frames.h"
 #include "data/store/object_buffers.h"
 #include "data/world/scene.h"
 #include "graph/state_graph.h"
@@ -27,9 +27,7 @@ using pipeline::H5File;
 using pipeline::Json;
 
 std::string DetectorPath(const std::string& dir) { return dir + "/detector.h5"; }
-std::string BuffersPath(const std::string& dir, const std::string& scene) {
-  return dir + "/buffers/" + scene + ".h5";
-}
+std::string BuffersPath(const std::string& dir, const std::string& scene) { return dir + "/buffers/" + scene + ".h5"; }
 
 DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
   DetectorSettings s;
@@ -135,14 +133,18 @@ data::AgentPose PoseOf(const data::FrameStats& st, int s) {
 }  // namespace
 
 StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& dir, const data::WorldConfig& cfg,
-                                                           int split, std::vector<std::string>* scenes) {
+                                                           int split, bool with_perception,
+                                                           std::vector<std::string>* scenes) {
   const data::Catalog& cat = data::Catalog::Embedded();
   const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
   const DetectorSettings ds = DetectorFor(cfg);
   const double W = cfg.image_width, H = cfg.image_height;
   std::vector<DetectorSample> out;
   WorldPaths w{dir};
-  for (const auto& spec : data::ListScenes(cfg)) {
+  std::vector<data::SceneSpec> specs = data::ListScenes(cfg);
+  if (with_perception && split == 0)
+    for (const auto& s : data::ListPerceptionScenes(cfg)) specs.push_back(s);
+  for (const auto& spec : specs) {
     if (spec.split != split) continue;
     auto scene = LoadSceneArtifact(dir, spec.name, nullptr);
     if (!scene.ok()) return scene.status();
@@ -200,8 +202,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   p.inputs["seed"] = std::to_string(cfg.seed);
   p.inputs["backbone"] = bi.value().fingerprint;
   std::vector<H5File> feats;
-  for (const auto& spec : data::ListScenes(cfg)) {
-    if (spec.split != 0) continue;
+  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
     auto f = OpenFeatures(dir, spec.name);
     if (!f.ok()) return f.status();
     auto ri = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
@@ -216,7 +217,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   if (*skipped) return Status::Ok();
 
   std::vector<std::string> names;
-  auto samples = BuildDetectorSamples(dir, cfg, 0, &names);
+  auto samples = BuildDetectorSamples(dir, cfg, 0, true, &names);
   if (!samples.ok()) return samples.status();
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "detector/init", 0));
   models::Detector<float> net(ds.net, &init);
@@ -386,7 +387,7 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   if (!net.ok()) return net.status();
   const DetectorSettings ds = DetectorFor(cfg);
   std::vector<std::string> names;
-  auto samples = BuildDetectorSamples(dir, cfg, split, &names);
+  auto samples = BuildDetectorSamples(dir, cfg, split, false, &names);
   if (!samples.ok()) return samples.status();
   std::vector<H5File> feats;
   for (const auto& n : names) {
@@ -449,8 +450,8 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
 std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
   Json per = Json::object();
   for (size_t c = 0; c < e.names.size(); ++c)
-    per[e.names[c]] = Json{{"ap50", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
-                           {"boxes", e.ap.positives[c]}};
+    per[e.names[c]] =
+        Json{{"ap50", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])}, {"boxes", e.ap.positives[c]}};
   return Json{{"split", e.split},
               {"images", e.images},
               {"map50", e.ap.mean},
@@ -462,6 +463,7 @@ std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
 
 Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                        const StageOptions& opt, bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefusePerceptionOnly(spec, "buffers"));
   WorldPaths w{dir};
   auto di = pipeline::CheckArtifact(DetectorPath(dir), "detector", kDetectorSchema);
   if (!di.ok()) return di.status();
@@ -492,9 +494,9 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
   int C = 0, side = 0;
   ZSNAV_RETURN_IF_ERROR(MapShape(ff, &C, &side));
   if (C != dc.channels || side != dc.map_side)
-    return Status::DataError(FeaturesPath(dir, spec.name) + ": expected maps of " + std::to_string(dc.channels) +
-                             "x" + std::to_string(dc.map_side) + "² (the detector's), found " + std::to_string(C) +
-                             "x" + std::to_string(side) + "²");
+    return Status::DataError(FeaturesPath(dir, spec.name) + ": expected maps of " + std::to_string(dc.channels) + "x" +
+                             std::to_string(dc.map_side) + "² (the detector's), found " + std::to_string(C) + "x" +
+                             std::to_string(side) + "²");
   auto fr = H5File::Open(w.frames(spec.name));
   if (!fr.ok()) return fr.status();
   auto st = data::ReadFrameStats(fr.value());
@@ -520,7 +522,8 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
       const BestQuery& bq = best[size_t(c)];
       if (bq.query < 0 || bq.score < ds.present_threshold) continue;
       if (!depth_read) {
-        ZSNAV_RETURN_IF_ERROR(fr.value().ReadBlock("/depth", hsize_t(s), Dims{1, hsize_t(H), hsize_t(W)}, depth.data()));
+        ZSNAV_RETURN_IF_ERROR(
+            fr.value().ReadBlock("/depth", hsize_t(s), Dims{1, hsize_t(H), hsize_t(W)}, depth.data()));
         depth_read = true;
       }
       const int q = bq.query;

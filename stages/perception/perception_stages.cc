@@ -40,14 +40,8 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
 namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
-  return Json{{"input", s.input},
-              {"width", s.width},
-              {"steps", s.steps},
-              {"batch", s.batch},
-              {"lr", s.lr},
-              {"classes", classes},
-              {"threads", s.threads},
-              {"normalise", "(v/255-0.5)/0.25"}}
+  return Json{{"input", s.input}, {"width", s.width},   {"steps", s.steps},     {"batch", s.batch},
+              {"lr", s.lr},       {"classes", classes}, {"threads", s.threads}, {"normalise", "(v/255-0.5)/0.25"}}
       .dump();
 }
 
@@ -73,8 +67,7 @@ StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& di
   const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
   std::vector<BackboneSample> out;
   WorldPaths w{dir};
-  for (const auto& spec : data::ListScenes(cfg)) {
-    if (spec.split != 0) continue;  // training scenes only
+  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
     auto scene = LoadSceneArtifact(dir, spec.name, nullptr);
     if (!scene.ok()) return scene.status();
     auto ff = H5File::Open(w.frames(spec.name));
@@ -111,8 +104,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   p.schema_version = kBackboneSchema;
   p.config_json = BackboneConfigJson(bs, K);
   p.inputs["seed"] = std::to_string(cfg.seed);
-  for (const auto& spec : data::ListScenes(cfg)) {
-    if (spec.split != 0) continue;
+  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
     auto fi = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
     if (!fi.ok()) return fi.status();
     p.inputs["frames/" + spec.name] = fi.value().fingerprint;
@@ -233,9 +225,11 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
 }
 
 Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool force) {
-  const auto specs = data::ListScenes(cfg);
+  const auto nav = data::ListScenes(cfg);
+  auto all = nav;
+  for (const auto& s : data::ListPerceptionScenes(cfg)) all.push_back(s);
   bool skipped = false;
-  auto per_scene = [&](const char* name, auto run) -> Status {
+  auto per_scene = [&](const char* name, const std::vector<data::SceneSpec>& specs, auto run) -> Status {
     pipeline::StderrProgress pr(name, "scenes");
     for (size_t i = 0; i < specs.size(); ++i) {
       StageOptions o;
@@ -255,16 +249,14 @@ Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool 
     pr.Finish(skipped ? "up to date" : "trained");
     return Status::Ok();
   };
-  ZSNAV_RETURN_IF_ERROR(once("backbone", "steps", [&](const StageOptions& o) {
-    return RunBackboneStage(dir, cfg, o, &skipped);
-  }));
-  ZSNAV_RETURN_IF_ERROR(per_scene("features", [&](const data::SceneSpec& s, const StageOptions& o) {
+  ZSNAV_RETURN_IF_ERROR(
+      once("backbone", "steps", [&](const StageOptions& o) { return RunBackboneStage(dir, cfg, o, &skipped); }));
+  ZSNAV_RETURN_IF_ERROR(per_scene("features", all, [&](const data::SceneSpec& s, const StageOptions& o) {
     return RunFeaturesStage(dir, cfg, s, o, &skipped);
   }));
-  ZSNAV_RETURN_IF_ERROR(once("detector", "steps", [&](const StageOptions& o) {
-    return RunDetectorStage(dir, cfg, o, &skipped);
-  }));
-  return per_scene("buffers", [&](const data::SceneSpec& s, const StageOptions& o) {
+  ZSNAV_RETURN_IF_ERROR(
+      once("detector", "steps", [&](const StageOptions& o) { return RunDetectorStage(dir, cfg, o, &skipped); }));
+  return per_scene("buffers", nav, [&](const data::SceneSpec& s, const StageOptions& o) {
     return RunBuffersStage(dir, cfg, s, o, &skipped);
   });
 }

@@ -64,13 +64,15 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg);
 
 struct DetectorSample {
   int scene = 0, state = 0;
-  std::vector<models::DetTarget> targets;    // training targets (known, >= min_pixels)
-  std::vector<models::GroundTruth> truths;   // evaluation: targets plus ignored small ones
+  std::vector<models::DetTarget> targets;   // training targets (known, >= min_pixels)
+  std::vector<models::GroundTruth> truths;  // evaluation: targets plus ignored small ones
 };
-// The states of every scene of `split` with their known-class boxes.
-// Unknown and unseen instances carry no label (background).
+// The states of every scene of `split` with their known-class boxes, and
+// with `with_perception` (split 0) those of the perception-only scenes after
+// them. Unknown and unseen instances carry no label (background).
 StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& dir, const data::WorldConfig& cfg,
-                                                           int split, std::vector<std::string>* scenes);
+                                                           int split, bool with_perception,
+                                                           std::vector<std::string>* scenes);
 
 Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
 Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
@@ -83,8 +85,8 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir);
 struct DetectorEvaluation {
   std::string split;
   int images = 0;
-  models::ApResult ap;             // per known class, at IoU 0.5
-  std::vector<std::string> names;  // the known classes
+  models::ApResult ap;               // per known class, at IoU 0.5
+  std::vector<std::string> names;    // the known classes
   double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
 };
 StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,

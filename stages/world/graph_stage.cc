@@ -26,6 +26,7 @@ std::string ObjectId(const std::string& type, double x, double y, double z) {
 Status RunGraphStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                      const StageOptions& opt, bool* skipped) {
   ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "graph"));
+  ZSNAV_RETURN_IF_ERROR(RefusePerceptionOnly(spec, "graph"));
   WorldPaths paths{dir};
   const data::Catalog& cat = data::Catalog::Embedded();
   std::string scene_fp;

@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 #include <map>
 
@@ -5,6 +6,7 @@
 #include "data/store/frames.h"
 #include "data/world/scene.h"
 #include "pipeline/artifact.h"
+#include "pipeline/rng.h"
 #include "stages/world/render_context.h"
 #include "stages/world/world_stages.h"
 
@@ -82,6 +84,19 @@ std::vector<float> RayFactors(const data::WorldConfig& cfg) {
   return f;
 }
 
+std::vector<int> RenderedStates(const data::WorldConfig& cfg, const data::SceneSpec& spec, int num_states) {
+  std::vector<int> all(static_cast<size_t>(num_states));
+  for (int s = 0; s < num_states; ++s) all[size_t(s)] = s;
+  if (!spec.perception || cfg.perception_views >= num_states) return all;
+  // A partial Fisher-Yates shuffle, then the graph's order.
+  pipeline::Rng rng(pipeline::SplitSeed(spec.seed, "perception-views", 0));
+  for (int i = 0; i < cfg.perception_views; ++i)
+    std::swap(all[size_t(i)], all[size_t(i) + rng.Below(uint64_t(num_states - i))]);
+  all.resize(size_t(cfg.perception_views));
+  std::sort(all.begin(), all.end());
+  return all;
+}
+
 Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                       const StageOptions& opt, bool* skipped) {
   ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "render"));
@@ -94,6 +109,7 @@ Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, cons
   p.schema_version = kFramesSchema;
   p.config_json = RenderConfigJson(cfg);
   p.inputs["scene"] = scene_fp;
+  if (spec.perception) p.inputs["views"] = std::to_string(cfg.perception_views);
   const std::string out = paths.frames(spec.name);
   *skipped = !opt.force && pipeline::IsUpToDate(out, p);
   if (*skipped) return Status::Ok();
@@ -103,7 +119,8 @@ Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, cons
   if (!r) return st;
   ZSNAV_RETURN_IF_ERROR(r->LoadScene(scene.value(), data::Catalog::Embedded()));
   graph::StateGraph g = graph::StateGraph::Build(OccupancyGrid(scene.value(), cfg));
-  const int S = g.num_states(), W = cfg.image_width, H = cfg.image_height;
+  const std::vector<int> rendered = RenderedStates(cfg, spec, g.num_states());
+  const int S = int(rendered.size()), W = cfg.image_width, H = cfg.image_height;
   if (S == 0) return Status::DataError(paths.scene(spec.name) + ": no reachable position for the agent");
 
   pipeline::ArtifactWriter w;
@@ -140,7 +157,7 @@ Status RunRenderStage(const std::string& dir, const data::WorldConfig& cfg, cons
     inst.resize(size_t(n) * H * W);
     poses.clear();
     for (int k = 0; k < n; ++k) {
-      const graph::State& sv = g.states()[size_t(s0 + k)];
+      const graph::State& sv = g.states()[size_t(rendered[size_t(s0 + k)])];
       poses.push_back(
           {static_cast<float>(g.X(sv)), static_cast<float>(g.Z(sv)), sv.rotation * 45, graph::kHorizonDeg[sv.horizon]});
       stats.states.insert(stats.states.end(), {sv.i, sv.j, sv.rotation, sv.horizon});

@@ -43,6 +43,8 @@ StatusOr<WorldConfig> LoadWorld(const std::string& dir) {
 StatusOr<data::SceneSpec> FindScene(const WorldConfig& cfg, const std::string& name) {
   for (const auto& s : data::ListScenes(cfg))
     if (s.name == name) return s;
+  for (const auto& s : data::ListPerceptionScenes(cfg))
+    if (s.name == name) return s;
   return Status::InvalidArgument("FindScene(): scene '" + name + "' is not in this " + cfg.family + "/" + cfg.profile +
                                  " world");
 }
@@ -53,6 +55,13 @@ Status RefuseImported(const WorldConfig& cfg, const std::string& stage) {
                                  cfg.source +
                                  "), which holds no scene geometry and no instance masks; expected a "
                                  "generated world. Hint: evaluate and export run on imported worlds.");
+}
+
+Status RefusePerceptionOnly(const data::SceneSpec& spec, const std::string& stage) {
+  if (!spec.perception) return Status::Ok();
+  return Status::InvalidArgument("stage '" + stage + "': scene " + spec.name +
+                                 " is a perception-only training scene (rendered at a sample of its states for the "
+                                 "backbone and detector); expected a navigation scene");
 }
 
 std::string ScenesConfigJson(const WorldConfig& c) {

@@ -12,7 +12,9 @@ namespace zsnav::stages {
 
 Status RunWorld(const std::string& dir, const data::WorldConfig& cfg, bool force, int threads) {
   ZSNAV_RETURN_IF_ERROR(InitWorld(dir, cfg, force));
-  const std::vector<data::SceneSpec> specs = data::ListScenes(cfg);
+  std::vector<data::SceneSpec> specs = data::ListScenes(cfg);
+  const size_t nav_scenes = specs.size();
+  for (const auto& s : data::ListPerceptionScenes(cfg)) specs.push_back(s);
   pipeline::StderrProgress progress("world", "scenes");
   std::atomic<int> next{0}, done{0}, skipped_all{0};
   std::mutex mu;
@@ -27,10 +29,10 @@ Status RunWorld(const std::string& dir, const data::WorldConfig& cfg, bool force
       }
       StageOptions opt;
       opt.force = force;
-      bool s1 = false, s2 = false, s3 = false;
+      bool s1 = false, s2 = false, s3 = true;
       Status st = RunScenesStage(dir, cfg, specs[size_t(i)], opt, &s1);
       if (st.ok()) st = RunRenderStage(dir, cfg, specs[size_t(i)], opt, &s2);
-      if (st.ok()) st = RunGraphStage(dir, cfg, specs[size_t(i)], opt, &s3);
+      if (st.ok() && !specs[size_t(i)].perception) st = RunGraphStage(dir, cfg, specs[size_t(i)], opt, &s3);
       std::lock_guard<std::mutex> lock(mu);
       if (!st.ok() && first_error.ok()) first_error = st.WithContext("scene " + specs[size_t(i)].name);
       if (s1 && s2 && s3) ++skipped_all;
@@ -45,9 +47,9 @@ Status RunWorld(const std::string& dir, const data::WorldConfig& cfg, bool force
   opt.force = force;
   bool skipped = false;
   ZSNAV_RETURN_IF_ERROR(RunEpisodesStage(dir, cfg, opt, &skipped));
-  char buf[160];
-  std::snprintf(buf, sizeof(buf), "%zu scenes (%d up to date), episodes %s", specs.size(), skipped_all.load(),
-                skipped ? "up to date" : "written");
+  char buf[200];
+  std::snprintf(buf, sizeof(buf), "%zu scenes and %zu perception scenes (%d up to date), episodes %s", nav_scenes,
+                specs.size() - nav_scenes, skipped_all.load(), skipped ? "up to date" : "written");
   progress.Finish(buf);
   return Status::Ok();
 }
@@ -70,20 +72,34 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
     graphs += " $(W)/graph/" + n + ".h5";
   }
   mk += "$(W)/episodes.h5:" + graphs + " FORCE\n\t@$(Z) stage episodes --world $(W)\n";
-  mk += "all: $(W)/episodes.h5\n\n";
+  // Perception-only scenes: scenes and frames, no graph.
+  std::string perception_frames;
+  for (const auto& s : data::ListPerceptionScenes(cfg)) {
+    const std::string n = s.name;
+    mk += "$(W)/scenes/" + n + ".h5: $(W)/world.json FORCE\n\t@$(Z) stage scenes --world $(W) --scene " + n + "\n";
+    mk += "$(W)/frames/" + n + ".h5: $(W)/scenes/" + n + ".h5 FORCE\n\t@$(Z) stage render --world $(W) --scene " + n +
+          "\n";
+    perception_frames += " $(W)/frames/" + n + ".h5";
+  }
+  mk += "all: $(W)/episodes.h5" + perception_frames + "\n\n";
   // Perception: the backbone needs the training scenes' frames; features
   // need it and their scene's frames. The detector trains on the training
   // scenes' features (and their frames' boxes); the buffers of a scene need
   // it and the scene's features.
+  // Perception-only scenes train both and have features, but no buffers.
   std::string train_frames, train_features, per_scene, targets;
-  for (const auto& s : data::ListScenes(cfg)) {
+  std::vector<data::SceneSpec> specs = data::ListScenes(cfg);
+  for (const auto& s : data::ListPerceptionScenes(cfg)) specs.push_back(s);
+  for (const auto& s : specs) {
     const std::string n = s.name;
     if (s.split == 0) train_frames += " $(W)/frames/" + n + ".h5", train_features += " $(W)/features/" + n + ".h5";
     per_scene += "$(W)/features/" + n + ".h5: $(W)/backbone.h5 $(W)/frames/" + n +
                  ".h5 FORCE\n\t@$(Z) stage features --world $(W) --scene " + n + "\n";
+    targets += " $(W)/features/" + n + ".h5";
+    if (s.perception) continue;
     per_scene += "$(W)/buffers/" + n + ".h5: $(W)/detector.h5 $(W)/features/" + n +
                  ".h5 FORCE\n\t@$(Z) stage buffers --world $(W) --scene " + n + "\n";
-    targets += " $(W)/features/" + n + ".h5 $(W)/buffers/" + n + ".h5";
+    targets += " $(W)/buffers/" + n + ".h5";
   }
   mk += "$(W)/backbone.h5:" + train_frames + " FORCE\n\t@$(Z) stage backbone --world $(W)\n";
   mk += "$(W)/detector.h5:" + train_features + " FORCE\n\t@$(Z) stage detector --world $(W)\n";

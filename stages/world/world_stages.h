@@ -80,6 +80,14 @@ graph::GridMap OccupancyGrid(const data::Scene& scene, const data::WorldConfig& 
 // An error for the stages that need scene geometry, on an imported world.
 Status RefuseImported(const data::WorldConfig& cfg, const std::string& stage);
 
+// An error for the navigation stages (graph, buffers) on a perception-only scene.
+Status RefusePerceptionOnly(const data::SceneSpec& spec, const std::string& stage);
+
+// The states a scene's frames hold: every state of its graph for a
+// navigation scene; for a perception-only scene, perception_views of them
+// (all when fewer), drawn from the scene's seed, in the graph's order.
+std::vector<int> RenderedStates(const data::WorldConfig& cfg, const data::SceneSpec& spec, int num_states);
+
 // AI2-THOR's objectId of an instance: "Type|+xx.xx|+yy.yy|+zz.zz" of its centre.
 std::string ObjectId(const std::string& type, double x, double y, double z);
 

@@ -46,11 +46,12 @@ TEST_F(DetectorTest, TrainingSetIsStrictlyZeroShot) {
   const auto& cat = data::Catalog::Embedded();
   const auto& known = cat.Targets("thor", data::TargetKind::kKnown);
   std::vector<std::string> names;
-  auto samples = BuildDetectorSamples(dir, cfg, 0, &names);
+  auto samples = BuildDetectorSamples(dir, cfg, 0, true, &names);
   ASSERT_TRUE(samples.ok()) << samples.status().ToString();
-  int boxes = 0, unknown_seen = 0;
+  int boxes = 0, unknown_seen = 0, perception_only = 0;
   for (const auto& n : names) {
     EXPECT_EQ(FindScene(cfg, n).value().split, 0) << n << " is not a training scene";
+    perception_only += FindScene(cfg, n).value().perception;
     auto scene = LoadSceneArtifact(dir, n, nullptr).take();
     for (const auto& inst : scene.instances) {
       EXPECT_NE(cat.Kind("thor", inst.class_id), data::TargetKind::kUnseen) << n;
@@ -58,6 +59,8 @@ TEST_F(DetectorTest, TrainingSetIsStrictlyZeroShot) {
     }
   }
   EXPECT_GT(unknown_seen, 0) << "the tiny training scenes should hold unknown objects (as background)";
+  EXPECT_EQ(perception_only, int(data::ListPerceptionScenes(cfg).size())) << "the perception-only scenes train too";
+  EXPECT_GT(perception_only, 0);
   // Every label is a known class index; the boxes are inside the frame.
   for (const auto& s : samples.value())
     for (const auto& t : s.targets) {
@@ -81,7 +84,7 @@ TEST_F(DetectorTest, OverfitsAFewTrainingFrames) {
   std::string dir = PerceivedTinyWorld("detector_overfit");
   auto cfg = LoadWorld(dir).value();
   std::vector<std::string> names;
-  auto samples = BuildDetectorSamples(dir, cfg, 0, &names).take();
+  auto samples = BuildDetectorSamples(dir, cfg, 0, true, &names).take();
   // Eight frames with boxes, from the first training scene.
   auto ff = pipeline::H5File::Open(FeaturesPath(dir, names[0])).take();
   int C = int(ff.GetAttrInt("/", "channels").value()), side = int(ff.GetAttrInt("/", "map_side").value());
@@ -197,7 +200,8 @@ TEST_F(DetectorTest, FilesFromAnotherBackboneAreRefused) {
   auto cfg = LoadWorld(dir).value();
   const auto spec = data::ListScenes(cfg)[0];
   // Another backbone: retrained from another seed, features left as they were.
-  const std::string old_fp = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema).value().fingerprint;
+  const std::string old_fp =
+      pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema).value().fingerprint;
   {
     auto other = cfg;
     other.seed = 99;
@@ -206,7 +210,8 @@ TEST_F(DetectorTest, FilesFromAnotherBackboneAreRefused) {
     f.force = true;
     ASSERT_TRUE(RunBackboneStage(dir, other, f, &sk).ok());
   }
-  const std::string new_fp = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema).value().fingerprint;
+  const std::string new_fp =
+      pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema).value().fingerprint;
   ASSERT_NE(old_fp, new_fp);
   bool skipped = false;
   StageOptions force;
@@ -227,8 +232,8 @@ TEST_F(DetectorTest, ExportedLayoutsReadBackWithH5py) {
     GTEST_SKIP() << "Debian's python3-h5py not installed (make deps installs it)";
   std::string dir = PerceivedTinyWorld("detector_export");
   ASSERT_TRUE(ExportAi2thor(dir, dir + "/e", nullptr).ok());
-  std::string cmd = std::string("/usr/bin/python3 ") + ZSNAV_SOURCE_DIR +
-                    "/tests/python/check_perception_export.py " + dir + "/e " + dir + " > " + dir + "/py.txt 2>&1";
+  std::string cmd = std::string("/usr/bin/python3 ") + ZSNAV_SOURCE_DIR + "/tests/python/check_perception_export.py " +
+                    dir + "/e " + dir + " > " + dir + "/py.txt 2>&1";
   int rc = std::system(cmd.c_str());
   EXPECT_EQ(WEXITSTATUS(rc), 0) << testing::ReadBytes(dir + "/py.txt");
   EXPECT_NE(testing::ReadBytes(dir + "/py.txt").find("0 failures"), std::string::npos);
@@ -237,8 +242,8 @@ TEST_F(DetectorTest, ExportedLayoutsReadBackWithH5py) {
 TEST_F(DetectorTest, CliEvaluatesTheDetector) {
   std::string dir = PerceivedTinyWorld("detector_cli");
   const std::string bin = std::string(ZSNAV_BINARY);
-  const std::string cmd = bin + " evaluate-detector --world " + dir + " --out " + dir + "/det.json > " + dir +
-                          "/det.md 2>/dev/null";
+  const std::string cmd =
+      bin + " evaluate-detector --world " + dir + " --out " + dir + "/det.json > " + dir + "/det.md 2>/dev/null";
   ASSERT_EQ(std::system(cmd.c_str()), 0);
   auto j = pipeline::Json::parse(testing::ReadBytes(dir + "/det.json"));
   EXPECT_EQ(j["split"], "val");

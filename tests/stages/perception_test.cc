@@ -40,9 +40,11 @@ TEST_F(PerceptionTest, BackboneTrainingSetIsStrictlyZeroShot) {
   auto samples = BuildBackboneSamples(dir, cfg, &names);
   ASSERT_TRUE(samples.ok()) << samples.status().ToString();
   EXPECT_EQ(samples.value()[0].labels.size(), cat.Targets("thor", data::TargetKind::kKnown).size());
+  int perception_only = 0;
   for (const auto& n : names) {
     auto spec = FindScene(cfg, n).value();
     EXPECT_EQ(spec.split, 0) << n << " is not a training scene";
+    perception_only += spec.perception;
     // No pixel of an unseen (or, as labels, unknown) class in its frames'
     // instance statistics.
     auto scene = LoadSceneArtifact(dir, n, nullptr).take();
@@ -51,6 +53,8 @@ TEST_F(PerceptionTest, BackboneTrainingSetIsStrictlyZeroShot) {
     for (int32_t id : st.inst_ids)
       EXPECT_NE(cat.Kind("thor", scene.instances[size_t(id - 1)].class_id), data::TargetKind::kUnseen) << n;
   }
+  EXPECT_EQ(perception_only, int(data::ListPerceptionScenes(cfg).size())) << "the perception-only scenes train too";
+  EXPECT_GT(perception_only, 0);
   int positives = 0;
   for (const auto& s : samples.value())
     for (float l : s.labels) positives += l > 0;

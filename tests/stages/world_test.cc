@@ -18,6 +18,7 @@
 #include "data/world/scene.h"
 #include "pipeline/artifact.h"
 #include "stages/eval/evaluate.h"
+#include "stages/world/render_context.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
 #include "tests/support/osmesa_skip.h"
@@ -38,6 +39,10 @@ std::vector<std::string> ArtifactPaths(const std::string& dir, const data::World
     out.push_back(p.scene(s.name));
     out.push_back(p.frames(s.name));
     out.push_back(p.graph(s.name));
+  }
+  for (const auto& s : data::ListPerceptionScenes(cfg)) {
+    out.push_back(p.scene(s.name));
+    out.push_back(p.frames(s.name));
   }
   return out;
 }
@@ -85,7 +90,10 @@ TEST_F(WorldTest, StrictZeroShotNoUnseenInstanceInTrainingScenes) {
     std::string dir = testing::TinyWorld(fam);
     auto cfg = LoadWorld(dir).value();
     const auto& cat = data::Catalog::Embedded();
-    for (const auto& spec : data::ListScenes(cfg)) {
+    auto specs = data::ListScenes(cfg);
+    ASSERT_FALSE(data::ListPerceptionScenes(cfg).empty()) << fam;
+    for (const auto& s : data::ListPerceptionScenes(cfg)) specs.push_back(s);
+    for (const auto& spec : specs) {
       auto f = pipeline::H5File::Open(WorldPaths{dir}.scene(spec.name));
       ASSERT_TRUE(f.ok());
       auto s = data::ReadScene(f.value(), "/scene", cat);
@@ -96,11 +104,62 @@ TEST_F(WorldTest, StrictZeroShotNoUnseenInstanceInTrainingScenes) {
         }
       // ... and no unseen pixel in any training frame.
       if (spec.split != 0) continue;
+      if (spec.perception) {
+        auto ff = pipeline::H5File::Open(WorldPaths{dir}.frames(spec.name));
+        auto st = data::ReadFrameStats(ff.value()).take();
+        for (int32_t id : st.inst_ids)
+          EXPECT_NE(cat.Kind(fam, s.value().instances[size_t(id - 1)].class_id), data::TargetKind::kUnseen)
+              << spec.name;
+        continue;
+      }
       auto g = pipeline::H5File::Open(WorldPaths{dir}.graph(spec.name));
       auto d = data::ReadNavData(g.value());
       for (int t = 0; t < d.value().num_targets(); ++t) EXPECT_NE(d.value().targets[size_t(2 * t + 1)], 2);
     }
   }
+}
+
+// Perception-only scenes: frames at perception_views seeded states of the
+// scene's graph (a sorted subset, the same every time), and nothing of
+// navigation (no graph, no episodes, no buffers, not a navigation scene).
+TEST_F(WorldTest, PerceptionScenesAreSeededViewsOutsideNavigation) {
+  std::string dir = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(dir).value();
+  const auto per = data::ListPerceptionScenes(cfg);
+  ASSERT_EQ(per.size(), size_t(4 * cfg.perception_scenes));
+  for (const auto& s : data::ListScenes(cfg)) EXPECT_FALSE(s.perception) << s.name;
+  auto ef = pipeline::H5File::Open(WorldPaths{dir}.episodes());
+  const auto episodes = data::ReadEpisodes(ef.value()).take();
+  for (const auto& spec : per) {
+    data::SceneSpec parsed;
+    EXPECT_FALSE(data::SceneSpecFromName(spec.name, &parsed)) << spec.name << " must not pass for an AI2-THOR scene";
+    EXPECT_EQ(FindScene(cfg, spec.name).value().name, spec.name);
+    EXPECT_FALSE(pipeline::FileExists(WorldPaths{dir}.graph(spec.name))) << spec.name;
+    EXPECT_EQ(std::count(episodes.scenes.begin(), episodes.scenes.end(), spec.name), 0) << spec.name;
+    auto scene = LoadSceneArtifact(dir, spec.name, nullptr).take();
+    graph::StateGraph g = graph::StateGraph::Build(OccupancyGrid(scene, cfg));
+    ASSERT_GT(g.num_states(), cfg.perception_views);
+    const std::vector<int> views = RenderedStates(cfg, spec, g.num_states());
+    EXPECT_EQ(views, RenderedStates(cfg, spec, g.num_states()));
+    ASSERT_EQ(int(views.size()), cfg.perception_views);
+    EXPECT_TRUE(std::is_sorted(views.begin(), views.end()));
+    EXPECT_EQ(std::adjacent_find(views.begin(), views.end()), views.end()) << "a state drawn twice";
+    auto ff = pipeline::H5File::Open(WorldPaths{dir}.frames(spec.name));
+    auto st = data::ReadFrameStats(ff.value()).take();
+    ASSERT_EQ(st.num_states(), cfg.perception_views);
+    for (int k = 0; k < st.num_states(); ++k) {
+      const graph::State& sv = g.states()[size_t(views[size_t(k)])];
+      const int32_t* q = &st.states[size_t(k) * 4];
+      EXPECT_EQ((std::vector<int>{q[0], q[1], q[2], q[3]}), (std::vector<int>{sv.i, sv.j, sv.rotation, sv.horizon}));
+    }
+    bool skipped = false;
+    Status gs = RunGraphStage(dir, cfg, spec, {}, &skipped);
+    ASSERT_FALSE(gs.ok());
+    EXPECT_NE(gs.message().find("perception-only training scene"), std::string::npos) << gs.message();
+  }
+  // A navigation scene draws no views: all of its states are rendered.
+  const auto nav = data::ListScenes(cfg)[0];
+  EXPECT_EQ(RenderedStates(cfg, nav, 77).size(), 77u);
 }
 
 TEST_F(WorldTest, SuccessStatesAreExactlyTheStatesWhereTheTargetIsVisible) {
