@@ -250,6 +250,12 @@ std::vector<SceneSpec> ListPerceptionScenes(const WorldConfig& cfg) {
   return out;
 }
 
+std::vector<SceneSpec> ListAllScenes(const WorldConfig& cfg) {
+  std::vector<SceneSpec> out = ListScenes(cfg);
+  for (const auto& s : ListPerceptionScenes(cfg)) out.push_back(s);
+  return out;
+}
+
 std::vector<SceneSpec> ListPerceptionTrainingScenes(const WorldConfig& cfg) {
   std::vector<SceneSpec> out;
   for (const auto& s : ListScenes(cfg))

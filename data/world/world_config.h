@@ -76,6 +76,9 @@ std::vector<SceneSpec> ListScenes(const WorldConfig& cfg);
 // FloorPlan<N> per room type) or Perception_Train<i> (robothor); none in an
 // imported world.
 std::vector<SceneSpec> ListPerceptionScenes(const WorldConfig& cfg);
+// Every scene the world renders: the navigation scenes, then the
+// perception-only ones.
+std::vector<SceneSpec> ListAllScenes(const WorldConfig& cfg);
 // The scenes the perception stages train on: the navigation training scenes,
 // then the perception-only ones.
 std::vector<SceneSpec> ListPerceptionTrainingScenes(const WorldConfig& cfg);

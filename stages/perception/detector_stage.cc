@@ -141,9 +141,7 @@ StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& di
   const double W = cfg.image_width, H = cfg.image_height;
   std::vector<DetectorSample> out;
   WorldPaths w{dir};
-  std::vector<data::SceneSpec> specs = data::ListScenes(cfg);
-  if (with_perception && split == 0)
-    for (const auto& s : data::ListPerceptionScenes(cfg)) specs.push_back(s);
+  const auto specs = with_perception ? data::ListAllScenes(cfg) : data::ListScenes(cfg);
   for (const auto& spec : specs) {
     if (spec.split != split) continue;
     auto scene = LoadSceneArtifact(dir, spec.name, nullptr);

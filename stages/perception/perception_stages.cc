@@ -225,9 +225,7 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
 }
 
 Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool force) {
-  const auto nav = data::ListScenes(cfg);
-  auto all = nav;
-  for (const auto& s : data::ListPerceptionScenes(cfg)) all.push_back(s);
+  const auto nav = data::ListScenes(cfg), all = data::ListAllScenes(cfg);
   bool skipped = false;
   auto per_scene = [&](const char* name, const std::vector<data::SceneSpec>& specs, auto run) -> Status {
     pipeline::StderrProgress pr(name, "scenes");

@@ -41,9 +41,7 @@ StatusOr<WorldConfig> LoadWorld(const std::string& dir) {
 }
 
 StatusOr<data::SceneSpec> FindScene(const WorldConfig& cfg, const std::string& name) {
-  for (const auto& s : data::ListScenes(cfg))
-    if (s.name == name) return s;
-  for (const auto& s : data::ListPerceptionScenes(cfg))
+  for (const auto& s : data::ListAllScenes(cfg))
     if (s.name == name) return s;
   return Status::InvalidArgument("FindScene(): scene '" + name + "' is not in this " + cfg.family + "/" + cfg.profile +
                                  " world");

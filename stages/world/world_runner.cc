@@ -12,9 +12,8 @@ namespace zsnav::stages {
 
 Status RunWorld(const std::string& dir, const data::WorldConfig& cfg, bool force, int threads) {
   ZSNAV_RETURN_IF_ERROR(InitWorld(dir, cfg, force));
-  std::vector<data::SceneSpec> specs = data::ListScenes(cfg);
-  const size_t nav_scenes = specs.size();
-  for (const auto& s : data::ListPerceptionScenes(cfg)) specs.push_back(s);
+  const std::vector<data::SceneSpec> specs = data::ListAllScenes(cfg);
+  const size_t nav_scenes = data::ListScenes(cfg).size();
   pipeline::StderrProgress progress("world", "scenes");
   std::atomic<int> next{0}, done{0}, skipped_all{0};
   std::mutex mu;
@@ -61,26 +60,23 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
   // artifact's fingerprint and schema whether to run (file times cannot see
   // a changed setting or an older schema), and says "up to date" otherwise.
   mk += "Z := " + bin + "\nW := " + dir + "\n\n.PHONY: all FORCE\nFORCE:\n";
-  std::string graphs;
-  for (const auto& s : data::ListScenes(cfg)) {
+  // Perception-only scenes: scenes and frames, no graph.
+  const std::vector<data::SceneSpec> specs = data::ListAllScenes(cfg);
+  std::string graphs, perception_frames;
+  for (const auto& s : specs) {
     const std::string n = s.name;
     mk += "$(W)/scenes/" + n + ".h5: $(W)/world.json FORCE\n\t@$(Z) stage scenes --world $(W) --scene " + n + "\n";
     mk += "$(W)/frames/" + n + ".h5: $(W)/scenes/" + n + ".h5 FORCE\n\t@$(Z) stage render --world $(W) --scene " + n +
           "\n";
+    if (s.perception) {
+      perception_frames += " $(W)/frames/" + n + ".h5";
+      continue;
+    }
     mk +=
         "$(W)/graph/" + n + ".h5: $(W)/frames/" + n + ".h5 FORCE\n\t@$(Z) stage graph --world $(W) --scene " + n + "\n";
     graphs += " $(W)/graph/" + n + ".h5";
   }
   mk += "$(W)/episodes.h5:" + graphs + " FORCE\n\t@$(Z) stage episodes --world $(W)\n";
-  // Perception-only scenes: scenes and frames, no graph.
-  std::string perception_frames;
-  for (const auto& s : data::ListPerceptionScenes(cfg)) {
-    const std::string n = s.name;
-    mk += "$(W)/scenes/" + n + ".h5: $(W)/world.json FORCE\n\t@$(Z) stage scenes --world $(W) --scene " + n + "\n";
-    mk += "$(W)/frames/" + n + ".h5: $(W)/scenes/" + n + ".h5 FORCE\n\t@$(Z) stage render --world $(W) --scene " + n +
-          "\n";
-    perception_frames += " $(W)/frames/" + n + ".h5";
-  }
   mk += "all: $(W)/episodes.h5" + perception_frames + "\n\n";
   // Perception: the backbone needs the training scenes' frames; features
   // need it and their scene's frames. The detector trains on the training
@@ -88,8 +84,6 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
   // it and the scene's features.
   // Perception-only scenes train both and have features, but no buffers.
   std::string train_frames, train_features, per_scene, targets;
-  std::vector<data::SceneSpec> specs = data::ListScenes(cfg);
-  for (const auto& s : data::ListPerceptionScenes(cfg)) specs.push_back(s);
   for (const auto& s : specs) {
     const std::string n = s.name;
     if (s.split == 0) train_frames += " $(W)/frames/" + n + ".h5", train_features += " $(W)/features/" + n + ".h5";
