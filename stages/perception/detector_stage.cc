@@ -141,7 +141,9 @@ StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& di
   const double W = cfg.image_width, H = cfg.image_height;
   std::vector<DetectorSample> out;
   WorldPaths w{dir};
-  const auto specs = with_perception ? data::ListAllScenes(cfg) : data::ListScenes(cfg);
+  // Training: ListPerceptionTrainingScenes' order, which the detector stage's
+  // feature files follow (a sample's `scene` indexes both).
+  const auto specs = with_perception && split == 0 ? data::ListPerceptionTrainingScenes(cfg) : data::ListScenes(cfg);
   for (const auto& spec : specs) {
     if (spec.split != split) continue;
     auto scene = LoadSceneArtifact(dir, spec.name, nullptr);
@@ -215,7 +217,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   if (*skipped) return Status::Ok();
 
   std::vector<std::string> names;
-  auto samples = BuildDetectorSamples(dir, cfg, 0, true, &names);
+  auto samples = BuildDetectorSamples(dir, cfg, 0, true, &names);  // scenes in `feats`' order
   if (!samples.ok()) return samples.status();
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "detector/init", 0));
   models::Detector<float> net(ds.net, &init);

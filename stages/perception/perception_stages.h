@@ -39,8 +39,9 @@ struct BackboneSample {
   std::vector<float> labels;  // one per known class of the family, 0/1
 };
 
-// Every state of every training scene, labelled with the known classes that
-// have at least min_visible_pixels pixels in its frame.
+// Every rendered state of every training scene (navigation, then
+// perception-only), labelled with the known classes that have at least
+// min_visible_pixels pixels in its frame.
 StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& dir, const data::WorldConfig& cfg,
                                                            std::vector<std::string>* scenes);
 
