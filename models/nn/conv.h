@@ -147,7 +147,7 @@ class Conv2d {
     const int T = Workspaces(x.rows());
     ParallelChunks(x.rows(), T, [&](int t, Eigen::Index n0, Eigen::Index n1) {
       Mat<S>& cols = ws_[size_t(t)].cols;
-      if (!pointwise()) cols.resize(K, P);
+      if (!pointwise()) cols.resize(K, Band() * s_.ow());  // one band's columns
       for (Eigen::Index n = n0; n < n1; ++n) {
         MapM out(y->row(n).data(), s_.oc, P);
         if (pointwise()) {
@@ -181,7 +181,7 @@ class Conv2d {
       Mat<S>& gw = T == 1 ? weight.grad : w.gw;
       Mat<S>& gb = T == 1 ? bias.grad : w.gb;
       if (T > 1) gw.setZero(weight.grad.rows(), weight.grad.cols()), gb.setZero(1, s_.oc);
-      if (!pointwise()) w.cols.resize(K, P), w.dcols.resize(K, P);
+      if (!pointwise()) w.cols.resize(K, Band() * s_.ow()), w.dcols.resize(K, Band() * s_.ow());
       for (Eigen::Index n = n0; n < n1; ++n) {
         CMapM g(dy.row(n).data(), s_.oc, P);
         if (has_bias_) gb.row(0) += g.rowwise().sum().transpose();

@@ -43,11 +43,9 @@ int BaselineAgent::Act(const models::AgentInput& in) {
 }
 
 pipeline::Status CheckModelFitsWorld(const LoadedModel& m, const std::string& ckpt, const NavWorld& w) {
-  if (m.detector_fingerprint != w.detector_fingerprint || m.backbone_fingerprint != w.backbone_fingerprint)
-    return pipeline::Status::DataError(ckpt + ": trained on backbone " + m.backbone_fingerprint + " / detector " +
-                                       m.detector_fingerprint + ", the world " + w.dir + " has backbone " +
-                                       w.backbone_fingerprint + " / detector " + w.detector_fingerprint +
-                                       ". Hint: retrain the agent after retraining perception.");
+  const std::string mismatch = w.PerceptionMismatch(ckpt, m.backbone_fingerprint, m.detector_fingerprint);
+  if (!mismatch.empty())
+    return pipeline::Status::DataError(mismatch + ". Hint: retrain the agent after retraining perception.");
   const models::BaselineConfig fit = w.Fit(m.config);
   if (models::BaselineConfigToJson(fit) != models::BaselineConfigToJson(m.config))
     return pipeline::Status::DataError(ckpt + ": model sizes " + models::BaselineConfigToJson(m.config).dump() +

@@ -86,6 +86,13 @@ Status NavReader::FillDetections(int scene, int state, float* out) {
   return Status::Ok();
 }
 
+std::string NavWorld::PerceptionMismatch(const std::string& file, const std::string& backbone,
+                                         const std::string& detector) const {
+  if (backbone == backbone_fingerprint && detector == detector_fingerprint) return "";
+  return file + ": trained on backbone " + backbone + " / detector " + detector + ", but the world " + dir +
+         " has backbone " + backbone_fingerprint + " / detector " + detector_fingerprint;
+}
+
 models::BaselineConfig NavWorld::Fit(models::BaselineConfig c) const {
   c.channels = channels, c.side = side, c.classes = classes, c.attributes = attributes, c.det_dim = det_dim;
   return c;

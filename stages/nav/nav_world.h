@@ -45,7 +45,7 @@ struct NavWorld {
   int64_t memory_bytes = 0;                              // observation bytes held in memory
   int64_t stream_bytes = 0;  // of them, what streaming leaves on disk (maps and detector features)
   int channels = 0, side = 0, classes = 0, attributes = 0, det_dim = 0;
-  std::vector<int> known;                 // catalog ids of the known classes, in index order
+  std::vector<int> known;                  // catalog ids of the known classes, in index order
   std::vector<std::vector<float>> target;  // per catalog class id: TI ++ attributes ("" for non-targets)
   // Fingerprints of the world's backbone.h5 and detector.h5 ("" when the
   // world has none: imported maps), recorded in checkpoints.
@@ -57,6 +57,10 @@ struct NavWorld {
   const std::vector<float>& Target(int class_id) const { return target[size_t(class_id)]; }
   // A Baseline of this world's sizes, the rest from `sizes`.
   models::BaselineConfig Fit(models::BaselineConfig sizes) const;
+  // "" when a `file` trained on `backbone` / `detector` fits this world's
+  // perception; else the mismatch, naming both.
+  std::string PerceptionMismatch(const std::string& file, const std::string& backbone,
+                                 const std::string& detector) const;
 };
 
 // One thread's access to a NavWorld's observations: copies from memory, or

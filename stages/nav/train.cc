@@ -379,11 +379,9 @@ Status CheckRunPerception(const std::string& out, const NavWorld& world, bool re
     if (!d.ok()) return d.status();
     bb = b.value(), dt = d.value();
   }
-  if (bb == world.backbone_fingerprint && dt == world.detector_fingerprint) return Status::Ok();
+  const std::string what = world.PerceptionMismatch(out, bb, dt);
+  if (what.empty()) return Status::Ok();
   const std::string aside = out + ".stale-" + dt;
-  const std::string what = out + ": trained on backbone " + bb + " / detector " + dt + ", but the world " + world.dir +
-                           " now has backbone " + world.backbone_fingerprint + " / detector " +
-                           world.detector_fingerprint;
   if (!restart)
     return Status::DataError(what + ". Hint: --restart-stale moves that run's files to " + aside +
                              "/ and trains anew (or pass another --out).");
