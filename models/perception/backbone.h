@@ -58,10 +58,15 @@ class BackboneT {
     trunk_.Backward(dmaps, tc, nullptr);  // the frames need no gradient
     return loss;
   }
-  // Head logits in inference mode (for tests and evaluation).
+  // Head logits (N, classes) in inference mode, from frames or from feature
+  // maps (N, C·h·w) as Features() writes them.
   void Logits(const Mat<S>& x, Mat<S>* logits) {
-    Mat<S> maps, pooled;
+    Mat<S> maps;
     trunk_.Forward(x, &maps, nullptr, false);
+    LogitsOfMaps(maps, logits);
+  }
+  void LogitsOfMaps(const Mat<S>& maps, Mat<S>* logits) const {
+    Mat<S> pooled;
     gap_.Forward(maps, &pooled);
     head_.Forward(pooled, logits, nullptr);
   }

@@ -13,6 +13,24 @@ double Iou(const Box& a, const Box& b) {
   return uni > 0 ? inter / uni : 0.0;
 }
 
+namespace {
+
+// COCO's AP from a precision / recall curve in score order: the precision
+// envelope, read at 101 recall points.
+double InterpolatedAp(std::vector<double>* prec, const std::vector<double>& rec) {
+  for (size_t k = prec->size(); k-- > 1;) (*prec)[k - 1] = std::max((*prec)[k - 1], (*prec)[k]);
+  double ap = 0;
+  size_t k = 0;
+  for (int t = 0; t <= 100; ++t) {
+    const double rt = t / 100.0;
+    while (k < rec.size() && rec[k] < rt - 1e-12) ++k;
+    ap += k < rec.size() ? (*prec)[k] : 0.0;
+  }
+  return ap / 101.0;
+}
+
+}  // namespace
+
 ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
                           const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou) {
   ZSNAV_CHECK_EQ(dets.size(), gts.size()) << "AveragePrecision(): images";
@@ -66,21 +84,30 @@ ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
       prec.push_back(double(tp) / double(tp + fp));
       rec.push_back(double(tp) / double(npos));
     }
-    // Precision envelope, then 101 recall points.
-    for (size_t k = prec.size(); k-- > 1;) prec[k - 1] = std::max(prec[k - 1], prec[k]);
-    double ap = 0;
-    size_t k = 0;
-    for (int t = 0; t <= 100; ++t) {
-      const double rt = t / 100.0;
-      while (k < rec.size() && rec[k] < rt - 1e-12) ++k;
-      ap += k < rec.size() ? prec[k] : 0.0;
-    }
-    r.ap[size_t(c)] = ap / 101.0;
+    r.ap[size_t(c)] = InterpolatedAp(&prec, rec);
     sum += r.ap[size_t(c)];
     ++with_gt;
   }
   r.mean = with_gt ? sum / with_gt : 0.0;
   return r;
+}
+
+double RankingAp(const std::vector<float>& scores, const std::vector<uint8_t>& labels) {
+  ZSNAV_CHECK_EQ(scores.size(), labels.size()) << "RankingAp(): scores and labels";
+  std::vector<size_t> order(scores.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return scores[a] > scores[b]; });
+  int npos = 0;
+  for (uint8_t l : labels) npos += l != 0;
+  if (npos == 0) return std::numeric_limits<double>::quiet_NaN();
+  std::vector<double> prec, rec;
+  int tp = 0, seen = 0;
+  for (size_t i : order) {
+    tp += labels[i] != 0, ++seen;
+    prec.push_back(double(tp) / seen);
+    rec.push_back(double(tp) / npos);
+  }
+  return InterpolatedAp(&prec, rec);
 }
 
 }  // namespace zsnav::models

@@ -536,5 +536,9 @@ struct ApResult {
 ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
                           const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou = 0.5);
 double Iou(const Box& a, const Box& b);
+// The same AP for a ranking: items sorted by score (ties in item order),
+// labels 0/1 (a multi-label classifier's AP for one class). NaN without a
+// positive.
+double RankingAp(const std::vector<float>& scores, const std::vector<uint8_t>& labels);
 
 }  // namespace zsnav::models

@@ -41,7 +41,7 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // image by image; batched 14.2 (18,000 steps in 21 min).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
     n.dn_groups = 3;
-    s.steps = 18000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
+    s.steps = 16000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
@@ -395,22 +395,38 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
     if (!f.ok()) return f.status();
     feats.push_back(std::move(f.value().file));
   }
+  std::vector<std::string> bnames;
+  auto bsamples = BuildBackboneSamples(dir, cfg, split, false, &bnames);
+  if (!bsamples.ok()) return bsamples.status();
+  ZSNAV_CHECK(bnames == names && bsamples.value().size() == samples.value().size())
+      << "EvaluateDetector(): backbone and detector samples differ";
+  auto backbone = LoadBackbone(dir);
+  if (!backbone.ok()) return backbone.status();
   DetectorEvaluation e;
   e.split = data::kSplits[split];
   for (int c : cat.Targets(cfg.family, data::TargetKind::kKnown)) e.names.push_back(cat.classes()[size_t(c)].name);
   const auto& dc = net.value().config();
   const int64_t row = int64_t(dc.channels) * dc.map_side * dc.map_side;
-  std::vector<float> x(static_cast<size_t>(row));
   std::vector<std::vector<models::Detection>> dets;
   std::vector<std::vector<models::GroundTruth>> gts;
   int64_t tp = 0, fp = 0, fn = 0;
   std::vector<int> per_scene(names.size(), 0);
-  for (const auto& s : samples.value()) {
+  const int K = dc.classes;
+  std::vector<std::vector<float>> pscore(static_cast<size_t>(K));
+  std::vector<std::vector<uint8_t>> plabel(static_cast<size_t>(K));
+  models::Mat<float> map(1, row), plogits;
+  for (size_t i = 0; i < samples.value().size(); ++i) {
+    const auto& s = samples.value()[i];
+    const auto& b = bsamples.value()[i];
+    ZSNAV_CHECK(b.scene == s.scene && b.state == s.state) << "EvaluateDetector(): sample " << i << " differs";
     if (max_states_per_scene > 0 && per_scene[size_t(s.scene)]++ >= max_states_per_scene) continue;
     ZSNAV_RETURN_IF_ERROR(
-        feats[size_t(s.scene)].ReadBlock("/features", hsize_t(s.state), Dims{1, hsize_t(row)}, x.data()));
+        feats[size_t(s.scene)].ReadBlock("/features", hsize_t(s.state), Dims{1, hsize_t(row)}, map.data()));
+    backbone.value()->LogitsOfMaps(map, &plogits);
+    for (int c = 0; c < K; ++c)
+      pscore[size_t(c)].push_back(plogits(0, c)), plabel[size_t(c)].push_back(b.labels[size_t(c)] > 0);
     models::Detector<float>::Output out;
-    net.value().Forward(x.data(), &out, nullptr);
+    net.value().Forward(map.data(), &out, nullptr);
     dets.push_back(models::Postprocess(out.logits.back(), out.boxes.back()));
     gts.push_back(s.truths);
     // The buffers' present flags against the classes really there.
@@ -426,20 +442,33 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   e.ap = models::AveragePrecision(dets, gts, dc.classes, 0.5);
   e.precision = tp + fp ? double(tp) / double(tp + fp) : 0.0;
   e.recall = tp + fn ? double(tp) / double(tp + fn) : 0.0;
+  auto mean = [](const std::vector<double>& v) {
+    double sum = 0;
+    int n = 0;
+    for (double a : v)
+      if (!std::isnan(a)) sum += a, ++n;
+    return n ? sum / n : 0.0;
+  };
+  for (int c = 0; c < K; ++c) e.presence_ap.push_back(models::RankingAp(pscore[size_t(c)], plabel[size_t(c)]));
+  e.presence_map = mean(e.presence_ap);
   return e;
 }
 
 std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
-  std::string md = "| class | AP@0.5 | boxes |\n|---|---:|---:|\n";
-  char line[160];
+  std::string md = "| class | AP@0.5 | boxes | backbone presence AP |\n|---|---:|---:|---:|\n";
+  char line[200];
+  auto ap = [](double v) {
+    char b[16];
+    if (std::isnan(v)) return std::string("n/a");
+    std::snprintf(b, sizeof(b), "%.3f", v);
+    return std::string(b);
+  };
   for (size_t c = 0; c < e.names.size(); ++c) {
-    if (std::isnan(e.ap.ap[c]))
-      std::snprintf(line, sizeof(line), "| %s | n/a | 0 |\n", e.names[c].c_str());
-    else
-      std::snprintf(line, sizeof(line), "| %s | %.3f | %d |\n", e.names[c].c_str(), e.ap.ap[c], e.ap.positives[c]);
+    std::snprintf(line, sizeof(line), "| %s | %s | %d | %s |\n", e.names[c].c_str(), ap(e.ap.ap[c]).c_str(),
+                  e.ap.positives[c], ap(e.presence_ap[c]).c_str());
     md += line;
   }
-  std::snprintf(line, sizeof(line), "| **mean** | **%.3f** | |\n\n", e.ap.mean);
+  std::snprintf(line, sizeof(line), "| **mean** | **%.3f** | | %.3f |\n\n", e.ap.mean, e.presence_map);
   md += line;
   std::snprintf(line, sizeof(line),
                 "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\nmAP@0.5: %.4f\n",
@@ -450,12 +479,14 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
 std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
   Json per = Json::object();
   for (size_t c = 0; c < e.names.size(); ++c)
-    per[e.names[c]] =
-        Json{{"ap50", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])}, {"boxes", e.ap.positives[c]}};
+    per[e.names[c]] = Json{{"ap50", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
+                           {"boxes", e.ap.positives[c]},
+                           {"backbone_presence_ap", std::isnan(e.presence_ap[c]) ? Json(nullptr) : Json(e.presence_ap[c])}};
   return Json{{"split", e.split},
               {"images", e.images},
               {"map50", e.ap.mean},
               {"per_class", per},
+              {"backbone_presence_map", e.presence_map},
               {"present_precision", e.precision},
               {"present_recall", e.recall}}
       .dump(2);

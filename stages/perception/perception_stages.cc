@@ -31,7 +31,10 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
   if (cfg.profile == "paper")
     s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32;
   else if (cfg.profile == "default")
-    s.input = 192, s.width = 16, s.steps = 400, s.batch = 16;
+    // 400 steps left the backbone under-trained (presence AP 0.53 on its own
+    // training rooms' frames, 0.41 on val): 1,200 (≈ 8 min) pays for the
+    // detector's 2,000 fewer steps within the 30-minute budget.
+    s.input = 192, s.width = 16, s.steps = 1200, s.batch = 16;
   else
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;
@@ -62,12 +65,15 @@ Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row)
 }  // namespace
 
 StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& dir, const data::WorldConfig& cfg,
+                                                           int split, bool with_perception,
                                                            std::vector<std::string>* scenes) {
   const data::Catalog& cat = data::Catalog::Embedded();
   const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
   std::vector<BackboneSample> out;
   WorldPaths w{dir};
-  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
+  const auto specs = with_perception && split == 0 ? data::ListPerceptionTrainingScenes(cfg) : data::ListScenes(cfg);
+  for (const auto& spec : specs) {
+    if (spec.split != split) continue;
     auto scene = LoadSceneArtifact(dir, spec.name, nullptr);
     if (!scene.ok()) return scene.status();
     auto ff = H5File::Open(w.frames(spec.name));
@@ -83,13 +89,14 @@ StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& di
       for (int k = st.value().inst_offsets[size_t(s)]; k < st.value().inst_offsets[size_t(s) + 1]; ++k) {
         if (st.value().inst_pixels[size_t(k)] < cfg.min_visible_pixels) continue;
         const int cls = scene.value().instances[size_t(st.value().inst_ids[size_t(k)] - 1)].class_id;
-        for (size_t c = 0; c < known.size(); ++c)
+        for (size_t c = 0; c < known.size(); ++c)  // unknown (and, in val / test, unseen): background
           if (known[c] == cls) b.labels[c] = 1.f;
       }
       out.push_back(std::move(b));
     }
   }
-  if (out.empty()) return Status::DataError(dir + ": no training-scene frames for the backbone");
+  if (out.empty())
+    return Status::DataError(dir + ": no " + std::string(data::kSplits[split]) + "-scene frames for the backbone");
   return out;
 }
 
@@ -113,7 +120,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   if (*skipped) return Status::Ok();
 
   std::vector<std::string> names;
-  auto samples = BuildBackboneSamples(dir, cfg, &names);
+  auto samples = BuildBackboneSamples(dir, cfg, 0, true, &names);
   if (!samples.ok()) return samples.status();
   std::vector<H5File> frames;
   for (const auto& n : names) {
@@ -163,6 +170,24 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   return aw.Commit();
 }
 
+StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir) {
+  auto bf = H5File::Open(BackbonePath(dir));
+  if (!bf.ok()) return bf.status();
+  auto input = bf.value().GetAttrInt("/", "input");
+  auto width = bf.value().GetAttrInt("/", "width");
+  auto classes = bf.value().GetAttrInt("/", "classes");
+  for (const Status* s : {&input.status(), &width.status(), &classes.status()})
+    if (!s->ok()) return *s;
+  pipeline::Rng init(0);
+  auto net = std::make_unique<models::Backbone>(
+      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value())}, &init);
+  models::CheckpointExtras ex;
+  net->ExportBuffers(&ex.buffers);  // names and shapes to read back
+  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(bf.value(), models::CollectParams<float>(net.get()), nullptr, &ex));
+  net->ImportBuffers(ex.buffers);
+  return net;
+}
+
 Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                         const StageOptions& opt, bool* skipped) {
   WorldPaths w{dir};
@@ -181,26 +206,17 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
   *skipped = !opt.force && pipeline::IsUpToDate(out, p);
   if (*skipped) return Status::Ok();
 
-  auto bf = H5File::Open(BackbonePath(dir));
-  if (!bf.ok()) return bf.status();
-  auto input = bf.value().GetAttrInt("/", "input");
-  auto width = bf.value().GetAttrInt("/", "width");
-  auto classes = bf.value().GetAttrInt("/", "classes");
-  for (const Status* s : {&input.status(), &width.status(), &classes.status()})
-    if (!s->ok()) return *s;
-  pipeline::Rng init(0);
-  models::Backbone net({int(input.value()), int(width.value()), int(classes.value())}, &init);
-  models::CheckpointExtras ex;
-  net.ExportBuffers(&ex.buffers);  // names and shapes to read back
-  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(bf.value(), models::CollectParams<float>(&net), nullptr, &ex));
-  net.ImportBuffers(ex.buffers);
+  auto loaded = LoadBackbone(dir);
+  if (!loaded.ok()) return loaded.status();
+  models::Backbone& net = *loaded.value();
+  const int side = net.config().input;
 
   auto ff = H5File::Open(w.frames(spec.name));
   if (!ff.ok()) return ff.status();
   auto shape = ff.value().Shape<uint8_t>("/rgb");
   if (!shape.ok()) return shape.status();
   const int S = int(shape.value()[0]), H = int(shape.value()[1]), W = int(shape.value()[2]);
-  const int side = int(input.value()), C = net.channels(), hw = net.map_side();
+  const int C = net.channels(), hw = net.map_side();
   pipeline::ArtifactWriter aw;
   ZSNAV_RETURN_IF_ERROR(aw.Open(out, p));
   pipeline::DatasetOptions o;
@@ -249,9 +265,15 @@ Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool 
   };
   ZSNAV_RETURN_IF_ERROR(
       once("backbone", "steps", [&](const StageOptions& o) { return RunBackboneStage(dir, cfg, o, &skipped); }));
-  ZSNAV_RETURN_IF_ERROR(per_scene("features", all, [&](const data::SceneSpec& s, const StageOptions& o) {
-    return RunFeaturesStage(dir, cfg, s, o, &skipped);
-  }));
+  {
+    // One process, scene after scene: the convolutions split each block of
+    // frames between the cores (world.mk runs one scene per core instead).
+    // Inference, so the bytes do not depend on the count.
+    models::IntraOpThreads threads(BackboneFor(cfg).threads);
+    ZSNAV_RETURN_IF_ERROR(per_scene("features", all, [&](const data::SceneSpec& s, const StageOptions& o) {
+      return RunFeaturesStage(dir, cfg, s, o, &skipped);
+    }));
+  }
   ZSNAV_RETURN_IF_ERROR(
       once("detector", "steps", [&](const StageOptions& o) { return RunDetectorStage(dir, cfg, o, &skipped); }));
   return per_scene("buffers", nav, [&](const data::SceneSpec& s, const StageOptions& o) {

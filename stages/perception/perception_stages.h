@@ -11,10 +11,12 @@
 // objects are background to it.
 #pragma once
 
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "data/world/world_config.h"
+#include "models/perception/backbone.h"
 #include "models/perception/detector.h"
 #include "pipeline/artifact.h"
 #include "pipeline/h5.h"
@@ -29,8 +31,8 @@ struct BackboneSettings {
   int threads = 2;  // the convolutions split each batch's frames between them
   double lr = 1e-3;
 };
-// tiny: 64² input, width 8; default: 96², width 16; paper: ResNet-18 at 224²
-// (frames resized from 300²).
+// tiny: 64² input, width 8; default: 192², width 16 (frames resized from
+// 96²); paper: ResNet-18 at 224² (frames resized from 300²).
 BackboneSettings BackboneFor(const data::WorldConfig& cfg);
 
 struct BackboneSample {
@@ -39,11 +41,16 @@ struct BackboneSample {
   std::vector<float> labels;  // one per known class of the family, 0/1
 };
 
-// Every rendered state of every training scene (navigation, then
-// perception-only), labelled with the known classes that have at least
-// min_visible_pixels pixels in its frame.
+// Every rendered state of every scene of `split` (training, with_perception:
+// the navigation training scenes, then the perception-only ones), labelled
+// with the known classes that have at least min_visible_pixels pixels in
+// its frame. Val / test samples are for evaluation: their
+// unseen objects, like unknown ones, are background.
 StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& dir, const data::WorldConfig& cfg,
+                                                           int split, bool with_perception,
                                                            std::vector<std::string>* scenes);
+// The world's trained backbone (weights and BatchNorm statistics).
+StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir);
 
 Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
 Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
@@ -89,6 +96,12 @@ struct DetectorEvaluation {
   models::ApResult ap;               // per known class, at IoU 0.5
   std::vector<std::string> names;    // the known classes
   double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
+  // The backbone's pretraining head on the same images, against its own
+  // labels (min_visible_pixels of a class in the frame): ranking AP per
+  // known class (NaN without a positive) and the mean. Whether the frozen
+  // maps know which classes are there, apart from the detector.
+  std::vector<double> presence_ap;
+  double presence_map = 0;
 };
 StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,
                                               int max_states_per_scene = 0);

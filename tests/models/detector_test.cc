@@ -198,6 +198,16 @@ TEST(AveragePrecision, HandCases) {
   EXPECT_NEAR(Iou({0, 0, 2, 2}, {1, 0, 3, 2}), 1.0 / 3, 1e-12);
 }
 
+TEST(RankingAp, HandCases) {
+  // Ranked: positive, negative, positive, negative. Precision 1 up to recall
+  // 0.5, then 2/3: the same 101-point AP as the detection case above.
+  EXPECT_NEAR(RankingAp({0.9f, 0.8f, 0.7f, 0.6f}, {1, 0, 1, 0}), (51 + 50 * 2.0 / 3) / 101, 1e-12);
+  // The order of the items does not matter, only that of the scores.
+  EXPECT_NEAR(RankingAp({0.6f, 0.7f, 0.9f, 0.8f}, {0, 1, 1, 0}), (51 + 50 * 2.0 / 3) / 101, 1e-12);
+  EXPECT_NEAR(RankingAp({-1.f, 2.f, 3.f}, {0, 1, 1}), 1.0, 1e-12);
+  EXPECT_TRUE(std::isnan(RankingAp({1.f, 2.f}, {0, 0})));
+}
+
 // A synthetic set: a map's channel c at token t lights up for an object of
 // class c whose box centre falls in cell t; the detector must learn it.
 TEST(Detector, LearnsASmallSyntheticSet) {

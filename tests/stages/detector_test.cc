@@ -250,6 +250,12 @@ TEST_F(DetectorTest, CliEvaluatesTheDetector) {
   EXPECT_GT(j["images"].get<int>(), 100);
   EXPECT_EQ(j["per_class"].size(), data::Catalog::Embedded().Targets("thor", data::TargetKind::kKnown).size());
   EXPECT_NE(testing::ReadBytes(dir + "/det.md").find("mAP@0.5:"), std::string::npos);
+  // The backbone's head on the same images: an AP in (0, 1] (the tiny val
+  // rooms hold known objects).
+  ASSERT_TRUE(j.contains("backbone_presence_map"));
+  EXPECT_GT(j["backbone_presence_map"].get<double>(), 0.0);
+  EXPECT_LE(j["backbone_presence_map"].get<double>(), 1.0);
+  EXPECT_NE(testing::ReadBytes(dir + "/det.md").find("backbone presence AP"), std::string::npos);
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 // up-to-date checks hold.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdlib>
 
 #include "data/catalog/catalog.h"
@@ -37,7 +38,7 @@ TEST_F(PerceptionTest, BackboneTrainingSetIsStrictlyZeroShot) {
   auto cfg = LoadWorld(dir).value();
   const auto& cat = data::Catalog::Embedded();
   std::vector<std::string> names;
-  auto samples = BuildBackboneSamples(dir, cfg, &names);
+  auto samples = BuildBackboneSamples(dir, cfg, 0, true, &names);
   ASSERT_TRUE(samples.ok()) << samples.status().ToString();
   EXPECT_EQ(samples.value()[0].labels.size(), cat.Targets("thor", data::TargetKind::kKnown).size());
   int perception_only = 0;
