@@ -393,9 +393,10 @@ bool cmd_is_world(int argc, char** argv) { return argc > 1 && std::string(argv[1
 int main(int argc, char** argv) {
   // glibc returns large freed blocks to the kernel (mmap / trim), so a
   // training loop that allocates its activations per step page-faults them
-  // in again every step. Keeping them in the heap made backbone training
-  // ≈ 20% faster here (1.95 -> 2.4 steps/s at default); the nav trainer,
-  // which reuses its buffers, is unchanged. Environment tunables still win.
+  // in again every step. Kept in the heap instead (one 60-s A/B of default
+  // backbone training with these settings as environment tunables: 1.95 ->
+  // 2.4 steps/s; the A3C trainer, which reuses its buffers, unchanged).
+  // Environment tunables still win.
   if (!std::getenv("MALLOC_MMAP_THRESHOLD_")) mallopt(M_MMAP_THRESHOLD, 32 << 20);  // glibc's maximum
   if (!std::getenv("MALLOC_TRIM_THRESHOLD_")) mallopt(M_TRIM_THRESHOLD, 1 << 30);
   if (!std::getenv("MALLOC_TOP_PAD_")) mallopt(M_TOP_PAD, 64 << 20);
