@@ -58,13 +58,8 @@ class BackboneT {
     trunk_.Backward(dmaps, tc, nullptr);  // the frames need no gradient
     return loss;
   }
-  // Head logits (N, classes) in inference mode, from frames or from feature
-  // maps (N, C·h·w) as Features() writes them.
-  void Logits(const Mat<S>& x, Mat<S>* logits) {
-    Mat<S> maps;
-    trunk_.Forward(x, &maps, nullptr, false);
-    LogitsOfMaps(maps, logits);
-  }
+  // Head logits (N, classes) from feature maps (N, C·h·w) as Features()
+  // writes them (evaluation reads the stored maps).
   void LogitsOfMaps(const Mat<S>& maps, Mat<S>* logits) const {
     Mat<S> pooled;
     gap_.Forward(maps, &pooled);
