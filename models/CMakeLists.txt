@@ -2,10 +2,14 @@ add_library(zsnav_models STATIC
   baselines/baseline_net.cc
   baselines/simple_agents.cc
   checkpoint.cc
+  nn/blas.cc
   nn/detection.cc
   perception/darknet_export.cc
   perception/detector.cc
   perception/torchvision_io.cc
 )
 target_include_directories(zsnav_models PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(zsnav_models PUBLIC zsnav_pipeline Eigen3::Eigen)
+target_link_libraries(zsnav_models PUBLIC zsnav_pipeline Eigen3::Eigen ${OPENBLAS_LIBRARY})
+# nn/blas.cc sets OpenBLAS to the calling thread before main(); -u keeps it
+# in every program that links this archive.
+target_link_options(zsnav_models INTERFACE "LINKER:-u,zsnav_blas_threads")

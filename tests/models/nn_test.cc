@@ -56,6 +56,57 @@ void CheckModule(Module* m, M x, const char* what, GradCheckOptions o = {}) {
               rep.kinks, rep.mean_asymmetry, rep.max_abs_err);
 }
 
+extern "C" int openblas_get_num_threads();
+
+// Every Eigen product runs through OpenBLAS (EIGEN_USE_BLAS) on the calling
+// thread (models/nn/blas.cc); the shapes and layouts zsnav uses (row-major,
+// row blocks, either operand transposed, +=, products with a vector) match
+// a plain loop in double.
+template <typename S>
+void CheckProductsAgainstALoop() {
+  using MS = Mat<S>;
+  auto loop = [](const MS& a, const MS& b) {
+    Eigen::MatrixXd c = Eigen::MatrixXd::Zero(a.rows(), b.cols());
+    for (Eigen::Index i = 0; i < a.rows(); ++i)
+      for (Eigen::Index k = 0; k < a.cols(); ++k)
+        for (Eigen::Index j = 0; j < b.cols(); ++j) c(i, j) += double(a(i, k)) * double(b(k, j));
+    return c;
+  };
+  const double tol = sizeof(S) == 4 ? 1e-4 : 1e-12;
+  auto close = [&](const MS& got, const Eigen::MatrixXd& want, const char* what) {
+    ASSERT_EQ(got.rows(), want.rows()) << what;
+    ASSERT_EQ(got.cols(), want.cols()) << what;
+    const double err = (got.template cast<double>() - want).cwiseAbs().maxCoeff();
+    EXPECT_LT(err, tol * std::max(1.0, want.cwiseAbs().maxCoeff())) << what;
+  };
+  const MS x = RandomMat(70, 300, 1).cast<S>(), w = RandomMat(200, 300, 2).cast<S>();
+  const MS g = RandomMat(70, 200, 3).cast<S>(), h = RandomMat(200, 40, 4).cast<S>();
+  MS y(70, 200);
+  y.noalias() = x * w.transpose();  // the forward: x W^T
+  close(y, loop(x, w.transpose()), "x W^T");
+  MS dw = MS::Ones(200, 300);
+  dw.noalias() += g.transpose() * x;  // the weight gradient: += dy^T x
+  close(dw, loop(g.transpose(), x) + Eigen::MatrixXd::Ones(200, 300), "+= dy^T x");
+  MS dx = g * w;  // the input gradient: dy W
+  close(dx, loop(g, w), "dy W");
+  MS rows(30, 40);
+  rows.noalias() = g.middleRows(20, 30) * h;  // a row block of a row-major matrix
+  close(rows, loop(g.middleRows(20, 30), h), "block x B");
+  MS v = x.row(5) * w.transpose();  // a row vector times a matrix (gemv)
+  close(v, loop(x.row(5), w.transpose()), "row vector");
+}
+
+TEST(Blas, EigenProductsRunThroughOpenBlasOnTheCallingThread) {
+#ifndef EIGEN_USE_BLAS
+  FAIL() << "built without EIGEN_USE_BLAS";
+#endif
+  if (!std::getenv("OPENBLAS_NUM_THREADS") && !std::getenv("OMP_NUM_THREADS")) {
+    EXPECT_EQ(openblas_get_num_threads(), 1);
+  }
+  CheckProductsAgainstALoop<float>();
+  CheckProductsAgainstALoop<double>();
+}
+
 TEST(GradCheck, Linear) {
   pipeline::Rng rng(1);
   Linear<double> l(5, 3, &rng);
