@@ -71,7 +71,7 @@ class BaselineNet {
     std::vector<typename LSTMCell<S>::Cache> lstm;
     // The LSTM weights as of Begin(), shareable between rollouts of the
     // same weights (a rollout and its bootstrap step).
-    std::shared_ptr<const typename LSTMCell<S>::Transposed> wt;
+    std::shared_ptr<const typename LSTMCell<S>::Packed> wt;
   };
 
   BaselineNet() = default;
@@ -96,13 +96,13 @@ class BaselineNet {
   // Sizes the rollout for B environments and up to T steps; steps = 0.
   // The weights must not change until the rollout's last Step(). With
   // `same_weights` (a rollout Begin() saw, or one sharing its weights), the
-  // transposed LSTM weights are kept: evaluation calls Begin per action.
+  // packed LSTM weights are kept: evaluation calls Begin per action.
   void Begin(int B, int T, Rollout* r, const Rollout* same_weights = nullptr) const {
     if (same_weights && same_weights->wt) {
       r->wt = same_weights->wt;
     } else {
-      auto wt = std::make_shared<typename LSTMCell<S>::Transposed>();
-      lstm.Transpose(wt.get());
+      auto wt = std::make_shared<typename LSTMCell<S>::Packed>();
+      lstm.Pack(wt.get());
       r->wt = std::move(wt);
     }
     const Eigen::Index rows = Eigen::Index(T) * B, cr = rows * c_.cells();

@@ -8,8 +8,10 @@
 
 #include <cmath>
 #include <cstdint>
+#include <type_traits>
 #include <vector>
 
+#include "models/nn/packed_gemm.h"
 #include "models/nn/tensor.h"
 
 namespace zsnav::models {
@@ -33,27 +35,40 @@ class LSTMCell {
   int hidden() const { return h_; }
   int in() const { return in_; }
 
-  // Transposed copies of the weights, (in, 4H) and (H, 4H): with them the
-  // forward GEMM packs its large operand without transposing it (measured:
-  // at batch 16 and the Baseline's size, packing W_ih^T took twice the
-  // multiply itself). Valid until the weights change.
-  struct Transposed {
+  // The weights prepared for many forward products of few rows, valid
+  // until the weights change. float with AVX-512: packed once
+  // (PackedWeight; at the Baseline's size and 64 rows, 1.2x OpenBLAS, which
+  // repacks W_ih at every call). Otherwise transposed copies, (in, 4H) and
+  // (H, 4H), for the BLAS.
+  static constexpr bool kPacked = std::is_same_v<S, float> && PackedWeight::kVectorized;
+  struct Packed {
+    PackedWeight ih, hh;
     Mat<S> w_ih_t, w_hh_t;
   };
-  void Transpose(Transposed* t) const {
-    TransposeTiled(w_ih.Eff(), &t->w_ih_t);
-    TransposeTiled(w_hh.Eff(), &t->w_hh_t);
+  void Pack(Packed* t) const {
+    if constexpr (kPacked) {
+      t->ih.Pack(w_ih.Eff());
+      t->hh.Pack(w_hh.Eff());
+    } else {
+      TransposeTiled(w_ih.Eff(), &t->w_ih_t);
+      TransposeTiled(w_hh.Eff(), &t->w_hh_t);
+    }
   }
 
   void Forward(const Mat<S>& x, const Mat<S>& h, const Mat<S>& c, Mat<S>* h_out, Mat<S>* c_out, Cache* cache,
-               const Transposed* wt = nullptr) const {
+               const Packed* wt = nullptr) const {
     ZSNAV_CHECK_EQ(x.cols(), in_) << "LSTMCell::Forward(): input width";
     ZSNAV_CHECK_EQ(h.cols(), h_) << "LSTMCell::Forward(): hidden width";
     const Eigen::Index n = x.rows();
     Mat<S> gates(n, 4 * h_);
     if (wt) {
-      gates.noalias() = x * wt->w_ih_t;
-      gates.noalias() += h * wt->w_hh_t;
+      if constexpr (kPacked) {
+        wt->ih.Multiply(x, &gates, false);
+        wt->hh.Multiply(h, &gates, true);
+      } else {
+        gates.noalias() = x * wt->w_ih_t;
+        gates.noalias() += h * wt->w_hh_t;
+      }
     } else {
       gates.noalias() = x * w_ih.Eff().transpose();
       gates.noalias() += h * w_hh.Eff().transpose();

@@ -10,6 +10,7 @@
 #include "models/nn/losses.h"
 #include "models/nn/lstm.h"
 #include "models/nn/optim.h"
+#include "models/nn/packed_gemm.h"
 #include "tests/support/grad_check.h"
 #include "tests/support/tiny_world.h"
 
@@ -105,6 +106,55 @@ TEST(Blas, EigenProductsRunThroughOpenBlasOnTheCallingThread) {
   }
   CheckProductsAgainstALoop<float>();
   CheckProductsAgainstALoop<double>();
+}
+
+// The packed forward product (the LSTM's W_ih and W_hh at every rollout
+// step) against a loop: output widths off the 32-column panels, depths off
+// the 512-deep blocks, every tail of rows below the 12-row kernel, +=, and
+// leading dimensions wider than the rows.
+TEST(PackedWeight, MatchesALoopAtEveryTail) {
+  for (auto [n, k] : {std::pair{70, 600}, std::pair{32, 512}, std::pair{5, 33}, std::pair{96, 1100}}) {
+    const Mat<float> w = RandomMat(n, k, 11).cast<float>();
+    const PackedWeight p(w);
+    EXPECT_EQ(p.rows(), n);
+    EXPECT_EQ(p.cols(), k);
+    for (int m : {1, 4, 11, 12, 13, 25, 64}) {
+      const Mat<float> x = RandomMat(m, k + 3, 12).cast<float>();  // lda = k + 3
+      Mat<float> y = RandomMat(m, n + 5, 13).cast<float>();          // ldc = n + 5
+      const Mat<float> y0 = y;
+      p.Multiply(x.data(), x.cols(), m, y.data(), y.cols(), /*accumulate=*/true);
+      double err = 0, err_set = 0;
+      Mat<float> z;
+      p.Multiply(Mat<float>(x.leftCols(k)), &z, /*accumulate=*/false);
+      for (int i = 0; i < m; ++i)
+        for (int j = 0; j < n + 5; ++j) {
+          double want = 0;
+          for (int q = 0; q < k; ++q) want += double(x(i, q)) * double(w(j < n ? j : 0, q));
+          if (j >= n) {
+            EXPECT_EQ(y(i, j), y0(i, j)) << "wrote beyond the output width";
+            continue;
+          }
+          err = std::max(err, std::abs(double(y(i, j)) - (double(y0(i, j)) + want)));
+          err_set = std::max(err_set, std::abs(double(z(i, j)) - want));
+        }
+      EXPECT_LT(err, 1e-3) << "n " << n << " k " << k << " m " << m;
+      EXPECT_LT(err_set, 1e-3) << "n " << n << " k " << k << " m " << m;
+    }
+  }
+}
+
+TEST(PackedWeight, LstmForwardWithPackedWeightsMatchesEigen) {
+  pipeline::Rng rng(5);
+  LSTMCell<float> cell(150, 40, &rng);
+  const Mat<float> x = RandomMat(9, 150, 1).cast<float>(), h = RandomMat(9, 40, 2).cast<float>(),
+                   c = RandomMat(9, 40, 3).cast<float>();
+  LSTMCell<float>::Packed packed;
+  cell.Pack(&packed);
+  Mat<float> h1, c1, h2, c2;
+  cell.Forward(x, h, c, &h1, &c1, nullptr);
+  cell.Forward(x, h, c, &h2, &c2, nullptr, &packed);
+  EXPECT_LT((h1 - h2).cwiseAbs().maxCoeff(), 1e-5);
+  EXPECT_LT((c1 - c2).cwiseAbs().maxCoeff(), 1e-5);
 }
 
 TEST(GradCheck, Linear) {
