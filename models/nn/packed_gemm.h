@@ -17,7 +17,6 @@
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
-#include <memory>
 #include <vector>
 
 #if defined(__AVX512F__)
@@ -57,7 +56,6 @@ class PackedWeight {
   }
   int rows() const { return n_; }  // N, W's output width
   int cols() const { return k_; }  // K
-  bool empty() const { return data_.empty(); }
 
   // C (M×N, leading dimension ldc) = A (M×K, leading dimension lda) · W^T,
   // or += when `accumulate`.
