@@ -60,8 +60,8 @@ endif()
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 # OpenBLAS under Eigen: every dense product of float or double goes to its
-# sgemm/dgemm (measured here at the A3C trainer's LSTM shapes: 1.2-1.5x
-# Eigen's own kernels, the most at the forward's 64-row products). It is
+# sgemm/dgemm (measured here at the A3C trainer's LSTM shapes, one core:
+# 1.2-1.5x Eigen's own kernels at 64 rows, 1.05-1.2x at 640). It is
 # also the BLAS that SuiteSparse's CHOLMOD resolves to. One definition for
 # every translation unit, or Eigen's product kernels would differ between
 # objects. models/nn/blas.cc keeps its GEMMs on the calling thread.
