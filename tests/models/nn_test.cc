@@ -128,12 +128,12 @@ TEST(PackedWeight, MatchesALoopAtEveryTail) {
       p.Multiply(Mat<float>(x.leftCols(k)), &z, /*accumulate=*/false);
       for (int i = 0; i < m; ++i)
         for (int j = 0; j < n + 5; ++j) {
-          double want = 0;
-          for (int q = 0; q < k; ++q) want += double(x(i, q)) * double(w(j < n ? j : 0, q));
           if (j >= n) {
             EXPECT_EQ(y(i, j), y0(i, j)) << "wrote beyond the output width";
             continue;
           }
+          double want = 0;
+          for (int q = 0; q < k; ++q) want += double(x(i, q)) * double(w(j, q));
           err = std::max(err, std::abs(double(y(i, j)) - (double(y0(i, j)) + want)));
           err_set = std::max(err_set, std::abs(double(z(i, j)) - want));
         }
