@@ -100,6 +100,10 @@ class BasicBlock {
 // widths w, 2w, 4w, 8w (w = 64: ResNet-18 itself; smaller w for the family's
 // smaller members). 224x224 in -> 8w x 7x7 out. Parameter names as
 // torchvision's state_dict ("layer2.0.downsample.0.weight").
+// stem_pool = false drops the max-pool (as ResNets for small images do):
+// the trunk's stride is 16, so a 96² frame gives the 6×6 map that a 192²
+// one gives with the pool, at a quarter of the stem's work; the parameters
+// are the same.
 template <typename S>
 class ResNet18 {
  public:
@@ -110,11 +114,12 @@ class ResNet18 {
     Mat<S> a1;
     std::vector<typename BasicBlock<S>::Cache> blocks;
   };
-  ResNet18(int size, int width, pipeline::Rng* rng)
+  ResNet18(int size, int width, pipeline::Rng* rng, bool stem_pool = true)
       : conv1_({3, size, size, width, 7, 7, 2, 3}, rng, false),
         bn1_(width, conv1_.shape().oh() * conv1_.shape().ow()),
-        pool_(PoolKind::kMax, {width, conv1_.shape().oh(), conv1_.shape().ow(), width, 3, 3, 2, 1}) {
-    int c = width, h = pool_.shape().oh();
+        pool_(PoolKind::kMax, {width, conv1_.shape().oh(), conv1_.shape().ow(), width, 3, 3, 2, 1}),
+        stem_pool_(stem_pool) {
+    int c = width, h = stem_pool ? pool_.shape().oh() : conv1_.shape().oh();
     for (int stage = 0; stage < 4; ++stage) {
       const int oc = width << stage, stride = stage == 0 ? 1 : 2;
       blocks_.emplace_back(c, h, h, oc, stride, rng);
@@ -126,13 +131,17 @@ class ResNet18 {
   }
   int out_channels() const { return out_c_; }
   int out_hw() const { return out_hw_; }
+  bool stem_pool() const { return stem_pool_; }
 
   void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training) {
     Mat<S> t, a, r, p;
     conv1_.Forward(x, &t, k ? &k->c1 : nullptr);
     bn1_.Forward(t, &a, k ? &k->b1 : nullptr, training);
     r = a.cwiseMax(S(0));
-    pool_.Forward(r, &p, k ? &k->pool : nullptr);
+    if (stem_pool_)
+      pool_.Forward(r, &p, k ? &k->pool : nullptr);
+    else
+      p = std::move(r);
     if (k) k->a1 = std::move(a), k->blocks.resize(blocks_.size());
     for (size_t i = 0; i < blocks_.size(); ++i) {
       Mat<S> o;
@@ -149,7 +158,10 @@ class ResNet18 {
       g = std::move(d);
     }
     Mat<S> dr, da, dt;
-    pool_.Backward(g, k.pool, &dr);
+    if (stem_pool_)
+      pool_.Backward(g, k.pool, &dr);
+    else
+      dr = std::move(g);
     da = dr.cwiseProduct((k.a1.array() > S(0)).template cast<S>().matrix());
     bn1_.Backward(da, k.b1, &dt);
     conv1_.Backward(dt, k.c1, dx);
@@ -176,6 +188,7 @@ class ResNet18 {
   Conv2d<S> conv1_;
   BatchNorm2d<S> bn1_;
   Pool2d<S> pool_;
+  bool stem_pool_ = true;
   std::vector<BasicBlock<S>> blocks_;
   int out_c_ = 0, out_hw_ = 0;
 };

@@ -18,13 +18,14 @@ struct BackboneConfig {
   int input = 64;    // square input side (frames are resized to it)
   int width = 8;     // ResNet width (64: ResNet-18)
   int classes = 20;  // known classes of the pretraining head
+  bool stem_pool = true;  // false: no max-pool after the stem (ResNet18's comment)
 };
 
 template <typename S>
 class BackboneT {
  public:
   BackboneT(const BackboneConfig& c, pipeline::Rng* rng)
-      : cfg_(c), trunk_(c.input, c.width, rng), head_(trunk_.out_channels(), c.classes, rng) {
+      : cfg_(c), trunk_(c.input, c.width, rng, c.stem_pool), head_(trunk_.out_channels(), c.classes, rng) {
     gap_.c = trunk_.out_channels();
     gap_.hw = trunk_.out_hw() * trunk_.out_hw();
   }

@@ -13,6 +13,7 @@
 #include "models/nn/losses.h"
 #include "models/nn/lstm.h"
 #include "models/nn/resnet.h"
+#include "models/perception/backbone.h"
 #include "models/perception/detector.h"
 #include "stages/bench/bench.h"
 #include "stages/bench/timing.h"
@@ -154,6 +155,30 @@ pipeline::Status BenchNn() {
     F img = Random(1, 3 * 224 * 224, 10), feat;
     t = MedianSeconds([&] { net.Forward(img, &feat, nullptr, false); }, 5);
     std::printf("resnet18_224_ms: %.1f\n", t * 1e3);
+  }
+  // The default profile's backbone pretraining step (batch 16, both cores
+  // as the stage runs it): the 96² frames upsampled to 192² with the
+  // stem's max-pool, against the frames as they are without it (6×6 maps
+  // either way).
+  {
+    models::IntraOpThreads two(2);
+    double ms[2];
+    for (int v = 0; v < 2; ++v) {
+      const int side = v == 0 ? 192 : 96;
+      pipeline::Rng rb(11);
+      models::Backbone bb({side, 16, 10, v == 0}, &rb);
+      F img = Random(16, 3 * side * side, 12), y = F::Zero(16, 10);
+      for (int n = 0; n < 16; ++n) y(n, n % 10) = 1;
+      ms[v] = 1e3 * MedianSeconds(
+                        [&] {
+                          models::ZeroGrad<float>(&bb);
+                          bb.TrainLoss(img, y);
+                        },
+                        3);
+    }
+    std::printf("backbone_train_b16_192_pool_ms: %.1f\n", ms[0]);
+    std::printf("backbone_train_b16_96_nopool_ms: %.1f\n", ms[1]);
+    std::printf("backbone_train_nopool_speedup: %.2f\n", ms[0] / ms[1]);
   }
   // LSTM step at the Baseline's size, batch 1 and 8.
   models::LSTMCell<float> lstm(3136, 512, &rng);

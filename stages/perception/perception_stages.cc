@@ -29,13 +29,15 @@ std::string FeaturesPath(const std::string& dir, const std::string& scene) {
 BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
   BackboneSettings s;
   if (cfg.profile == "paper")
-    s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32;
+    s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32, s.lr_drop = 0.75;
   else if (cfg.profile == "default")
     // 400 steps left the backbone under-trained (presence AP 0.53 on its own
-    // training rooms' frames, 0.41 on val): 1,200 (≈ 8 min) pays for the
-    // detector's 2,000 fewer steps within the 30-minute budget.
-    s.input = 192, s.width = 16, s.steps = 1200, s.batch = 16;
-  else
+    // training rooms' frames, 0.41 on val), 1,200 still (0.62 / 0.49). The
+    // 96² frames are taken as they are, without the max-pool, instead of
+    // upsampled to 192² (the same 6×6 maps, the stem at a quarter of the
+    // work), which buys the steps.
+    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 1600, s.batch = 16, s.lr_drop = 0.75;
+  else  // 60 steps: too few to anneal
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;
 }
@@ -43,8 +45,16 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
 namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
-  return Json{{"input", s.input}, {"width", s.width},   {"steps", s.steps},     {"batch", s.batch},
-              {"lr", s.lr},       {"classes", classes}, {"threads", s.threads}, {"normalise", "(v/255-0.5)/0.25"}}
+  return Json{{"input", s.input},
+              {"width", s.width},
+              {"stem_pool", s.stem_pool},
+              {"steps", s.steps},
+              {"batch", s.batch},
+              {"lr", s.lr},
+              {"lr_drop", s.lr_drop},
+              {"classes", classes},
+              {"threads", s.threads},
+              {"normalise", "(v/255-0.5)/0.25"}}
       .dump();
 }
 
@@ -129,7 +139,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     frames.push_back(std::move(f.value()));
   }
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "backbone/init", 0));
-  models::Backbone net({bs.input, bs.width, K}, &init);
+  models::Backbone net({bs.input, bs.width, K, bs.stem_pool}, &init);
   auto params = models::CollectParams<float>(&net);
   models::AdamOptions ao;
   ao.lr = bs.lr;
@@ -148,6 +158,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
           LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side, x.row(b).data()));
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
     }
+    adam.SetLearningRate(step >= int(bs.lr_drop * bs.steps) ? bs.lr / 10 : bs.lr);
     models::ZeroGrad<float>(&net);
     const float loss = net.TrainLoss(x, y);
     if (!std::isfinite(loss)) return Status::DataError("backbone: non-finite loss at step " + std::to_string(step));
@@ -165,6 +176,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss", losses));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "input", int64_t{bs.input}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "width", int64_t{bs.width}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "stem_pool", int64_t{bs.stem_pool}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "classes", int64_t{K}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "samples", int64_t(samples.value().size())));
   return aw.Commit();
@@ -178,9 +190,19 @@ StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir)
   auto classes = bf.value().GetAttrInt("/", "classes");
   for (const Status* s : {&input.status(), &width.status(), &classes.status()})
     if (!s->ok()) return *s;
+  // Files written before the attribute existed all had the max-pool.
+  bool stem_pool = true;
+  if (bf.value().HasAttr("/", "stem_pool")) {
+    auto sp = bf.value().GetAttrInt("/", "stem_pool");
+    if (!sp.ok()) return sp.status();
+    if (sp.value() != 0 && sp.value() != 1)
+      return Status::DataError(BackbonePath(dir) + ": attribute stem_pool: expected 0 or 1, got " +
+                               std::to_string(sp.value()));
+    stem_pool = sp.value() == 1;
+  }
   pipeline::Rng init(0);
   auto net = std::make_unique<models::Backbone>(
-      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value())}, &init);
+      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool}, &init);
   models::CheckpointExtras ex;
   net->ExportBuffers(&ex.buffers);  // names and shapes to read back
   ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(bf.value(), models::CollectParams<float>(net.get()), nullptr, &ex));

@@ -28,11 +28,13 @@ constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1, kDetectorSchema = 2,
 
 struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
-  int threads = 2;  // the convolutions split each batch's frames between them
-  double lr = 1e-3;
+  bool stem_pool = true;  // false: the trunk has no max-pool (stride 16)
+  int threads = 2;        // the convolutions split each batch's frames between them
+  double lr = 1e-3;       // Adam
+  double lr_drop = 1.0;   // lr ÷10 from this fraction of the steps on (1: never)
 };
-// tiny: 64² input, width 8; default: 192², width 16 (frames resized from
-// 96²); paper: ResNet-18 at 224² (frames resized from 300²).
+// tiny: 64² input, width 8; default: the 96² frames as they are, width 16,
+// no max-pool (6×6 maps); paper: ResNet-18 at 224² (frames resized from 300²).
 BackboneSettings BackboneFor(const data::WorldConfig& cfg);
 
 struct BackboneSample {

@@ -309,6 +309,45 @@ TEST(GradCheck, ResNet18FamilyMemberAndTorchvisionNames) {
         o.tolerance = 1e-5;  // measured 2e-6 over 1,426 entries; each module alone passes 1e-6
         return o;
       }());
+  // Without the stem's max-pool: stride 16, the same parameters.
+  pipeline::Rng r3(21);
+  ResNet18<double> nopool(32, 4, &r3, false);
+  EXPECT_FALSE(nopool.stem_pool());
+  EXPECT_EQ(nopool.out_hw(), 2);
+  size_t with_pool = 0, without = 0;
+  for (auto* p : CollectParams<double>(&net)) with_pool += size_t(p->value.size());
+  for (auto* p : CollectParams<double>(&nopool)) without += size_t(p->value.size());
+  EXPECT_EQ(with_pool, without);
+  M xn = RandomMat(2, 3 * 32 * 32, 22);
+  std::vector<M> dn;
+  Check(
+      &nopool, {&xn}, &dn,
+      [&] {
+        M y;
+        nopool.Forward(xn, &y, nullptr, true);
+        return y;
+      },
+      [&](const M& r) {
+        ResNet18<double>::Cache k;
+        M y;
+        nopool.Forward(xn, &y, &k, true);
+        nopool.Backward(r, k, &dn[0]);
+      },
+      "ResNet18/4 without the stem's max-pool",
+      [] {
+        testing::GradCheckOptions o;
+        o.max_elements = 40;
+        o.eps = 1e-5;
+        o.abs_floor = 1e-7;
+        o.tolerance = 1e-5;
+        return o;
+      }());
+  {
+    pipeline::Rng r4(23);
+    ResNet18<float> def(96, 16, &r4, false);  // the default profile's backbone
+    EXPECT_EQ(def.out_channels(), 128);
+    EXPECT_EQ(def.out_hw(), 6);
+  }
   // ResNet-18 itself: torchvision's parameter names and count (no fc).
   pipeline::Rng r2(20);
   ResNet18<float> full(224, 64, &r2);

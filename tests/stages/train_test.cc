@@ -234,7 +234,7 @@ TEST_F(TrainTest, StreamedObservationsEqualInMemory) {
   std::vector<float> a(size_t(m.map_dim())), b(a.size()), da(size_t(m.det_input())), db(da.size());
   int rows = 0;
   for (int sc = 0; sc < int(mem.value().scenes.size()); ++sc)
-    for (int st = 0; st < mem.value().scenes[size_t(sc)].num_states(); st += 7) {
+    for (int st = 0; st < mem.value().scenes[size_t(sc)].num_states(); ++st) {
       ASSERT_TRUE(rm.FillMap(sc, st, a.data()).ok());
       ASSERT_TRUE(rs.FillMap(sc, st, b.data()).ok());
       ASSERT_TRUE(rm.FillDetections(sc, st, da.data()).ok());
