@@ -49,6 +49,34 @@ void Im2Col(const S* img, const ConvShape& s, S* cols) {
 template <typename S>
 void Im2ColRows(const S* img, const ConvShape& s, int y0, int y1, S* cols) {
   const int ow = s.ow(), n = (y1 - y0) * ow;
+  if (s.stride == 1 && ow == s.w && ow > s.pad) {
+    // "Same" convolutions at stride 1 (3x3 pad 1): a column row's valid
+    // output rows are one contiguous run of the input shifted by kx - pad;
+    // one copy per run, then the few cells whose input column is outside
+    // (taken from the neighbouring row) are zeroed.
+    for (int c = 0; c < s.c; ++c)
+      for (int ky = 0; ky < s.kh; ++ky) {
+        const int ya = std::clamp(s.pad - ky, y0, y1), yb = std::clamp(s.h + s.pad - ky, ya, y1);
+        for (int kx = 0; kx < s.kw; ++kx) {
+          S* row = cols + ((c * s.kh + ky) * s.kw + kx) * n;
+          const int off = kx - s.pad, count = (yb - ya) * ow;
+          std::fill(row, row + (ya - y0) * ow, S(0));
+          std::fill(row + (yb - y0) * ow, row + n, S(0));
+          if (count == 0) continue;
+          // dst[i] = in[i + off] for the run's i in [0, count).
+          S* dst = row + (ya - y0) * ow;
+          const S* in = img + (c * s.h + ya - s.pad + ky) * s.w;
+          if (off <= 0) {
+            std::copy(in, in + count + off, dst - off);
+            for (int r = 0; r < yb - ya; ++r) std::fill(dst + r * ow, dst + r * ow - off, S(0));
+          } else {
+            std::copy(in + off, in + count, dst);
+            for (int r = 0; r < yb - ya; ++r) std::fill(dst + (r + 1) * ow - off, dst + (r + 1) * ow, S(0));
+          }
+        }
+      }
+    return;
+  }
   for (int c = 0; c < s.c; ++c)
     for (int ky = 0; ky < s.kh; ++ky)
       for (int kx = 0; kx < s.kw; ++kx) {

@@ -138,6 +138,23 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   const double gemm = 2.0 * 512 * 512 * 512 / MedianSeconds([&] { cm.noalias() = a * bm; }, 9) / 1e9;
   std::printf("gemm_gflops: %.1f\n", gemm);
   std::printf("train_steps_per_s_per_gemm_gflops: %.1f\n", r.steps_per_s / gemm);
+  // The matrix products of one environment step: the forward, every
+  // weight gradient (one of each) and the input gradients that are needed
+  // (none into the frozen maps, the target indicator, the detections or
+  // the previous action). Elementwise work is not counted.
+  {
+    const double P = m.cells(), H = m.hidden;
+    const double first = P * m.channels * m.img_emb + m.target_dim() * m.tgt_emb + m.det_input() * m.det_emb +
+                         models::kNumActions * m.act_emb;
+    const double rest =
+        P * m.img_emb * m.mix + m.ctx_dim() * m.mix + (m.lstm_input() + H) * 4 * H + H * (models::kNumActions + 1);
+    const double flop = 2 * (first + rest) + 2 * (first + rest) + 2 * rest;
+    const double achieved = flop * r.steps_per_s / 1e9;
+    std::printf("gemm_mflop_per_env_step: %.1f\n", flop / 1e6);
+    std::printf("train_gemm_gflops: %.1f\n", achieved);
+    std::printf("train_gemm_fraction_of_peak: %.2f  (over %d workers at the one-core peak)\n",
+                achieved / (gemm * opt.workers), opt.workers);
+  }
   std::printf("peak_rss_mb: %.0f\n", r.peak_rss_kb / 1024.0);
   std::printf("train_steps_per_s: %.0f\n", r.steps_per_s);
   return Status::Ok();
