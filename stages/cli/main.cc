@@ -261,9 +261,11 @@ int CmdEvaluateDetector(int argc, char** argv) {
   po::options_description d("zsnav evaluate-detector");
   std::string world, split, out;
   int max_states = 0;
+  double iou = 0.5;
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
       "split", po::value<std::string>(&split)->default_value("val"), "train | val | test")(
       "max-states", po::value<int>(&max_states)->default_value(0), "states per scene (0: all)")(
+      "iou", po::value<double>(&iou)->default_value(0.5), "IoU of a true positive, in (0, 1]")(
       "out", po::value<std::string>(&out), "write the result JSON here");
   po::variables_map vm;
   int code = 0;
@@ -272,7 +274,12 @@ int CmdEvaluateDetector(int argc, char** argv) {
   if (si < 0) return Fail(Status::InvalidArgument("--split: expected train|val|test, got '" + split + "'"));
   auto cfg = stages::LoadWorld(world);
   if (!cfg.ok()) return Fail(cfg.status());
-  auto e = stages::EvaluateDetector(world, cfg.value(), si, max_states);
+  if (!(iou > 0 && iou <= 1)) {
+    char got[32];
+    std::snprintf(got, sizeof(got), "%g", iou);
+    return Fail(Status::InvalidArgument(std::string("--iou: expected in (0, 1], got ") + got));
+  }
+  auto e = stages::EvaluateDetector(world, cfg.value(), si, max_states, iou);
   if (!e.ok()) return Fail(e.status());
   if (!out.empty()) {
     Status ws = pipeline::WriteFileAtomic(out, stages::DetectorEvaluationJson(e.value()) + "\n");

@@ -381,7 +381,9 @@ std::vector<BestQuery> BestPerClass(const models::Mat<float>& logits) {
 }  // namespace
 
 StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,
-                                              int max_states_per_scene) {
+                                              int max_states_per_scene, double iou) {
+  if (!(iou > 0 && iou <= 1))
+    return Status::InvalidArgument("EvaluateDetector(): iou: expected in (0, 1], got " + std::to_string(iou));
   const data::Catalog& cat = data::Catalog::Embedded();
   auto net = LoadDetector(dir);
   if (!net.ok()) return net.status();
@@ -439,7 +441,8 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
     }
   }
   e.images = int(dets.size());
-  e.ap = models::AveragePrecision(dets, gts, dc.classes, 0.5);
+  e.iou = iou;
+  e.ap = models::AveragePrecision(dets, gts, dc.classes, iou);
   e.precision = tp + fp ? double(tp) / double(tp + fp) : 0.0;
   e.recall = tp + fn ? double(tp) / double(tp + fn) : 0.0;
   auto mean = [](const std::vector<double>& v) {
@@ -455,8 +458,9 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
 }
 
 std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
-  std::string md = "| class | AP@0.5 | boxes | backbone presence AP |\n|---|---:|---:|---:|\n";
   char line[200];
+  std::snprintf(line, sizeof(line), "| class | AP@%g | boxes | backbone presence AP |\n|---|---:|---:|---:|\n", e.iou);
+  std::string md = line;
   auto ap = [](double v) {
     char b[16];
     if (std::isnan(v)) return std::string("n/a");
@@ -471,20 +475,21 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
   std::snprintf(line, sizeof(line), "| **mean** | **%.3f** | | %.3f |\n\n", e.ap.mean, e.presence_map);
   md += line;
   std::snprintf(line, sizeof(line),
-                "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\nmAP@0.5: %.4f\n",
-                e.split.c_str(), e.images, e.precision, e.recall, e.ap.mean);
+                "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\nmAP@%g: %.4f\n",
+                e.split.c_str(), e.images, e.precision, e.recall, e.iou, e.ap.mean);
   return md + line;
 }
 
 std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
   Json per = Json::object();
   for (size_t c = 0; c < e.names.size(); ++c)
-    per[e.names[c]] = Json{{"ap50", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
+    per[e.names[c]] = Json{{"ap", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
                            {"boxes", e.ap.positives[c]},
                            {"backbone_presence_ap", std::isnan(e.presence_ap[c]) ? Json(nullptr) : Json(e.presence_ap[c])}};
   return Json{{"split", e.split},
               {"images", e.images},
-              {"map50", e.ap.mean},
+              {"iou", e.iou},
+              {"map", e.ap.mean},
               {"per_class", per},
               {"backbone_presence_map", e.presence_map},
               {"present_precision", e.precision},

@@ -95,7 +95,8 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir);
 struct DetectorEvaluation {
   std::string split;
   int images = 0;
-  models::ApResult ap;               // per known class, at IoU 0.5
+  double iou = 0.5;                  // the IoU a detection must reach to be a true positive
+  models::ApResult ap;               // per known class, at that IoU
   std::vector<std::string> names;    // the known classes
   double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
   // The backbone's pretraining head on the same images, against its own
@@ -106,7 +107,7 @@ struct DetectorEvaluation {
   double presence_map = 0;
 };
 StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,
-                                              int max_states_per_scene = 0);
+                                              int max_states_per_scene = 0, double iou = 0.5);
 std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e);
 std::string DetectorEvaluationJson(const DetectorEvaluation& e);
 

@@ -256,6 +256,22 @@ TEST_F(DetectorTest, CliEvaluatesTheDetector) {
   EXPECT_GT(j["backbone_presence_map"].get<double>(), 0.0);
   EXPECT_LE(j["backbone_presence_map"].get<double>(), 1.0);
   EXPECT_NE(testing::ReadBytes(dir + "/det.md").find("backbone presence AP"), std::string::npos);
+  EXPECT_EQ(j["iou"].get<double>(), 0.5);
+
+  // A looser IoU can only match more: every class's AP at 0.1 is at least
+  // its AP at 0.5 (the same detections, ranked the same way).
+  auto cfg = LoadWorld(dir);
+  ASSERT_TRUE(cfg.ok());
+  auto strict = EvaluateDetector(dir, cfg.value(), 1, 0, 0.5), loose = EvaluateDetector(dir, cfg.value(), 1, 0, 0.1);
+  ASSERT_TRUE(strict.ok() && loose.ok());
+  EXPECT_DOUBLE_EQ(strict.value().ap.mean, j["map"].get<double>());
+  for (size_t c = 0; c < strict.value().ap.ap.size(); ++c)
+    if (!std::isnan(strict.value().ap.ap[c])) EXPECT_GE(loose.value().ap.ap[c], strict.value().ap.ap[c]) << c;
+  EXPECT_NE(DetectorEvaluationMarkdown(loose.value()).find("mAP@0.1:"), std::string::npos);
+  const std::string bad = bin + " evaluate-detector --world " + dir + " --iou 1.5 > " + dir + "/bad.txt 2>&1";
+  EXPECT_NE(std::system(bad.c_str()), 0);
+  EXPECT_NE(testing::ReadBytes(dir + "/bad.txt").find("--iou: expected in (0, 1], got 1.5\n"), std::string::npos)
+      << testing::ReadBytes(dir + "/bad.txt");
 }
 
 }  // namespace
