@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <filesystem>
 
 #include "data/catalog/catalog.h"
 #include "data/store/frames.h"
@@ -94,6 +95,34 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
   EXPECT_TRUE(testing::ReadBytes(FeaturesPath(dir, spec.name)) == before);
   ASSERT_TRUE(RunBackboneStage(dir, cfg, {}, &skipped).ok());
   EXPECT_TRUE(skipped);
+  // The loader builds the trunk the file's stem_pool attribute names (the
+  // parameters are the same with and without the max-pool); a value other
+  // than 0 or 1 is refused, naming the file and the attribute.
+  {
+    const std::string bdir = dir + "/stem";
+    std::filesystem::create_directories(bdir);
+    std::filesystem::copy_file(BackbonePath(dir), BackbonePath(bdir));
+    auto pooled = LoadBackbone(bdir);
+    ASSERT_TRUE(pooled.ok()) << pooled.status().ToString();
+    EXPECT_TRUE(pooled.value()->config().stem_pool);
+    for (int64_t v : {int64_t{0}, int64_t{3}}) {
+      auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
+      ASSERT_TRUE(f.ok());
+      ASSERT_TRUE(f.value().SetAttr("/", "stem_pool", v).ok());
+      ASSERT_TRUE(f.value().Close().ok());
+      auto b = LoadBackbone(bdir);
+      if (v == 0) {
+        ASSERT_TRUE(b.ok()) << b.status().ToString();
+        EXPECT_FALSE(b.value()->config().stem_pool);
+        EXPECT_EQ(b.value()->map_side(), 2 * pooled.value()->map_side());
+      } else {
+        ASSERT_FALSE(b.ok());
+        EXPECT_NE(b.status().message().find("backbone.h5: attribute stem_pool: expected 0 or 1, got 3"),
+                  std::string::npos)
+            << b.status().message();
+      }
+    }
+  }
   // The export carries the feature maps (a smaller member: zsnav's name),
   // one (1, C, h, w) per state key, and export -> import -> export keeps them.
   ASSERT_TRUE(ExportAi2thor(dir, dir + "/e1", nullptr).ok());
