@@ -15,9 +15,9 @@
 namespace zsnav::models {
 
 struct BackboneConfig {
-  int input = 64;    // square input side (frames are resized to it)
-  int width = 8;     // ResNet width (64: ResNet-18)
-  int classes = 20;  // known classes of the pretraining head
+  int input = 64;         // square input side (frames are resized to it)
+  int width = 8;          // ResNet width (64: ResNet-18)
+  int classes = 20;       // known classes of the pretraining head
   bool stem_pool = true;  // false: no max-pool after the stem (ResNet18's comment)
 };
 

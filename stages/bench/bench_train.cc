@@ -129,8 +129,8 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   std::printf("obs: %s  maps+detector features %.0f MB (%s)%s\n", opt.obs.c_str(), w.stream_bytes / 1e6,
               w.streamed ? "on disk, read per step" : "in memory",
               w.streamed ? ("; files written in " + std::to_string(int(write_s)) + " s").c_str() : "");
-  std::printf("steps: %lld  updates: %lld  episodes: %lld  seconds: %.2f\n", (long long)r.steps,
-              (long long)r.updates, (long long)r.episodes, r.seconds);
+  std::printf("steps: %lld  updates: %lld  episodes: %lld  seconds: %.2f\n", (long long)r.steps, (long long)r.updates,
+              (long long)r.episodes, r.seconds);
   // This machine's one-core GEMM peak in the same run: these machines vary
   // (we measured 46 to 158 GFLOP/s on days apart), so compare the ratio.
   Eigen::setNbThreads(1);

@@ -483,9 +483,10 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
 std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
   Json per = Json::object();
   for (size_t c = 0; c < e.names.size(); ++c)
-    per[e.names[c]] = Json{{"ap", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
-                           {"boxes", e.ap.positives[c]},
-                           {"backbone_presence_ap", std::isnan(e.presence_ap[c]) ? Json(nullptr) : Json(e.presence_ap[c])}};
+    per[e.names[c]] =
+        Json{{"ap", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
+             {"boxes", e.ap.positives[c]},
+             {"backbone_presence_ap", std::isnan(e.presence_ap[c]) ? Json(nullptr) : Json(e.presence_ap[c])}};
   return Json{{"split", e.split},
               {"images", e.images},
               {"iou", e.iou},

@@ -45,16 +45,11 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
 namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
-  return Json{{"input", s.input},
-              {"width", s.width},
-              {"stem_pool", s.stem_pool},
-              {"steps", s.steps},
-              {"batch", s.batch},
-              {"lr", s.lr},
-              {"lr_drop", s.lr_drop},
-              {"classes", classes},
-              {"threads", s.threads},
-              {"normalise", "(v/255-0.5)/0.25"}}
+  return Json{{"input", s.input},         {"width", s.width},
+              {"stem_pool", s.stem_pool}, {"steps", s.steps},
+              {"batch", s.batch},         {"lr", s.lr},
+              {"lr_drop", s.lr_drop},     {"classes", classes},
+              {"threads", s.threads},     {"normalise", "(v/255-0.5)/0.25"}}
       .dump();
 }
 

@@ -230,10 +230,10 @@ TEST(GradCheck, BackbonePretrainingLoss) {
 
 // The banded column builders (the fast path) against the whole-image ones.
 TEST(Conv2d, BandedColumnsEqualWholeImageColumns) {
-  for (const ConvShape& s : {ConvShape{3, 9, 8, 5, 3, 3, 2, 1}, ConvShape{2, 11, 7, 4, 7, 7, 2, 3},
-                             ConvShape{4, 6, 6, 3, 3, 3, 1, 1}, ConvShape{2, 6, 5, 3, 1, 1, 2, 0},
-                             ConvShape{3, 5, 9, 2, 3, 3, 1, 1}, ConvShape{2, 7, 6, 3, 5, 5, 1, 2},
-                             ConvShape{2, 3, 4, 2, 5, 5, 1, 2}, ConvShape{2, 6, 6, 2, 3, 3, 1, 0}}) {
+  for (const ConvShape& s :
+       {ConvShape{3, 9, 8, 5, 3, 3, 2, 1}, ConvShape{2, 11, 7, 4, 7, 7, 2, 3}, ConvShape{4, 6, 6, 3, 3, 3, 1, 1},
+        ConvShape{2, 6, 5, 3, 1, 1, 2, 0}, ConvShape{3, 5, 9, 2, 3, 3, 1, 1}, ConvShape{2, 7, 6, 3, 5, 5, 1, 2},
+        ConvShape{2, 3, 4, 2, 5, 5, 1, 2}, ConvShape{2, 6, 6, 2, 3, 3, 1, 0}}) {
     const int K = s.c * s.kh * s.kw, P = s.oh() * s.ow(), ow = s.ow();
     M img = RandomMat(1, s.in_size(), 51), whole(K, P), dcols = RandomMat(K, P, 52);
     Im2Col(img.data(), s, whole.data());
