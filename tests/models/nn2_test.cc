@@ -281,69 +281,44 @@ TEST(Conv2d, ThreadedImagesEqualOneThread) {
 }
 
 TEST(GradCheck, ResNet18FamilyMemberAndTorchvisionNames) {
-  pipeline::Rng rng(18);
-  ResNet18<double> net(32, 4, &rng);  // a 4-wide member at 32x32: 32 x 1x1 out
-  EXPECT_EQ(net.out_channels(), 32);
-  EXPECT_EQ(net.out_hw(), 1);
-  M x = RandomMat(2, 3 * 32 * 32, 19);
-  std::vector<M> d;
-  Check(
-      &net, {&x}, &d,
-      [&] {
-        M y;
-        net.Forward(x, &y, nullptr, true);
-        return y;
-      },
-      [&](const M& r) {
-        ResNet18<double>::Cache k;
-        M y;
-        net.Forward(x, &y, &k, true);
-        net.Backward(r, k, &d[0]);
-      },
-      "ResNet18/4",
-      [] {
-        // A deep composite: sample 40 entries per tensor; a larger step
-        // and floor keep round-off (~|L| 1e-16 / eps) below the tolerance.
-        testing::GradCheckOptions o;
-        o.max_elements = 40;
-        o.eps = 1e-5;
-        o.abs_floor = 1e-7;
-        o.tolerance = 1e-5;  // measured 2e-6 over 1,426 entries; each module alone passes 1e-6
-        return o;
-      }());
-  // Without the stem's max-pool: stride 16, the same parameters.
-  pipeline::Rng r3(21);
-  ResNet18<double> nopool(32, 4, &r3, false);
-  EXPECT_FALSE(nopool.stem_pool());
-  EXPECT_EQ(nopool.out_hw(), 2);
-  size_t with_pool = 0, without = 0;
-  for (auto* p : CollectParams<double>(&net)) with_pool += size_t(p->value.size());
-  for (auto* p : CollectParams<double>(&nopool)) without += size_t(p->value.size());
-  EXPECT_EQ(with_pool, without);
-  M xn = RandomMat(2, 3 * 32 * 32, 22);
-  std::vector<M> dn;
-  Check(
-      &nopool, {&xn}, &dn,
-      [&] {
-        M y;
-        nopool.Forward(xn, &y, nullptr, true);
-        return y;
-      },
-      [&](const M& r) {
-        ResNet18<double>::Cache k;
-        M y;
-        nopool.Forward(xn, &y, &k, true);
-        nopool.Backward(r, k, &dn[0]);
-      },
-      "ResNet18/4 without the stem's max-pool",
-      [] {
-        testing::GradCheckOptions o;
-        o.max_elements = 40;
-        o.eps = 1e-5;
-        o.abs_floor = 1e-7;
-        o.tolerance = 1e-5;
-        return o;
-      }());
+  // A 4-wide member at 32x32: 32 x 1x1 out, or 32 x 2x2 without the stem's
+  // max-pool (stride 16), with the same parameters.
+  size_t params[2] = {0, 0};
+  for (bool pool : {true, false}) {
+    pipeline::Rng rng(pool ? 18 : 21);
+    ResNet18<double> net(32, 4, &rng, pool);
+    EXPECT_EQ(net.stem_pool(), pool);
+    EXPECT_EQ(net.out_channels(), 32);
+    EXPECT_EQ(net.out_hw(), pool ? 1 : 2);
+    for (auto* p : CollectParams<double>(&net)) params[pool] += size_t(p->value.size());
+    M x = RandomMat(2, 3 * 32 * 32, pool ? 19 : 22);
+    std::vector<M> d;
+    Check(
+        &net, {&x}, &d,
+        [&] {
+          M y;
+          net.Forward(x, &y, nullptr, true);
+          return y;
+        },
+        [&](const M& r) {
+          ResNet18<double>::Cache k;
+          M y;
+          net.Forward(x, &y, &k, true);
+          net.Backward(r, k, &d[0]);
+        },
+        pool ? "ResNet18/4" : "ResNet18/4 without the stem's max-pool",
+        [] {
+          // A deep composite: sample 40 entries per tensor; a larger step
+          // and floor keep round-off (~|L| 1e-16 / eps) below the tolerance.
+          testing::GradCheckOptions o;
+          o.max_elements = 40;
+          o.eps = 1e-5;
+          o.abs_floor = 1e-7;
+          o.tolerance = 1e-5;  // measured 2e-6 over 1,426 entries; each module alone passes 1e-6
+          return o;
+        }());
+  }
+  EXPECT_EQ(params[0], params[1]);
   {
     pipeline::Rng r4(23);
     ResNet18<float> def(96, 16, &r4, false);  // the default profile's backbone
