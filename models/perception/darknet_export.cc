@@ -50,8 +50,10 @@ Status WriteDarknetResNet(ResNet18<float>* net, int input, int width, const std:
   for (const auto& [n, m] : buffers) w.t[n] = &m;
   w.cfg = "[net]\nbatch=1\nwidth=" + std::to_string(input) + "\nheight=" + std::to_string(input) + "\nchannels=3\n\n";
   w.Conv("conv1", "bn1", width, 7, 2, "relu");
-  w.cfg += "[maxpool]\nsize=3\nstride=2\npadding=2\n\n";
-  ++w.layers;
+  if (net->stem_pool()) {
+    w.cfg += "[maxpool]\nsize=3\nstride=2\npadding=2\n\n";
+    ++w.layers;
+  }
   for (int stage = 0; stage < 4; ++stage) {
     const int oc = width << stage;
     for (int b = 0; b < 2; ++b) {

@@ -47,30 +47,34 @@ TEST(TorchvisionResNet, WriteLoadRoundTripAndShapes) {
 }
 
 // The Darknet export (what `bench backbone --vs opencv` runs): OpenCV's dnn
-// reads it and computes the same maps as zsnav, for a small member too.
+// reads it and computes the same maps as zsnav, for a small member too,
+// with and without the stem's max-pool.
 TEST(DarknetResNet, OpenCvDnnComputesTheSameMaps) {
-  std::string dir = testing::FreshDir("darknet");
-  pipeline::Rng a(5);
-  ResNet18<float> net(64, 8, &a);
-  Mat<float> x = testing::RandomMat(2, 3 * 64 * 64, 6).cast<float>(), y;
-  ResNet18<float>::Cache k;
-  net.Forward(x, &y, &k, true);  // non-trivial running statistics
-  ASSERT_TRUE(WriteDarknetResNet(&net, 64, 8, dir + "/r.cfg", dir + "/r.weights").ok());
-  cv::dnn::Net cvnet = cv::dnn::readNetFromDarknet(dir + "/r.cfg", dir + "/r.weights");
-  Mat<float> frame = x.topRows(1), ours;
-  net.Forward(frame, &ours, nullptr, false);
-  const int dims[4] = {1, 3, 64, 64};
-  cv::Mat blob(4, dims, CV_32F, frame.data());
-  cvnet.setInput(blob);
-  cv::Mat theirs = cvnet.forward();
-  ASSERT_EQ(size_t(theirs.total()), size_t(ours.size()));
-  const float* tv = theirs.ptr<float>();
-  double max_diff = 0, max_ref = 0;
-  for (Eigen::Index i = 0; i < ours.size(); ++i) {
-    max_diff = std::max(max_diff, double(std::fabs(ours.data()[i] - tv[i])));
-    max_ref = std::max(max_ref, double(std::fabs(ours.data()[i])));
+  for (bool pool : {true, false}) {
+    SCOPED_TRACE(pool ? "with the max-pool" : "without the max-pool");
+    std::string dir = testing::FreshDir(pool ? "darknet" : "darknet_nopool");
+    pipeline::Rng a(5);
+    ResNet18<float> net(64, 8, &a, pool);
+    Mat<float> x = testing::RandomMat(2, 3 * 64 * 64, 6).cast<float>(), y;
+    ResNet18<float>::Cache k;
+    net.Forward(x, &y, &k, true);  // non-trivial running statistics
+    ASSERT_TRUE(WriteDarknetResNet(&net, 64, 8, dir + "/r.cfg", dir + "/r.weights").ok());
+    cv::dnn::Net cvnet = cv::dnn::readNetFromDarknet(dir + "/r.cfg", dir + "/r.weights");
+    Mat<float> frame = x.topRows(1), ours;
+    net.Forward(frame, &ours, nullptr, false);
+    const int dims[4] = {1, 3, 64, 64};
+    cv::Mat blob(4, dims, CV_32F, frame.data());
+    cvnet.setInput(blob);
+    cv::Mat theirs = cvnet.forward();
+    ASSERT_EQ(size_t(theirs.total()), size_t(ours.size()));
+    const float* tv = theirs.ptr<float>();
+    double max_diff = 0, max_ref = 0;
+    for (Eigen::Index i = 0; i < ours.size(); ++i) {
+      max_diff = std::max(max_diff, double(std::fabs(ours.data()[i] - tv[i])));
+      max_ref = std::max(max_ref, double(std::fabs(ours.data()[i])));
+    }
+    EXPECT_LT(max_diff, 1e-3 * std::max(1.0, max_ref)) << "max |zsnav - opencv| " << max_diff;
   }
-  EXPECT_LT(max_diff, 1e-3 * std::max(1.0, max_ref)) << "max |zsnav - opencv| " << max_diff;
 }
 
 }  // namespace
