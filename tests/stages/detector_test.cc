@@ -266,7 +266,9 @@ TEST_F(DetectorTest, CliEvaluatesTheDetector) {
   ASSERT_TRUE(strict.ok() && loose.ok());
   EXPECT_DOUBLE_EQ(strict.value().ap.mean, j["map"].get<double>());
   for (size_t c = 0; c < strict.value().ap.ap.size(); ++c)
-    if (!std::isnan(strict.value().ap.ap[c])) EXPECT_GE(loose.value().ap.ap[c], strict.value().ap.ap[c]) << c;
+    if (!std::isnan(strict.value().ap.ap[c])) {
+      EXPECT_GE(loose.value().ap.ap[c], strict.value().ap.ap[c]) << c;
+    }
   EXPECT_NE(DetectorEvaluationMarkdown(loose.value()).find("mAP@0.1:"), std::string::npos);
   const std::string bad = bin + " evaluate-detector --world " + dir + " --iou 1.5 > " + dir + "/bad.txt 2>&1";
   EXPECT_NE(std::system(bad.c_str()), 0);
