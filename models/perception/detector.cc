@@ -32,7 +32,7 @@ double InterpolatedAp(std::vector<double>* prec, const std::vector<double>& rec)
 }  // namespace
 
 ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
-                          const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou) {
+                          const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou, AreaRange area) {
   ZSNAV_CHECK_EQ(dets.size(), gts.size()) << "AveragePrecision(): images";
   ApResult r;
   r.ap.assign(size_t(classes), std::numeric_limits<double>::quiet_NaN());
@@ -48,7 +48,7 @@ ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
     std::vector<Scored> all;
     int npos = 0;
     for (size_t i = 0; i < gts.size(); ++i) {
-      for (const auto& g : gts[i]) npos += g.cls == c && !g.ignore;
+      for (const auto& g : gts[i]) npos += g.cls == c && !g.ignore && area.Contains(g.xyxy);
       for (const auto& d : dets[i])
         if (d.cls == c) all.push_back({d.score, i, d.xyxy});
     }
@@ -70,11 +70,13 @@ ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
         if (g[k].cls != c || used[d.image][k]) continue;
         const double o = Iou(d.box, g[k].xyxy);
         if (o < best_iou) continue;
+        const bool ignore = g[k].ignore || !area.Contains(g[k].xyxy);
         // A real match beats an ignored one (COCO).
-        if (best >= 0 && !best_ignore && g[k].ignore) continue;
-        best = int(k), best_iou = o, best_ignore = g[k].ignore;
+        if (best >= 0 && !best_ignore && ignore) continue;
+        best = int(k), best_iou = o, best_ignore = ignore;
       }
-      if (best >= 0 && best_ignore) continue;  // neither TP nor FP
+      if (best >= 0 && best_ignore) continue;           // neither TP nor FP
+      if (best < 0 && !area.Contains(d.box)) continue;  // outside the range, unmatched
       if (best >= 0) {
         used[d.image][size_t(best)] = 1;
         ++tp;

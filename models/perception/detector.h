@@ -137,8 +137,10 @@ SetLossTerms SetLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vecto
       for (int q = 0; q < Q; ++q) {
         double l1 = 0;
         for (int k = 0; k < 4; ++k) l1 += std::fabs(double(boxes(q, k)) - targets[size_t(t)].cxcywh[size_t(k)]);
-        const Box qb = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
-        cost(t, q) = -w.cost_class * prob(q, targets[size_t(t)].cls) + w.cost_l1 * l1 - w.cost_giou * Giou(qb, tb, nullptr);
+        const Box qb =
+            CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
+        cost(t, q) =
+            -w.cost_class * prob(q, targets[size_t(t)].cls) + w.cost_l1 * l1 - w.cost_giou * Giou(qb, tb, nullptr);
       }
     }
     out.match = HungarianMatch(cost);
@@ -237,8 +239,8 @@ class Detector {
     }
   }
   const DetectorConfig& config() const { return cfg_; }
-  int classes() const { return cfg_.classes; }      // known classes
-  int outputs() const { return cls_.out(); }        // classes + 1 (no-object)
+  int classes() const { return cfg_.classes; }  // known classes
+  int outputs() const { return cls_.out(); }    // classes + 1 (no-object)
   int tokens() const { return cfg_.map_side * cfg_.map_side; }
 
   // Noised copies of `targets` (DN-DETR) from `rng`; none without targets.
@@ -523,6 +525,9 @@ std::vector<Detection> Postprocess(const Mat<S>& logits, const Mat<S>& boxes) {
 // Average precision at one IoU threshold over a set of images, per class
 // (COCO's 101-point interpolation). Ground truths marked `ignore` neither
 // count as misses nor make a detection that overlaps them a false positive.
+// With an area range [lo, hi) (box area, the boxes' units squared), COCO's
+// AP_small / AP_medium / AP_large: ground truths outside it are ignored,
+// and so is a detection outside it that matches nothing.
 struct GroundTruth {
   int cls = 0;
   Box xyxy{0, 0, 0, 0};
@@ -533,8 +538,16 @@ struct ApResult {
   std::vector<int> positives;
   double mean = 0;  // over classes with ground truth
 };
+struct AreaRange {
+  double lo = 0, hi = std::numeric_limits<double>::infinity();
+  bool Contains(const Box& b) const {
+    const double a = (b[2] - b[0]) * (b[3] - b[1]);
+    return a >= lo && a < hi;
+  }
+};
 ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
-                          const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou = 0.5);
+                          const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou = 0.5,
+                          AreaRange area = {});
 double Iou(const Box& a, const Box& b);
 // The same AP for a ranking: items sorted by score (ties in item order),
 // labels 0/1 (a multi-label classifier's AP for one class). NaN without a

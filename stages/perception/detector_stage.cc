@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <thread>
 
 #include "data/catalog/catalog.h"
@@ -443,6 +444,9 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   e.images = int(dets.size());
   e.iou = iou;
   e.ap = models::AveragePrecision(dets, gts, dc.classes, iou);
+  const double cell = 1.0 / (double(dc.map_side) * dc.map_side);
+  e.ap_within_cell = models::AveragePrecision(dets, gts, dc.classes, iou, {0, cell});
+  e.ap_larger = models::AveragePrecision(dets, gts, dc.classes, iou, {cell, std::numeric_limits<double>::infinity()});
   e.precision = tp + fp ? double(tp) / double(tp + fp) : 0.0;
   e.recall = tp + fn ? double(tp) / double(tp + fn) : 0.0;
   auto mean = [](const std::vector<double>& v) {
@@ -474,9 +478,18 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
   }
   std::snprintf(line, sizeof(line), "| **mean** | **%.3f** | | %.3f |\n\n", e.ap.mean, e.presence_map);
   md += line;
-  std::snprintf(line, sizeof(line),
-                "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\nmAP@%g: %.4f\n",
-                e.split.c_str(), e.images, e.precision, e.recall, e.iou, e.ap.mean);
+  std::snprintf(line, sizeof(line), "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\n",
+                e.split.c_str(), e.images, e.precision, e.recall);
+  md += line;
+  auto boxes = [](const models::ApResult& r) {
+    int n = 0;
+    for (int p : r.positives) n += p;
+    return n;
+  };
+  std::snprintf(line, sizeof(line), "by size: within one map cell %.4f (%d boxes), larger %.4f (%d boxes)\n",
+                e.ap_within_cell.mean, boxes(e.ap_within_cell), e.ap_larger.mean, boxes(e.ap_larger));
+  md += line;
+  std::snprintf(line, sizeof(line), "mAP@%g: %.4f\n", e.iou, e.ap.mean);
   return md + line;
 }
 
@@ -491,6 +504,8 @@ std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
               {"images", e.images},
               {"iou", e.iou},
               {"map", e.ap.mean},
+              {"map_within_cell", e.ap_within_cell.mean},
+              {"map_larger", e.ap_larger.mean},
               {"per_class", per},
               {"backbone_presence_map", e.presence_map},
               {"present_precision", e.precision},

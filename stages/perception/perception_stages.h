@@ -97,6 +97,9 @@ struct DetectorEvaluation {
   int images = 0;
   double iou = 0.5;                  // the IoU a detection must reach to be a true positive
   models::ApResult ap;               // per known class, at that IoU
+  // The same AP over boxes smaller than one cell of the detector's map
+  // (area < 1 / side², COCO's area ranges) and over the others.
+  models::ApResult ap_within_cell, ap_larger;
   std::vector<std::string> names;    // the known classes
   double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
   // The backbone's pretraining head on the same images, against its own

@@ -1,12 +1,13 @@
 // The DETR-style detector: its set loss and every parameter against finite
 // differences (label gradcheck), average precision on hand-made cases, and
 // the model learning one small synthetic set in float.
+#include "models/perception/detector.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 
 #include "models/nn/optim.h"
-#include "models/perception/detector.h"
 #include "tests/support/grad_check.h"
 
 namespace zsnav::models {
@@ -181,9 +182,8 @@ TEST(AveragePrecision, HandCases) {
   // One image, two ground truths of class 0; three detections: a hit, a
   // duplicate of it (FP) and a hit on the second, in that score order.
   std::vector<std::vector<GroundTruth>> g{{{0, {0, 0, 0.5, 0.5}}, {0, {0.5, 0.5, 1, 1}}}};
-  std::vector<std::vector<Detection>> d{{{0, 0, 0.9, {0, 0, 0.5, 0.5}},
-                                         {1, 0, 0.8, {0.01, 0, 0.5, 0.5}},
-                                         {2, 0, 0.7, {0.5, 0.5, 1, 1}}}};
+  std::vector<std::vector<Detection>> d{
+      {{0, 0, 0.9, {0, 0, 0.5, 0.5}}, {1, 0, 0.8, {0.01, 0, 0.5, 0.5}}, {2, 0, 0.7, {0.5, 0.5, 1, 1}}}};
   auto r = AveragePrecision(d, g, 2, 0.5);
   // Precision at recall 0.5 is 1, at recall 1 it is 2/3: AP = (51 * 1 + 50 * 2/3) / 101.
   EXPECT_NEAR(r.ap[0], (51 + 50 * 2.0 / 3) / 101, 1e-12);
@@ -196,6 +196,24 @@ TEST(AveragePrecision, HandCases) {
   d[0].push_back({3, 0, 0.95, {0.2, 0.6, 0.4, 0.9}});
   EXPECT_NEAR(AveragePrecision(d, g, 2).ap[0], 1.0, 1e-12);
   EXPECT_NEAR(Iou({0, 0, 2, 2}, {1, 0, 3, 2}), 1.0 / 3, 1e-12);
+  // Area ranges (COCO's small / large): the ground truths of areas 0.25
+  // and 0.06 count only in their own range; an unmatched detection outside
+  // the range is ignored, one inside it is a false positive.
+  std::vector<std::vector<GroundTruth>> gs{{{0, {0, 0, 0.5, 0.5}}, {0, {0.6, 0.6, 0.9, 0.8}}}};
+  std::vector<std::vector<Detection>> ds{{{0, 0, 0.9, {0, 0, 0.5, 0.5}},        // large, hits
+                                          {1, 0, 0.8, {0.6, 0.0, 0.9, 0.2}},    // small, misses
+                                          {2, 0, 0.7, {0.6, 0.6, 0.9, 0.8}}}};  // small, hits
+  const AreaRange small{0, 0.1}, large{0.1, 1.0};
+  auto rs = AveragePrecision(ds, gs, 1, 0.5, small), rl = AveragePrecision(ds, gs, 1, 0.5, large);
+  EXPECT_EQ(rs.positives[0], 1);
+  EXPECT_EQ(rl.positives[0], 1);
+  // small: the large hit is ignored; the small miss (FP) ranks above the
+  // small hit: precision 1/2 at recall 1.
+  EXPECT_NEAR(rs.ap[0], 0.5, 1e-12);
+  // large: the hit first; the small miss is ignored, the small hit matches
+  // an ignored ground truth: AP 1.
+  EXPECT_NEAR(rl.ap[0], 1.0, 1e-12);
+  EXPECT_NEAR(AveragePrecision(ds, gs, 1, 0.5).ap[0], (51 + 50 * 2.0 / 3) / 101, 1e-12);
 }
 
 TEST(RankingAp, HandCases) {
@@ -237,7 +255,8 @@ TEST(Detector, LearnsASmallSyntheticSet) {
   Adam<float> adam(params, ao);
   SetLossWeights w;
   double ce_norm = 0, nb = 0;
-  for (const auto& t : targets) ce_norm += double(t.size()) + w.no_object * double(c.queries - int(t.size())), nb += double(t.size());
+  for (const auto& t : targets)
+    ce_norm += double(t.size()) + w.no_object * double(c.queries - int(t.size())), nb += double(t.size());
   for (int step = 0; step < 400; ++step) {
     ZeroGrad<float>(&det);
     for (size_t n = 0; n < maps.size(); ++n) det.TrainImage(maps[n].data(), targets[n], w, ce_norm, nb);

@@ -257,6 +257,11 @@ TEST_F(DetectorTest, CliEvaluatesTheDetector) {
   EXPECT_LE(j["backbone_presence_map"].get<double>(), 1.0);
   EXPECT_NE(testing::ReadBytes(dir + "/det.md").find("backbone presence AP"), std::string::npos);
   EXPECT_EQ(j["iou"].get<double>(), 0.5);
+  for (const char* k : {"map_within_cell", "map_larger"}) {
+    EXPECT_GE(j[k].get<double>(), 0.0) << k;
+    EXPECT_LE(j[k].get<double>(), 1.0) << k;
+  }
+  EXPECT_NE(testing::ReadBytes(dir + "/det.md").find("by size: within one map cell"), std::string::npos);
 
   // A looser IoU can only match more: every class's AP at 0.1 is at least
   // its AP at 0.5 (the same detections, ranked the same way).
