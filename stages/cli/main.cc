@@ -274,11 +274,7 @@ int CmdEvaluateDetector(int argc, char** argv) {
   if (si < 0) return Fail(Status::InvalidArgument("--split: expected train|val|test, got '" + split + "'"));
   auto cfg = stages::LoadWorld(world);
   if (!cfg.ok()) return Fail(cfg.status());
-  if (!(iou > 0 && iou <= 1)) {
-    char got[32];
-    std::snprintf(got, sizeof(got), "%g", iou);
-    return Fail(Status::InvalidArgument(std::string("--iou: expected in (0, 1], got ") + got));
-  }
+  if (Status s = stages::CheckIou(iou, "--iou"); !s.ok()) return Fail(s);
   auto e = stages::EvaluateDetector(world, cfg.value(), si, max_states, iou);
   if (!e.ok()) return Fail(e.status());
   if (!out.empty()) {

@@ -381,10 +381,16 @@ std::vector<BestQuery> BestPerClass(const models::Mat<float>& logits) {
 
 }  // namespace
 
+Status CheckIou(double iou, const std::string& what) {
+  if (iou > 0 && iou <= 1) return Status::Ok();
+  char got[32];
+  std::snprintf(got, sizeof(got), "%g", iou);
+  return Status::InvalidArgument(what + ": expected in (0, 1], got " + got);
+}
+
 StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,
                                               int max_states_per_scene, double iou) {
-  if (!(iou > 0 && iou <= 1))
-    return Status::InvalidArgument("EvaluateDetector(): iou: expected in (0, 1], got " + std::to_string(iou));
+  ZSNAV_RETURN_IF_ERROR(CheckIou(iou, "EvaluateDetector(): iou"));
   const data::Catalog& cat = data::Catalog::Embedded();
   auto net = LoadDetector(dir);
   if (!net.ok()) return net.status();

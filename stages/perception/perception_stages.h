@@ -109,6 +109,8 @@ struct DetectorEvaluation {
   std::vector<double> presence_ap;
   double presence_map = 0;
 };
+// An IoU threshold in (0, 1]; `what` names it in the error ("--iou").
+Status CheckIou(double iou, const std::string& what);
 StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data::WorldConfig& cfg, int split,
                                               int max_states_per_scene = 0, double iou = 0.5);
 std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e);
