@@ -1,8 +1,11 @@
 // The observation backbone: a ResNet-18-family trunk (width 64 at 224² is
 // ResNet-18 itself, 512x7x7 out; narrower members for the small profiles)
 // and, for pretraining only, a multi-label head over the known classes
-// (global average pooling, Linear, BCE). Frames are uint8 RGB (H, W, 3),
-// normalised as (v / 255 − 0.5) / 0.25 into channel-major rows.
+// (global average pooling, Linear, BCE) and, optionally, a cell head: a
+// 1×1 convolution on the map that says which known classes cover each of
+// its cells (BCE per class and cell), which teaches the map where the
+// objects are and not only that they are there. Frames are uint8 RGB
+// (H, W, 3), normalised as (v / 255 − 0.5) / 0.25 into channel-major rows.
 #pragma once
 
 #include <map>
@@ -19,6 +22,14 @@ struct BackboneConfig {
   int width = 8;          // ResNet width (64: ResNet-18)
   int classes = 20;       // known classes of the pretraining head
   bool stem_pool = true;  // false: no max-pool after the stem (ResNet18's comment)
+  bool cell_head = false; // pretraining also predicts the classes of each map cell
+};
+
+// The loss of one pretraining step, by head.
+template <typename S>
+struct BackboneLoss {
+  S presence = 0, cells = 0;  // BCE means (cells: 0 without the cell head)
+  S total() const { return presence + cells; }
 };
 
 template <typename S>
@@ -28,6 +39,9 @@ class BackboneT {
       : cfg_(c), trunk_(c.input, c.width, rng, c.stem_pool), head_(trunk_.out_channels(), c.classes, rng) {
     gap_.c = trunk_.out_channels();
     gap_.hw = trunk_.out_hw() * trunk_.out_hw();
+    if (c.cell_head)
+      cells_ = Conv2d<S>(ConvShape{trunk_.out_channels(), trunk_.out_hw(), trunk_.out_hw(), c.classes, 1, 1, 1, 0},
+                         rng);
   }
   const BackboneConfig& config() const { return cfg_; }
   int channels() const { return trunk_.out_channels(); }
@@ -45,17 +59,33 @@ class BackboneT {
   void Features(const Mat<S>& x, Mat<S>* maps) { trunk_.Forward(x, maps, nullptr, false); }
 
   // One pretraining step's loss and gradients (accumulated) for a batch with
-  // multi-label targets (N, classes) in {0, 1}.
-  S TrainLoss(const Mat<S>& x, const Mat<S>& targets) {
+  // multi-label targets (N, classes) in {0, 1} and, with the cell head,
+  // cell targets (N, classes·h·w) in {0, 1}, class-major as the maps are
+  // channel-major (row n, column k·h·w + y·w + x).
+  BackboneLoss<S> TrainLoss(const Mat<S>& x, const Mat<S>& targets, const Mat<S>* cell_targets = nullptr) {
+    ZSNAV_CHECK(cfg_.cell_head == (cell_targets != nullptr)) << "Backbone::TrainLoss(): cell targets "
+                                                             << (cfg_.cell_head ? "missing" : "without a cell head");
     typename ResNet18<S>::Cache tc;
     typename Linear<S>::Cache hc;
     Mat<S> maps, pooled, logits, dlogits, dpooled, dmaps;
     trunk_.Forward(x, &maps, &tc, true);
     gap_.Forward(maps, &pooled);
     head_.Forward(pooled, &logits, &hc);
-    const S loss = BceWithLogits(logits, targets, &dlogits);
+    BackboneLoss<S> loss;
+    loss.presence = BceWithLogits(logits, targets, &dlogits);
     head_.Backward(dlogits, hc, &dpooled);
     gap_.Backward(dpooled, &dmaps);
+    if (cfg_.cell_head) {
+      typename Conv2d<S>::Cache cc;
+      Mat<S> clogits, dclogits, dmaps2;
+      ZSNAV_CHECK(cell_targets->rows() == x.rows() && cell_targets->cols() == cells_.shape().out_size())
+          << "Backbone::TrainLoss(): cell targets " << cell_targets->rows() << "x" << cell_targets->cols()
+          << ", expected " << x.rows() << "x" << cells_.shape().out_size();
+      cells_.Forward(maps, &clogits, &cc);
+      loss.cells = BceWithLogits(clogits, *cell_targets, &dclogits);
+      cells_.Backward(dclogits, cc, &dmaps2);
+      dmaps += dmaps2;
+    }
     trunk_.Backward(dmaps, tc, nullptr);  // the frames need no gradient
     return loss;
   }
@@ -66,10 +96,16 @@ class BackboneT {
     gap_.Forward(maps, &pooled);
     head_.Forward(pooled, logits, nullptr);
   }
+  // Cell-head logits (N, classes·h·w) from feature maps (needs the cell head).
+  void CellLogitsOfMaps(const Mat<S>& maps, Mat<S>* logits) const {
+    ZSNAV_CHECK(cfg_.cell_head) << "Backbone::CellLogitsOfMaps(): no cell head";
+    cells_.Forward(maps, logits, nullptr);
+  }
 
   void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
     trunk_.VisitParameters(v, p);
     head_.VisitParameters(v, Join(p, "head"));
+    if (cfg_.cell_head) cells_.VisitParameters(v, Join(p, "cell_head"));
   }
   void ExportBuffers(std::map<std::string, Mat<S>>* out) const { trunk_.ExportBuffers(out); }
   void ImportBuffers(const std::map<std::string, Mat<S>>& in) { trunk_.ImportBuffers(in); }
@@ -79,6 +115,7 @@ class BackboneT {
   ResNet18<S> trunk_;
   GlobalAvgPool<S> gap_;
   Linear<S> head_;
+  Conv2d<S> cells_;  // the cell head (cfg_.cell_head)
 };
 
 using Backbone = BackboneT<float>;

@@ -412,6 +412,13 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   auto backbone = LoadBackbone(dir);
   if (!backbone.ok()) return backbone.status();
   DetectorEvaluation e;
+  e.has_cell_head = backbone.value()->config().cell_head;
+  std::vector<H5File> frames;  // the instance masks, for the cell head's targets
+  for (const auto& n : e.has_cell_head ? names : std::vector<std::string>{}) {
+    auto f = H5File::Open(WorldPaths{dir}.frames(n));
+    if (!f.ok()) return f.status();
+    frames.push_back(std::move(f.value()));
+  }
   e.split = data::kSplits[split];
   for (int c : cat.Targets(cfg.family, data::TargetKind::kKnown)) e.names.push_back(cat.classes()[size_t(c)].name);
   const auto& dc = net.value().config();
@@ -423,7 +430,12 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   const int K = dc.classes;
   std::vector<std::vector<float>> pscore(static_cast<size_t>(K));
   std::vector<std::vector<uint8_t>> plabel(static_cast<size_t>(K));
-  models::Mat<float> map(1, row), plogits;
+  models::Mat<float> map(1, row), plogits, clogits;
+  const int cells = dc.map_side * dc.map_side;
+  std::vector<std::vector<float>> cscore(static_cast<size_t>(K));
+  std::vector<std::vector<uint8_t>> clabel(static_cast<size_t>(K));
+  std::vector<uint16_t> mask(size_t(cfg.image_height) * cfg.image_width);
+  std::vector<float> ctarget(size_t(K) * cells);
   for (size_t i = 0; i < samples.value().size(); ++i) {
     const auto& s = samples.value()[i];
     const auto& b = bsamples.value()[i];
@@ -434,6 +446,16 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
     backbone.value()->LogitsOfMaps(map, &plogits);
     for (int c = 0; c < K; ++c)
       pscore[size_t(c)].push_back(plogits(0, c)), plabel[size_t(c)].push_back(b.labels[size_t(c)] > 0);
+    if (e.has_cell_head) {
+      ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock(
+          "/instance", hsize_t(s.state), Dims{1, hsize_t(cfg.image_height), hsize_t(cfg.image_width)}, mask.data()));
+      CellTargets(mask.data(), cfg.image_height, cfg.image_width, dc.map_side, b, K, ctarget.data());
+      backbone.value()->CellLogitsOfMaps(map, &clogits);
+      for (int c = 0; c < K; ++c)
+        for (int j = 0; j < cells; ++j)
+          cscore[size_t(c)].push_back(clogits(0, c * cells + j)),
+              clabel[size_t(c)].push_back(ctarget[size_t(c) * cells + j] > 0);
+    }
     models::Detector<float>::Output out;
     net.value().Forward(map.data(), &out, nullptr);
     dets.push_back(models::Postprocess(out.logits.back(), out.boxes.back()));
@@ -464,12 +486,17 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   };
   for (int c = 0; c < K; ++c) e.presence_ap.push_back(models::RankingAp(pscore[size_t(c)], plabel[size_t(c)]));
   e.presence_map = mean(e.presence_ap);
+  if (e.has_cell_head) {
+    for (int c = 0; c < K; ++c) e.cell_ap.push_back(models::RankingAp(cscore[size_t(c)], clabel[size_t(c)]));
+    e.cell_map = mean(e.cell_ap);
+  }
   return e;
 }
 
 std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
   char line[200];
-  std::snprintf(line, sizeof(line), "| class | AP@%g | boxes | backbone presence AP |\n|---|---:|---:|---:|\n", e.iou);
+  std::snprintf(line, sizeof(line), "| class | AP@%g | boxes | backbone presence AP |%s\n|---|---:|---:|---:|%s\n",
+                e.iou, e.has_cell_head ? " backbone cell AP |" : "", e.has_cell_head ? "---:|" : "");
   std::string md = line;
   auto ap = [](double v) {
     char b[16];
@@ -478,11 +505,13 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
     return std::string(b);
   };
   for (size_t c = 0; c < e.names.size(); ++c) {
-    std::snprintf(line, sizeof(line), "| %s | %s | %d | %s |\n", e.names[c].c_str(), ap(e.ap.ap[c]).c_str(),
-                  e.ap.positives[c], ap(e.presence_ap[c]).c_str());
+    std::snprintf(line, sizeof(line), "| %s | %s | %d | %s |%s\n", e.names[c].c_str(), ap(e.ap.ap[c]).c_str(),
+                  e.ap.positives[c], ap(e.presence_ap[c]).c_str(),
+                  e.has_cell_head ? (" " + ap(e.cell_ap[c]) + " |").c_str() : "");
     md += line;
   }
-  std::snprintf(line, sizeof(line), "| **mean** | **%.3f** | | %.3f |\n\n", e.ap.mean, e.presence_map);
+  std::snprintf(line, sizeof(line), "| **mean** | **%.3f** | | %.3f |%s\n\n", e.ap.mean, e.presence_map,
+                e.has_cell_head ? (" " + ap(e.cell_map) + " |").c_str() : "");
   md += line;
   std::snprintf(line, sizeof(line), "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\n",
                 e.split.c_str(), e.images, e.precision, e.recall);
@@ -501,12 +530,13 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
 
 std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
   Json per = Json::object();
-  for (size_t c = 0; c < e.names.size(); ++c)
+  auto num = [](double v) { return std::isnan(v) ? Json(nullptr) : Json(v); };
+  for (size_t c = 0; c < e.names.size(); ++c) {
     per[e.names[c]] =
-        Json{{"ap", std::isnan(e.ap.ap[c]) ? Json(nullptr) : Json(e.ap.ap[c])},
-             {"boxes", e.ap.positives[c]},
-             {"backbone_presence_ap", std::isnan(e.presence_ap[c]) ? Json(nullptr) : Json(e.presence_ap[c])}};
-  return Json{{"split", e.split},
+        Json{{"ap", num(e.ap.ap[c])}, {"boxes", e.ap.positives[c]}, {"backbone_presence_ap", num(e.presence_ap[c])}};
+    if (e.has_cell_head) per[e.names[c]]["backbone_cell_ap"] = num(e.cell_ap[c]);
+  }
+  Json j{{"split", e.split},
               {"images", e.images},
               {"iou", e.iou},
               {"map", e.ap.mean},
@@ -515,8 +545,9 @@ std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
               {"per_class", per},
               {"backbone_presence_map", e.presence_map},
               {"present_precision", e.precision},
-              {"present_recall", e.recall}}
-      .dump(2);
+              {"present_recall", e.recall}};
+  if (e.has_cell_head) j["backbone_cell_map"] = e.cell_map;
+  return j.dump(2);
 }
 
 Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,

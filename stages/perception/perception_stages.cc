@@ -1,5 +1,6 @@
 #include "stages/perception/perception_stages.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <opencv2/imgproc.hpp>
 
@@ -46,7 +47,7 @@ namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
   return Json{{"input", s.input},         {"width", s.width},
-              {"stem_pool", s.stem_pool}, {"steps", s.steps},
+              {"stem_pool", s.stem_pool}, {"cell_head", s.cell_head}, {"steps", s.steps},
               {"batch", s.batch},         {"lr", s.lr},
               {"lr_drop", s.lr_drop},     {"classes", classes},
               {"threads", s.threads},     {"normalise", "(v/255-0.5)/0.25"}}
@@ -95,7 +96,7 @@ StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& di
         if (st.value().inst_pixels[size_t(k)] < cfg.min_visible_pixels) continue;
         const int cls = scene.value().instances[size_t(st.value().inst_ids[size_t(k)] - 1)].class_id;
         for (size_t c = 0; c < known.size(); ++c)  // unknown (and, in val / test, unseen): background
-          if (known[c] == cls) b.labels[c] = 1.f;
+          if (known[c] == cls) b.labels[c] = 1.f, b.instances.push_back({st.value().inst_ids[size_t(k)], int(c)});
       }
       out.push_back(std::move(b));
     }
@@ -103,6 +104,42 @@ StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& di
   if (out.empty())
     return Status::DataError(dir + ": no " + std::string(data::kSplits[split]) + "-scene frames for the backbone");
   return out;
+}
+
+void CellTargets(const uint16_t* mask, int H, int W, int side, const BackboneSample& s, int K, float* out) {
+  const int cells = side * side, n = int(s.instances.size());
+  std::fill(out, out + size_t(K) * cells, 0.f);
+  if (n == 0) return;
+  // pixels[i·cells + cell] of labelled instance i.
+  std::vector<int> pixels(size_t(n) * cells, 0);
+  for (int y = 0; y < H; ++y) {
+    const int cy = y * side / H;
+    for (int x = 0; x < W; ++x) {
+      const int id = mask[size_t(y) * W + x];
+      if (id == 0) continue;
+      for (int i = 0; i < n; ++i)
+        if (s.instances[size_t(i)].first == id) {
+          ++pixels[size_t(i) * cells + cy * side + x * side / W];
+          break;
+        }
+    }
+  }
+  std::vector<int> by_class(size_t(K) * cells, 0);
+  for (int i = 0; i < n; ++i) {
+    const int k = s.instances[size_t(i)].second;
+    const int* p = &pixels[size_t(i) * cells];
+    const int best = int(std::max_element(p, p + cells) - p);
+    if (p[best] > 0) out[size_t(k) * cells + best] = 1.f;
+    for (int c = 0; c < cells; ++c) by_class[size_t(k) * cells + c] += p[c];
+  }
+  // A cell's pixels: the rows and columns that map to it (sides need not divide).
+  for (int cy = 0; cy < side; ++cy)
+    for (int cx = 0; cx < side; ++cx) {
+      const int rows = ((cy + 1) * H + side - 1) / side - (cy * H + side - 1) / side;
+      const int cols = ((cx + 1) * W + side - 1) / side - (cx * W + side - 1) / side;
+      for (int k = 0; k < K; ++k)
+        if (16 * by_class[size_t(k) * cells + cy * side + cx] >= rows * cols) out[size_t(k) * cells + cy * side + cx] = 1.f;
+    }
 }
 
 Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped) {
@@ -134,7 +171,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     frames.push_back(std::move(f.value()));
   }
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "backbone/init", 0));
-  models::Backbone net({bs.input, bs.width, K, bs.stem_pool}, &init);
+  models::Backbone net({bs.input, bs.width, K, bs.stem_pool, bs.cell_head}, &init);
   auto params = models::CollectParams<float>(&net);
   models::AdamOptions ao;
   ao.lr = bs.lr;
@@ -142,8 +179,10 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
   const int side = bs.input, row = 3 * side * side;
-  models::Mat<float> x(bs.batch, row), y(bs.batch, K);
-  std::vector<float> losses;
+  const int map_side = net.map_side();
+  models::Mat<float> x(bs.batch, row), y(bs.batch, K), yc(bs.batch, K * map_side * map_side);
+  std::vector<uint16_t> mask(size_t(cfg.image_height) * cfg.image_width);
+  std::vector<float> losses, cell_losses;
   models::IntraOpThreads threads(bs.threads);
   for (int step = 0; step < bs.steps; ++step) {
     pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "backbone/batch", uint64_t(step)));
@@ -152,14 +191,22 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
       ZSNAV_RETURN_IF_ERROR(
           LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side, x.row(b).data()));
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
+      if (bs.cell_head) {
+        ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock(
+            "/instance", hsize_t(s.state), Dims{1, hsize_t(cfg.image_height), hsize_t(cfg.image_width)},
+            mask.data()));
+        CellTargets(mask.data(), cfg.image_height, cfg.image_width, map_side, s, K, yc.row(b).data());
+      }
     }
     adam.SetLearningRate(step >= int(bs.lr_drop * bs.steps) ? bs.lr / 10 : bs.lr);
     models::ZeroGrad<float>(&net);
-    const float loss = net.TrainLoss(x, y);
-    if (!std::isfinite(loss)) return Status::DataError("backbone: non-finite loss at step " + std::to_string(step));
+    const auto loss = net.TrainLoss(x, y, bs.cell_head ? &yc : nullptr);
+    if (!std::isfinite(loss.total()))
+      return Status::DataError("backbone: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     adam.Step();
-    losses.push_back(loss);
+    losses.push_back(loss.presence);
+    cell_losses.push_back(loss.cells);
     if (opt.progress) opt.progress->Update(step + 1, bs.steps);
   }
   pipeline::ArtifactWriter aw;
@@ -169,9 +216,11 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   ex.counters["steps"] = bs.steps;
   ZSNAV_RETURN_IF_ERROR(models::WriteCheckpoint(&aw.file(), params, nullptr, ex));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss", losses));
+  if (bs.cell_head) ZSNAV_RETURN_IF_ERROR(aw.file().Write("/cell_loss", cell_losses));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "input", int64_t{bs.input}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "width", int64_t{bs.width}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "stem_pool", int64_t{bs.stem_pool}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "cell_head", int64_t{bs.cell_head}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "classes", int64_t{K}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "samples", int64_t(samples.value().size())));
   return aw.Commit();
@@ -185,19 +234,26 @@ StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir)
   auto classes = bf.value().GetAttrInt("/", "classes");
   for (const Status* s : {&input.status(), &width.status(), &classes.status()})
     if (!s->ok()) return *s;
-  // Files written before the attribute existed all had the max-pool.
-  bool stem_pool = true;
-  if (bf.value().HasAttr("/", "stem_pool")) {
-    auto sp = bf.value().GetAttrInt("/", "stem_pool");
-    if (!sp.ok()) return sp.status();
-    if (sp.value() != 0 && sp.value() != 1)
-      return Status::DataError(BackbonePath(dir) + ": attribute stem_pool: expected 0 or 1, got " +
-                               std::to_string(sp.value()));
-    stem_pool = sp.value() == 1;
-  }
+  // Files written before these attributes existed all had the max-pool
+  // and no cell head.
+  auto flag = [&](const char* name, bool absent, bool* out) -> Status {
+    *out = absent;
+    if (!bf.value().HasAttr("/", name)) return Status::Ok();
+    auto v = bf.value().GetAttrInt("/", name);
+    if (!v.ok()) return v.status();
+    if (v.value() != 0 && v.value() != 1)
+      return Status::DataError(BackbonePath(dir) + ": attribute " + name + ": expected 0 or 1, got " +
+                               std::to_string(v.value()));
+    *out = v.value() == 1;
+    return Status::Ok();
+  };
+  bool stem_pool = true, cell_head = false;
+  ZSNAV_RETURN_IF_ERROR(flag("stem_pool", true, &stem_pool));
+  ZSNAV_RETURN_IF_ERROR(flag("cell_head", false, &cell_head));
   pipeline::Rng init(0);
   auto net = std::make_unique<models::Backbone>(
-      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool}, &init);
+      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool, cell_head},
+      &init);
   models::CheckpointExtras ex;
   net->ExportBuffers(&ex.buffers);  // names and shapes to read back
   ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(bf.value(), models::CollectParams<float>(net.get()), nullptr, &ex));

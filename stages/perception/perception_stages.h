@@ -29,6 +29,7 @@ constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1, kDetectorSchema = 2,
 struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
   bool stem_pool = true;  // false: the trunk has no max-pool (stride 16)
+  bool cell_head = true;  // also learn which known classes cover each map cell (CellTargets)
   int threads = 2;        // the convolutions split each batch's frames between them
   double lr = 1e-3;       // Adam
   double lr_drop = 1.0;   // lr ÷10 from this fraction of the steps on (1: never)
@@ -41,7 +42,18 @@ struct BackboneSample {
   int scene = 0;  // index into the scene names returned with the samples
   int state = 0;
   std::vector<float> labels;  // one per known class of the family, 0/1
+  // The labelled instances in the frame (known class, at least
+  // min_visible_pixels): instance id and index among the known classes.
+  std::vector<std::pair<int, int>> instances;
 };
+
+// A frame's cell targets for the backbone's cell head: the (H, W)
+// instance mask cut into side × side cells; known class k covers a cell
+// when the sample's labelled instances of k fill at least 1/16 of it, and
+// every labelled instance covers the cell that holds most of its pixels
+// (so a small object that the presence labels count is in the map too).
+// Writes K·side·side floats in {0, 1}, class-major.
+void CellTargets(const uint16_t* mask, int H, int W, int side, const BackboneSample& s, int K, float* out);
 
 // Every rendered state of every scene of `split` (training, with_perception:
 // the navigation training scenes, then the perception-only ones), labelled
@@ -108,6 +120,12 @@ struct DetectorEvaluation {
   // maps know which classes are there, apart from the detector.
   std::vector<double> presence_ap;
   double presence_map = 0;
+  // The backbone's cell head (when it has one) on the same images: ranking
+  // AP per known class over every cell of every image, against
+  // CellTargets. Whether the maps know where the classes are.
+  bool has_cell_head = false;
+  std::vector<double> cell_ap;
+  double cell_map = 0;
 };
 // An IoU threshold in (0, 1]; `what` names it in the error ("--iou").
 Status CheckIou(double iou, const std::string& what);

@@ -199,33 +199,39 @@ TEST(GradCheck, TemporalConv1dOfSavnsLearnedLoss) {
 }
 
 TEST(GradCheck, BackbonePretrainingLoss) {
-  pipeline::Rng rng(31);
-  BackboneT<double> net({64, 2, 3}, &rng);  // a 2-wide member at 64x64: 16 x 2x2 out, 3 classes
-  M x = RandomMat(3, 3 * 64 * 64, 32), y = M::Zero(3, 3);
-  y(0, 1) = y(1, 0) = y(1, 2) = 1;
-  // The head, and the trunk's first and last tensors (the gradient flows
-  // back through the whole trunk; every trunk module has its own check).
-  std::vector<GradCheckEntry> entries;
-  for (auto* p : CollectParams<double>(&net))
-    if (p->name.find("head") != std::string::npos || p->name == "conv1.weight" || p->name == "bn1.weight" ||
-        p->name == "layer4.1.conv2.weight" || p->name == "layer4.1.bn2.bias")
-      entries.push_back({p->name, &p->value, &p->grad});
-  ASSERT_EQ(entries.size(), 6u);
-  testing::GradCheckOptions o;
-  o.max_elements = 30;
-  o.eps = 1e-5;
-  o.abs_floor = 1e-7;
-  o.tolerance = 1e-5;
-  // The loss of a training step (on a copy: BatchNorm's running statistics
-  // move), the gradients from TrainLoss itself.
-  auto rep = GradCheck(o).Check(
-      entries, [&] { return BackboneT<double>(net).TrainLoss(x, y); },
-      [&] {
-        ZeroGrad<double>(&net);
-        net.TrainLoss(x, y);
-      });
-  EXPECT_TRUE(rep.ok) << rep.table;
-  EXPECT_GT(rep.checked, 100);
+  // Presence head alone, and with the cell head (a 1×1 conv on the map).
+  for (bool cell_head : {false, true}) {
+    SCOPED_TRACE(cell_head ? "with the cell head" : "presence head only");
+    pipeline::Rng rng(31);
+    BackboneT<double> net({64, 2, 3, true, cell_head}, &rng);  // a 2-wide member at 64x64: 16 x 2x2 out, 3 classes
+    M x = RandomMat(3, 3 * 64 * 64, 32), y = M::Zero(3, 3), yc = M::Zero(3, 3 * 2 * 2);
+    y(0, 1) = y(1, 0) = y(1, 2) = 1;
+    yc(0, 1 * 4 + 3) = yc(1, 0 * 4 + 0) = yc(1, 0 * 4 + 1) = yc(1, 2 * 4 + 2) = 1;
+    const M* cells = cell_head ? &yc : nullptr;
+    // The heads, and the trunk's first and last tensors (the gradient flows
+    // back through the whole trunk; every trunk module has its own check).
+    std::vector<GradCheckEntry> entries;
+    for (auto* p : CollectParams<double>(&net))
+      if (p->name.find("head") != std::string::npos || p->name == "conv1.weight" || p->name == "bn1.weight" ||
+          p->name == "layer4.1.conv2.weight" || p->name == "layer4.1.bn2.bias")
+        entries.push_back({p->name, &p->value, &p->grad});
+    ASSERT_EQ(entries.size(), cell_head ? 8u : 6u);
+    testing::GradCheckOptions o;
+    o.max_elements = 30;
+    o.eps = 1e-5;
+    o.abs_floor = 1e-7;
+    o.tolerance = 1e-5;
+    // The loss of a training step (on a copy: BatchNorm's running statistics
+    // move), the gradients from TrainLoss itself.
+    auto rep = GradCheck(o).Check(
+        entries, [&] { return BackboneT<double>(net).TrainLoss(x, y, cells).total(); },
+        [&] {
+          ZeroGrad<double>(&net);
+          net.TrainLoss(x, y, cells);
+        });
+    EXPECT_TRUE(rep.ok) << rep.table;
+    EXPECT_GT(rep.checked, 100);
+  }
 }
 
 // The banded column builders (the fast path) against the whole-image ones.

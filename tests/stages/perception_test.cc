@@ -58,9 +58,51 @@ TEST_F(PerceptionTest, BackboneTrainingSetIsStrictlyZeroShot) {
   EXPECT_EQ(perception_only, int(data::ListPerceptionScenes(cfg).size())) << "the perception-only scenes train too";
   EXPECT_GT(perception_only, 0);
   int positives = 0;
-  for (const auto& s : samples.value())
+  for (const auto& s : samples.value()) {
     for (float l : s.labels) positives += l > 0;
+    // The cell head's instances are known-class ones, each with its label.
+    auto scene = LoadSceneArtifact(dir, names[size_t(s.scene)], nullptr).take();
+    for (const auto& [id, k] : s.instances) {
+      const int cls = scene.instances[size_t(id - 1)].class_id;
+      EXPECT_EQ(cat.Kind("thor", cls), data::TargetKind::kKnown);
+      EXPECT_EQ(cat.Targets("thor", data::TargetKind::kKnown)[size_t(k)], cls);
+      EXPECT_EQ(s.labels[size_t(k)], 1.f);
+    }
+  }
   EXPECT_GT(positives, 100);
+}
+
+// Cell targets by hand: an 8×8 mask in 2×2 cells (16 pixels each, so 1
+// pixel is 1/16), three classes.
+TEST(CellTargets, HandCases) {
+  std::vector<uint16_t> mask(64, 0);
+  auto at = [&](int y, int x) -> uint16_t& { return mask[size_t(y) * 8 + x]; };
+  for (int y = 0; y < 4; ++y)
+    for (int x = 0; x < 8; ++x) at(y, x) = 5;  // instance 5 (class 2): the top two cells
+  at(6, 1) = 7;                                // instance 7 (class 0): one pixel, bottom left
+  at(6, 6) = at(7, 7) = 9;                     // instance 9: not labelled (unknown class)
+  BackboneSample s;
+  s.instances = {{5, 2}, {7, 0}};
+  std::vector<float> out(3 * 4, -1.f);
+  CellTargets(mask.data(), 8, 8, 2, s, 3, out.data());
+  const std::vector<float> want = {0, 0, 1, 0,   // class 0: its one pixel's cell (below 1/16 of it, the argmax)
+                                   0, 0, 0, 0,   // class 1: absent
+                                   1, 1, 0, 0};  // class 2: the top cells
+  EXPECT_EQ(out, want);
+  // A pixel of class 2 in the bottom right cell is 1/16 of it: covered.
+  at(7, 4) = 5;
+  CellTargets(mask.data(), 8, 8, 2, s, 3, out.data());
+  EXPECT_EQ(out[2 * 4 + 3], 1.f);
+  // Without labelled instances: all zero.
+  CellTargets(mask.data(), 8, 8, 2, BackboneSample{}, 3, out.data());
+  EXPECT_EQ(out, std::vector<float>(12, 0.f));
+  // Sides that do not divide: 9×9 in 2×2 cells of 25, 20, 20 and 16 pixels.
+  std::vector<uint16_t> m9(81, 0);
+  m9[0 * 9 + 5] = m9[1 * 9 + 6] = 5;  // cell 1: 2 of 20 pixels (and the most)
+  m9[8 * 9 + 8] = 5;                  // cell 3: 1 of 16, exactly 1/16
+  m9[4 * 9 + 4] = 5;                  // cell 0: 1 of 25, below
+  CellTargets(m9.data(), 9, 9, 2, s, 3, out.data());
+  EXPECT_EQ(std::vector<float>(out.begin() + 8, out.end()), (std::vector<float>{0, 1, 0, 1}));
 }
 
 TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
@@ -74,6 +116,13 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
   double first = 0, last = 0;
   for (int i = 0; i < 10; ++i) first += loss[size_t(i)], last += loss[loss.size() - 1 - size_t(i)];
   EXPECT_LT(last, 0.8 * first) << "loss " << first / 10 << " -> " << last / 10;
+  // The cell head trained beside the presence head, and learned.
+  std::vector<float> cell_loss;
+  ASSERT_TRUE(bf.value().Read("/cell_loss", &cell_loss).ok());
+  ASSERT_EQ(cell_loss.size(), loss.size());
+  first = last = 0;
+  for (int i = 0; i < 10; ++i) first += cell_loss[size_t(i)], last += cell_loss[cell_loss.size() - 1 - size_t(i)];
+  EXPECT_LT(last, 0.8 * first) << "cell loss " << first / 10 << " -> " << last / 10;
   bf.value().Close();
   // Features: (S, C*h*w); rerun -> up to date; forced rerun -> same bytes.
   auto spec = data::ListScenes(cfg)[0];
@@ -105,6 +154,21 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
     auto pooled = LoadBackbone(bdir);
     ASSERT_TRUE(pooled.ok()) << pooled.status().ToString();
     EXPECT_TRUE(pooled.value()->config().stem_pool);
+    EXPECT_TRUE(pooled.value()->config().cell_head);
+    {
+      auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
+      ASSERT_TRUE(f.ok());
+      ASSERT_TRUE(f.value().SetAttr("/", "cell_head", int64_t{2}).ok());
+      ASSERT_TRUE(f.value().Close().ok());
+      auto b = LoadBackbone(bdir);
+      ASSERT_FALSE(b.ok());
+      EXPECT_NE(b.status().message().find("backbone.h5: attribute cell_head: expected 0 or 1, got 2"),
+                std::string::npos)
+          << b.status().message();
+      f = pipeline::H5File::Open(BackbonePath(bdir), true);
+      ASSERT_TRUE(f.value().SetAttr("/", "cell_head", int64_t{1}).ok());
+      ASSERT_TRUE(f.value().Close().ok());
+    }
     for (int64_t v : {int64_t{0}, int64_t{3}}) {
       auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
       ASSERT_TRUE(f.ok());
