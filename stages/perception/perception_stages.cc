@@ -30,15 +30,17 @@ std::string FeaturesPath(const std::string& dir, const std::string& scene) {
 BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
   BackboneSettings s;
   if (cfg.profile == "paper")
-    s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32, s.lr_drop = 0.75;
+    s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32, s.lr_drop = 0.75, s.cell_head = true;
   else if (cfg.profile == "default")
     // 400 steps left the backbone under-trained (presence AP 0.53 on its own
     // training rooms' frames, 0.41 on val), 1,200 still (0.62 / 0.49). The
     // 96² frames are taken as they are, without the max-pool, instead of
     // upsampled to 192² (the same 6×6 maps, the stem at a quarter of the
-    // work), which buys the steps.
-    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 1600, s.batch = 16, s.lr_drop = 0.75;
-  else  // 60 steps: too few to anneal
+    // work), which buys the steps. The cell head teaches the maps where
+    // the classes are (the detector's boxes need it).
+    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 1600, s.batch = 16, s.lr_drop = 0.75,
+    s.cell_head = true;
+  else  // 60 steps: too few to anneal, and with the cell head the tiny detector found nothing
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;
 }
@@ -143,9 +145,13 @@ void CellTargets(const uint16_t* mask, int H, int W, int side, const BackboneSam
 }
 
 Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped) {
+  return RunBackboneStage(dir, cfg, BackboneFor(cfg), opt, skipped);
+}
+
+Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const BackboneSettings& bs,
+                        const StageOptions& opt, bool* skipped) {
   ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "backbone"));
   const data::Catalog& cat = data::Catalog::Embedded();
-  const BackboneSettings bs = BackboneFor(cfg);
   const int K = static_cast<int>(cat.Targets(cfg.family, data::TargetKind::kKnown).size());
   WorldPaths w{dir};
   pipeline::Provenance p;

@@ -29,13 +29,14 @@ constexpr int64_t kBackboneSchema = 1, kFeaturesSchema = 1, kDetectorSchema = 2,
 struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
   bool stem_pool = true;  // false: the trunk has no max-pool (stride 16)
-  bool cell_head = true;  // also learn which known classes cover each map cell (CellTargets)
+  bool cell_head = false;  // also learn which known classes cover each map cell (CellTargets)
   int threads = 2;        // the convolutions split each batch's frames between them
   double lr = 1e-3;       // Adam
   double lr_drop = 1.0;   // lr ÷10 from this fraction of the steps on (1: never)
 };
-// tiny: 64² input, width 8; default: the 96² frames as they are, width 16,
-// no max-pool (6×6 maps); paper: ResNet-18 at 224² (frames resized from 300²).
+// tiny: 64² input, width 8, presence head only; default: the 96² frames as
+// they are, width 16, no max-pool (6×6 maps), cell head; paper: ResNet-18
+// at 224² (frames resized from 300²), cell head.
 BackboneSettings BackboneFor(const data::WorldConfig& cfg);
 
 struct BackboneSample {
@@ -67,6 +68,9 @@ StatusOr<std::vector<BackboneSample>> BuildBackboneSamples(const std::string& di
 StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir);
 
 Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
+// The same with other settings than the profile's (tests, experiments).
+Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const BackboneSettings& bs,
+                        const StageOptions& opt, bool* skipped);
 Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                         const StageOptions& opt, bool* skipped);
 // --- The detector of known objects and its object buffers ---------------

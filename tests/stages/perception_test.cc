@@ -116,13 +116,7 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
   double first = 0, last = 0;
   for (int i = 0; i < 10; ++i) first += loss[size_t(i)], last += loss[loss.size() - 1 - size_t(i)];
   EXPECT_LT(last, 0.8 * first) << "loss " << first / 10 << " -> " << last / 10;
-  // The cell head trained beside the presence head, and learned.
-  std::vector<float> cell_loss;
-  ASSERT_TRUE(bf.value().Read("/cell_loss", &cell_loss).ok());
-  ASSERT_EQ(cell_loss.size(), loss.size());
-  first = last = 0;
-  for (int i = 0; i < 10; ++i) first += cell_loss[size_t(i)], last += cell_loss[cell_loss.size() - 1 - size_t(i)];
-  EXPECT_LT(last, 0.8 * first) << "cell loss " << first / 10 << " -> " << last / 10;
+  EXPECT_FALSE(bf.value().Exists("/cell_loss")) << "tiny: presence head only";
   bf.value().Close();
   // Features: (S, C*h*w); rerun -> up to date; forced rerun -> same bytes.
   auto spec = data::ListScenes(cfg)[0];
@@ -154,21 +148,7 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
     auto pooled = LoadBackbone(bdir);
     ASSERT_TRUE(pooled.ok()) << pooled.status().ToString();
     EXPECT_TRUE(pooled.value()->config().stem_pool);
-    EXPECT_TRUE(pooled.value()->config().cell_head);
-    {
-      auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
-      ASSERT_TRUE(f.ok());
-      ASSERT_TRUE(f.value().SetAttr("/", "cell_head", int64_t{2}).ok());
-      ASSERT_TRUE(f.value().Close().ok());
-      auto b = LoadBackbone(bdir);
-      ASSERT_FALSE(b.ok());
-      EXPECT_NE(b.status().message().find("backbone.h5: attribute cell_head: expected 0 or 1, got 2"),
-                std::string::npos)
-          << b.status().message();
-      f = pipeline::H5File::Open(BackbonePath(bdir), true);
-      ASSERT_TRUE(f.value().SetAttr("/", "cell_head", int64_t{1}).ok());
-      ASSERT_TRUE(f.value().Close().ok());
-    }
+    EXPECT_FALSE(pooled.value()->config().cell_head);
     for (int64_t v : {int64_t{0}, int64_t{3}}) {
       auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
       ASSERT_TRUE(f.ok());
@@ -204,6 +184,46 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
   }
   EXPECT_TRUE(testing::ReadBytes(dir + "/e1/" + spec.name + "/zsnav_featuremap.hdf5") ==
               testing::ReadBytes(dir + "/e2/" + spec.name + "/zsnav_featuremap.hdf5"));
+}
+
+// The cell head (default and paper profiles) on the tiny world: it trains
+// beside the presence head and learns, backbone.h5 records it, the loader
+// builds it, and a bad attribute is refused naming the file and attribute.
+TEST_F(PerceptionTest, BackboneCellHeadLearnsAndLoads) {
+  std::string dir = CopyOfTinyWorld("cell_head");
+  auto cfg = LoadWorld(dir).value();
+  BackboneSettings bs = BackboneFor(cfg);
+  bs.cell_head = true;
+  bool skipped = false;
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, {}, &skipped).ok());
+  auto bf = pipeline::H5File::Open(BackbonePath(dir));
+  std::vector<float> loss, cell_loss;
+  ASSERT_TRUE(bf.value().Read("/loss", &loss).ok());
+  ASSERT_TRUE(bf.value().Read("/cell_loss", &cell_loss).ok());
+  ASSERT_EQ(cell_loss.size(), loss.size());
+  double first = 0, last = 0;
+  for (int i = 0; i < 10; ++i) first += cell_loss[size_t(i)], last += cell_loss[cell_loss.size() - 1 - size_t(i)];
+  EXPECT_LT(last, 0.8 * first) << "cell loss " << first / 10 << " -> " << last / 10;
+  EXPECT_EQ(bf.value().GetAttrInt("/", "cell_head").value(), 1);
+  bf.value().Close();
+  // The same settings again: up to date.
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, {}, &skipped).ok());
+  EXPECT_TRUE(skipped);
+  {
+    auto b = LoadBackbone(dir);
+    ASSERT_TRUE(b.ok()) << b.status().ToString();
+    EXPECT_TRUE(b.value()->config().cell_head);
+    models::Mat<float> maps = models::Mat<float>::Zero(1, b.value()->channels() * 4), logits;
+    b.value()->CellLogitsOfMaps(maps, &logits);
+    EXPECT_EQ(logits.cols(), b.value()->config().classes * 4);  // 2×2 cells
+  }
+  auto f = pipeline::H5File::Open(BackbonePath(dir), true);
+  ASSERT_TRUE(f.value().SetAttr("/", "cell_head", int64_t{2}).ok());
+  ASSERT_TRUE(f.value().Close().ok());
+  auto b = LoadBackbone(dir);
+  ASSERT_FALSE(b.ok());
+  EXPECT_NE(b.status().message().find("backbone.h5: attribute cell_head: expected 0 or 1, got 2"), std::string::npos)
+      << b.status().message();
 }
 
 // The CLI reaches both stages (the Makefile's targets call these).
