@@ -22,7 +22,7 @@ struct BackboneConfig {
   int width = 8;          // ResNet width (64: ResNet-18)
   int classes = 20;       // known classes of the pretraining head
   bool stem_pool = true;  // false: no max-pool after the stem (ResNet18's comment)
-  bool cell_head = false; // pretraining also predicts the classes of each map cell
+  bool cell_head = false;  // pretraining also predicts the classes of each map cell
 };
 
 // The loss of one pretraining step, by head.
@@ -40,8 +40,8 @@ class BackboneT {
     gap_.c = trunk_.out_channels();
     gap_.hw = trunk_.out_hw() * trunk_.out_hw();
     if (c.cell_head)
-      cells_ = Conv2d<S>(ConvShape{trunk_.out_channels(), trunk_.out_hw(), trunk_.out_hw(), c.classes, 1, 1, 1, 0},
-                         rng);
+      cells_ =
+          Conv2d<S>(ConvShape{trunk_.out_channels(), trunk_.out_hw(), trunk_.out_hw(), c.classes, 1, 1, 1, 0}, rng);
   }
   const BackboneConfig& config() const { return cfg_; }
   int channels() const { return trunk_.out_channels(); }
@@ -63,8 +63,8 @@ class BackboneT {
   // cell targets (N, classes·h·w) in {0, 1}, class-major as the maps are
   // channel-major (row n, column k·h·w + y·w + x).
   BackboneLoss<S> TrainLoss(const Mat<S>& x, const Mat<S>& targets, const Mat<S>* cell_targets = nullptr) {
-    ZSNAV_CHECK(cfg_.cell_head == (cell_targets != nullptr)) << "Backbone::TrainLoss(): cell targets "
-                                                             << (cfg_.cell_head ? "missing" : "without a cell head");
+    ZSNAV_CHECK(cfg_.cell_head == (cell_targets != nullptr))
+        << "Backbone::TrainLoss(): cell targets " << (cfg_.cell_head ? "missing" : "without a cell head");
     typename ResNet18<S>::Cache tc;
     typename Linear<S>::Cache hc;
     Mat<S> maps, pooled, logits, dlogits, dpooled, dmaps;

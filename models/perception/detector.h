@@ -494,13 +494,36 @@ class Detector {
   Mat<S> pos_, anchor_logit_;  // anchor_logit_: (Q, 4) constant, zero without anchors
 };
 
-// One image's detections as DETR's PostProcess: per query, the best known
-// class (no-object excluded) and its probability.
+// One image's detections. Postprocess is DETR's PostProcess: per query, the
+// best known class (no-object excluded) and its probability.
+// PostprocessTopK is Deformable DETR's and DINO's: the k most probable
+// (query, known class) pairs of the image, so that a query unsure between
+// two classes gives a detection for each (ties: lower query, then class).
 struct Detection {
   int query = 0, cls = 0;
   double score = 0;
   Box xyxy{0, 0, 0, 0};  // [0, 1] of the image
 };
+template <typename S>
+std::vector<Detection> PostprocessTopK(const Mat<S>& logits, const Mat<S>& boxes, int k) {
+  std::vector<Detection> all;
+  const int K1 = int(logits.cols());
+  for (int q = 0; q < logits.rows(); ++q) {
+    double m = -1e300, z = 0;
+    for (int c = 0; c < K1; ++c) m = std::max(m, double(logits(q, c)));
+    for (int c = 0; c < K1; ++c) z += std::exp(double(logits(q, c)) - m);
+    const Box xyxy = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
+    for (int c = 0; c + 1 < K1; ++c) all.push_back({q, c, std::exp(double(logits(q, c)) - m) / z, xyxy});
+  }
+  const size_t n = std::min(all.size(), size_t(std::max(0, k)));
+  std::partial_sort(all.begin(), all.begin() + std::ptrdiff_t(n), all.end(),
+                    [](const Detection& a, const Detection& b) {
+                      if (a.score != b.score) return a.score > b.score;
+                      return a.query != b.query ? a.query < b.query : a.cls < b.cls;
+                    });
+  all.resize(n);
+  return all;
+}
 template <typename S>
 std::vector<Detection> Postprocess(const Mat<S>& logits, const Mat<S>& boxes) {
   std::vector<Detection> out;

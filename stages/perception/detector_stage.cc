@@ -423,7 +423,7 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   for (int c : cat.Targets(cfg.family, data::TargetKind::kKnown)) e.names.push_back(cat.classes()[size_t(c)].name);
   const auto& dc = net.value().config();
   const int64_t row = int64_t(dc.channels) * dc.map_side * dc.map_side;
-  std::vector<std::vector<models::Detection>> dets;
+  std::vector<std::vector<models::Detection>> dets, dets1;
   std::vector<std::vector<models::GroundTruth>> gts;
   int64_t tp = 0, fp = 0, fn = 0;
   std::vector<int> per_scene(names.size(), 0);
@@ -458,7 +458,8 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
     }
     models::Detector<float>::Output out;
     net.value().Forward(map.data(), &out, nullptr);
-    dets.push_back(models::Postprocess(out.logits.back(), out.boxes.back()));
+    dets.push_back(models::PostprocessTopK(out.logits.back(), out.boxes.back(), kDetectionsPerImage));
+    dets1.push_back(models::Postprocess(out.logits.back(), out.boxes.back()));
     gts.push_back(s.truths);
     // The buffers' present flags against the classes really there.
     const auto best = BestPerClass(out.logits.back());
@@ -472,6 +473,7 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   e.images = int(dets.size());
   e.iou = iou;
   e.ap = models::AveragePrecision(dets, gts, dc.classes, iou);
+  e.ap_one_per_query = models::AveragePrecision(dets1, gts, dc.classes, iou);
   const double cell = 1.0 / (double(dc.map_side) * dc.map_side);
   e.ap_within_cell = models::AveragePrecision(dets, gts, dc.classes, iou, {0, cell});
   e.ap_larger = models::AveragePrecision(dets, gts, dc.classes, iou, {cell, std::numeric_limits<double>::infinity()});
@@ -524,6 +526,9 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
   std::snprintf(line, sizeof(line), "by size: within one map cell %.4f (%d boxes), larger %.4f (%d boxes)\n",
                 e.ap_within_cell.mean, boxes(e.ap_within_cell), e.ap_larger.mean, boxes(e.ap_larger));
   md += line;
+  std::snprintf(line, sizeof(line), "one detection per query (DETR's PostProcess): mAP@%g %.4f\n", e.iou,
+                e.ap_one_per_query.mean);
+  md += line;
   std::snprintf(line, sizeof(line), "mAP@%g: %.4f\n", e.iou, e.ap.mean);
   return md + line;
 }
@@ -537,15 +542,17 @@ std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
     if (e.has_cell_head) per[e.names[c]]["backbone_cell_ap"] = num(e.cell_ap[c]);
   }
   Json j{{"split", e.split},
-              {"images", e.images},
-              {"iou", e.iou},
-              {"map", e.ap.mean},
-              {"map_within_cell", e.ap_within_cell.mean},
-              {"map_larger", e.ap_larger.mean},
-              {"per_class", per},
-              {"backbone_presence_map", e.presence_map},
-              {"present_precision", e.precision},
-              {"present_recall", e.recall}};
+         {"images", e.images},
+         {"iou", e.iou},
+         {"map", e.ap.mean},
+         {"map_one_per_query", e.ap_one_per_query.mean},
+         {"detections_per_image", kDetectionsPerImage},
+         {"map_within_cell", e.ap_within_cell.mean},
+         {"map_larger", e.ap_larger.mean},
+         {"per_class", per},
+         {"backbone_presence_map", e.presence_map},
+         {"present_precision", e.precision},
+         {"present_recall", e.recall}};
   if (e.has_cell_head) j["backbone_cell_map"] = e.cell_map;
   return j.dump(2);
 }

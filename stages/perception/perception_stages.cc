@@ -38,8 +38,7 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
     // upsampled to 192² (the same 6×6 maps, the stem at a quarter of the
     // work), which buys the steps. The cell head teaches the maps where
     // the classes are (the detector's boxes need it).
-    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 1600, s.batch = 16, s.lr_drop = 0.75,
-    s.cell_head = true;
+    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 1600, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true;
   else  // 60 steps: too few to anneal, and with the cell head the tiny detector found nothing
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;
@@ -48,11 +47,17 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
 namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
-  return Json{{"input", s.input},         {"width", s.width},
-              {"stem_pool", s.stem_pool}, {"cell_head", s.cell_head}, {"steps", s.steps},
-              {"batch", s.batch},         {"lr", s.lr},
-              {"lr_drop", s.lr_drop},     {"classes", classes},
-              {"threads", s.threads},     {"normalise", "(v/255-0.5)/0.25"}}
+  return Json{{"input", s.input},
+              {"width", s.width},
+              {"stem_pool", s.stem_pool},
+              {"cell_head", s.cell_head},
+              {"steps", s.steps},
+              {"batch", s.batch},
+              {"lr", s.lr},
+              {"lr_drop", s.lr_drop},
+              {"classes", classes},
+              {"threads", s.threads},
+              {"normalise", "(v/255-0.5)/0.25"}}
       .dump();
 }
 
@@ -140,7 +145,8 @@ void CellTargets(const uint16_t* mask, int H, int W, int side, const BackboneSam
       const int rows = ((cy + 1) * H + side - 1) / side - (cy * H + side - 1) / side;
       const int cols = ((cx + 1) * W + side - 1) / side - (cx * W + side - 1) / side;
       for (int k = 0; k < K; ++k)
-        if (16 * by_class[size_t(k) * cells + cy * side + cx] >= rows * cols) out[size_t(k) * cells + cy * side + cx] = 1.f;
+        if (16 * by_class[size_t(k) * cells + cy * side + cx] >= rows * cols)
+          out[size_t(k) * cells + cy * side + cx] = 1.f;
     }
 }
 
@@ -199,8 +205,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
       if (bs.cell_head) {
         ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock(
-            "/instance", hsize_t(s.state), Dims{1, hsize_t(cfg.image_height), hsize_t(cfg.image_width)},
-            mask.data()));
+            "/instance", hsize_t(s.state), Dims{1, hsize_t(cfg.image_height), hsize_t(cfg.image_width)}, mask.data()));
         CellTargets(mask.data(), cfg.image_height, cfg.image_width, map_side, s, K, yc.row(b).data());
       }
     }

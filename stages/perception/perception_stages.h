@@ -108,11 +108,15 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
 // another backbone than the world's).
 StatusOr<models::Detector<float>> LoadDetector(const std::string& dir);
 
+constexpr int kDetectionsPerImage = 100;
 struct DetectorEvaluation {
   std::string split;
   int images = 0;
   double iou = 0.5;                  // the IoU a detection must reach to be a true positive
-  models::ApResult ap;               // per known class, at that IoU
+  // Per known class, at that IoU, over each image's kDetectionsPerImage most
+  // probable (query, class) pairs (Deformable DETR's and DINO's protocol);
+  // ap_one_per_query over DETR's own (each query's best class only).
+  models::ApResult ap, ap_one_per_query;
   // The same AP over boxes smaller than one cell of the detector's map
   // (area < 1 / side², COCO's area ranges) and over the others.
   models::ApResult ap_within_cell, ap_larger;

@@ -216,6 +216,36 @@ TEST(AveragePrecision, HandCases) {
   EXPECT_NEAR(AveragePrecision(ds, gs, 1, 0.5).ap[0], (51 + 50 * 2.0 / 3) / 101, 1e-12);
 }
 
+// Top-k (query, class) pairs against the one-per-query PostProcess.
+TEST(Postprocess, TopKPairsAndOnePerQuery) {
+  // Two queries, classes 0, 1 and no-object (column 2).
+  Mat<double> logits(2, 3), boxes(2, 4);
+  logits << std::log(0.5), std::log(0.4), std::log(0.1),  // query 0: class 0 (0.5), class 1 (0.4)
+      std::log(0.2), std::log(0.2), std::log(0.6);        // query 1: a tie of 0.2, mostly no-object
+  boxes << 0.5, 0.5, 0.2, 0.2, 0.25, 0.25, 0.5, 0.5;
+  auto one = Postprocess(logits, boxes);
+  ASSERT_EQ(one.size(), 2u);
+  EXPECT_EQ(one[0].cls, 0);
+  EXPECT_NEAR(one[0].score, 0.5, 1e-12);
+  EXPECT_EQ(one[1].cls, 0);  // the tie goes to the lower class
+  auto top = PostprocessTopK(logits, boxes, 3);
+  ASSERT_EQ(top.size(), 3u);
+  const int want[3][2] = {{0, 0}, {0, 1}, {1, 0}};  // (query, class) by score, ties by query then class
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_EQ(top[size_t(i)].query, want[i][0]) << i;
+    EXPECT_EQ(top[size_t(i)].cls, want[i][1]) << i;
+  }
+  EXPECT_NEAR(top[1].score, 0.4, 1e-12);
+  EXPECT_NEAR(top[1].xyxy[0], 0.4, 1e-12);                    // the query's box for each of its classes
+  EXPECT_EQ(PostprocessTopK(logits, boxes, 100).size(), 4u);  // every pair
+  EXPECT_TRUE(PostprocessTopK(logits, boxes, 0).empty());
+  // Its own queries' detections only add to what it finds: a second class
+  // per query turns a miss into a hit.
+  std::vector<std::vector<GroundTruth>> g{{{1, {0.4, 0.4, 0.6, 0.6}}}};
+  EXPECT_NEAR(AveragePrecision(std::vector<std::vector<Detection>>{one}, g, 2).ap[1], 0.0, 1e-12);
+  EXPECT_NEAR(AveragePrecision(std::vector<std::vector<Detection>>{top}, g, 2).ap[1], 1.0, 1e-12);
+}
+
 TEST(RankingAp, HandCases) {
   // Ranked: positive, negative, positive, negative. Precision 1 up to recall
   // 0.5, then 2/3: the same 101-point AP as the detection case above.
