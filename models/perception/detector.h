@@ -504,16 +504,28 @@ struct Detection {
   double score = 0;
   Box xyxy{0, 0, 0, 0};  // [0, 1] of the image
 };
+namespace detail {
+// One query's class probabilities (softmax over classes + no-object) and box.
+template <typename S>
+void QueryOutput(const Mat<S>& logits, const Mat<S>& boxes, int q, std::vector<double>* p, Box* xyxy) {
+  const int K1 = int(logits.cols());
+  double m = -1e300, z = 0;
+  for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
+  p->resize(size_t(K1));
+  for (int k = 0; k < K1; ++k) z += ((*p)[size_t(k)] = std::exp(double(logits(q, k)) - m));
+  for (double& v : *p) v /= z;
+  *xyxy = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
+}
+}  // namespace detail
+
 template <typename S>
 std::vector<Detection> PostprocessTopK(const Mat<S>& logits, const Mat<S>& boxes, int k) {
   std::vector<Detection> all;
-  const int K1 = int(logits.cols());
+  std::vector<double> p;
+  Box xyxy;
   for (int q = 0; q < logits.rows(); ++q) {
-    double m = -1e300, z = 0;
-    for (int c = 0; c < K1; ++c) m = std::max(m, double(logits(q, c)));
-    for (int c = 0; c < K1; ++c) z += std::exp(double(logits(q, c)) - m);
-    const Box xyxy = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
-    for (int c = 0; c + 1 < K1; ++c) all.push_back({q, c, std::exp(double(logits(q, c)) - m) / z, xyxy});
+    detail::QueryOutput(logits, boxes, q, &p, &xyxy);
+    for (int c = 0; c + 1 < int(p.size()); ++c) all.push_back({q, c, p[size_t(c)], xyxy});
   }
   const size_t n = std::min(all.size(), size_t(std::max(0, k)));
   std::partial_sort(all.begin(), all.begin() + std::ptrdiff_t(n), all.end(),
@@ -527,19 +539,14 @@ std::vector<Detection> PostprocessTopK(const Mat<S>& logits, const Mat<S>& boxes
 template <typename S>
 std::vector<Detection> Postprocess(const Mat<S>& logits, const Mat<S>& boxes) {
   std::vector<Detection> out;
-  const int K1 = int(logits.cols());
+  std::vector<double> p;
   for (int q = 0; q < logits.rows(); ++q) {
-    double m = -1e300, z = 0;
-    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
-    for (int k = 0; k < K1; ++k) z += std::exp(double(logits(q, k)) - m);
     Detection d;
     d.query = q;
     d.score = -1;
-    for (int k = 0; k + 1 < K1; ++k) {
-      const double p = std::exp(double(logits(q, k)) - m) / z;
-      if (p > d.score) d.score = p, d.cls = k;
-    }
-    d.xyxy = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
+    detail::QueryOutput(logits, boxes, q, &p, &d.xyxy);
+    for (int k = 0; k + 1 < int(p.size()); ++k)
+      if (p[size_t(k)] > d.score) d.score = p[size_t(k)], d.cls = k;
     out.push_back(d);
   }
   return out;

@@ -159,26 +159,28 @@ pipeline::Status BenchNn() {
   // The default profile's backbone pretraining step (batch 16, both cores
   // as the stage runs it): the 96² frames upsampled to 192² with the
   // stem's max-pool, against the frames as they are without it (6×6 maps
-  // either way).
+  // either way), and the latter with the cell head (the default's).
   {
     models::IntraOpThreads two(2);
-    double ms[2];
-    for (int v = 0; v < 2; ++v) {
+    double ms[3];
+    for (int v = 0; v < 3; ++v) {
       const int side = v == 0 ? 192 : 96;
       pipeline::Rng rb(11);
-      models::Backbone bb({side, 16, 10, v == 0}, &rb);
-      F img = Random(16, 3 * side * side, 12), y = F::Zero(16, 10);
-      for (int n = 0; n < 16; ++n) y(n, n % 10) = 1;
+      models::Backbone bb({side, 16, 10, v == 0, v == 2}, &rb);
+      F img = Random(16, 3 * side * side, 12), y = F::Zero(16, 10), yc = F::Zero(16, 10 * 36);
+      for (int n = 0; n < 16; ++n) y(n, n % 10) = 1, yc(n, (n % 10) * 36 + n) = 1;
       ms[v] = 1e3 * MedianSeconds(
                         [&] {
                           models::ZeroGrad<float>(&bb);
-                          bb.TrainLoss(img, y);
+                          bb.TrainLoss(img, y, v == 2 ? &yc : nullptr);
                         },
                         3);
     }
     std::printf("backbone_train_b16_192_pool_ms: %.1f\n", ms[0]);
     std::printf("backbone_train_b16_96_nopool_ms: %.1f\n", ms[1]);
+    std::printf("backbone_train_b16_96_nopool_cells_ms: %.1f\n", ms[2]);
     std::printf("backbone_train_nopool_speedup: %.2f\n", ms[0] / ms[1]);
+    std::printf("backbone_train_cell_head_cost: %.3f\n", ms[2] / ms[1]);
   }
   // LSTM step at the Baseline's size, batch 1 and 8.
   models::LSTMCell<float> lstm(3136, 512, &rng);
