@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 
@@ -12,6 +13,7 @@
 #include "data/world/scene.h"
 #include "pipeline/artifact.h"
 #include "pipeline/h5.h"
+#include "pipeline/json_config.h"
 #include "stages/formats/ai2thor.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/world/render_context.h"
@@ -216,6 +218,30 @@ TEST_F(PerceptionTest, BackboneCellHeadLearnsAndLoads) {
     models::Mat<float> maps = models::Mat<float>::Zero(1, b.value()->channels() * 4), logits;
     b.value()->CellLogitsOfMaps(maps, &logits);
     EXPECT_EQ(logits.cols(), b.value()->config().classes * 4);  // 2×2 cells
+  }
+  // The maps, a detector on them, and evaluate-detector's cell AP (per
+  // known class, a ranking AP over every cell of every val image).
+  for (const auto& spec : data::ListAllScenes(cfg)) ASSERT_TRUE(RunFeaturesStage(dir, cfg, spec, {}, &skipped).ok());
+  ASSERT_TRUE(RunDetectorStage(dir, cfg, {}, &skipped).ok());
+  {
+    auto e = EvaluateDetector(dir, cfg, 1, 0, 0.5);
+    ASSERT_TRUE(e.ok()) << e.status().ToString();
+    EXPECT_TRUE(e.value().has_cell_head);
+    ASSERT_EQ(e.value().cell_ap.size(), e.value().names.size());
+    int ranked = 0;
+    for (double ap : e.value().cell_ap)
+      if (!std::isnan(ap)) {
+        EXPECT_GE(ap, 0.0);
+        EXPECT_LE(ap, 1.0);
+        ++ranked;
+      }
+    EXPECT_GT(ranked, 0);
+    EXPECT_GT(e.value().cell_map, 0.0);
+    EXPECT_NE(DetectorEvaluationMarkdown(e.value()).find("backbone cell AP"), std::string::npos);
+    auto j = pipeline::Json::parse(DetectorEvaluationJson(e.value()));
+    EXPECT_DOUBLE_EQ(j["backbone_cell_map"].get<double>(), e.value().cell_map);
+    EXPECT_GE(j["map"].get<double>(), 0.0);
+    EXPECT_TRUE(j.contains("map_one_per_query"));
   }
   auto f = pipeline::H5File::Open(BackbonePath(dir), true);
   ASSERT_TRUE(f.value().SetAttr("/", "cell_head", int64_t{2}).ok());
