@@ -2,6 +2,7 @@ add_library(zsnav_models STATIC
   baselines/baseline_net.cc
   baselines/simple_agents.cc
   checkpoint.cc
+  nn/bf16_gemm.cc
   nn/blas.cc
   nn/detection.cc
   perception/darknet_export.cc

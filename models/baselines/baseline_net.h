@@ -174,10 +174,10 @@ class BaselineNet {
     for (int t = 0; t < T; ++t) dh[size_t(t)] = dH.middleRows(Eigen::Index(t) * B, B);
     Mat<S> dh0, dc0, zero = Mat<S>::Zero(B, c_.hidden);
     if (size_t(T) == r.lstm.size()) {
-      lstm.BackwardSequence(r.lstm, dh, zero, zero, &dxs, &dh0, &dc0, &resets);
+      lstm.BackwardSequence(r.lstm, dh, zero, zero, &dxs, &dh0, &dc0, &resets, r.wt.get());
     } else {  // a rollout cut short
       std::vector<typename LSTMCell<S>::Cache> caches(r.lstm.begin(), r.lstm.begin() + T);
-      lstm.BackwardSequence(caches, dh, zero, zero, &dxs, &dh0, &dc0, &resets);
+      lstm.BackwardSequence(caches, dh, zero, zero, &dxs, &dh0, &dc0, &resets, r.wt.get());
     }
     // dM (T·B·P, mix), through the ReLU.
     Mat<S> dm(crows, c_.mix);

@@ -11,6 +11,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "models/nn/bf16_gemm.h"
 #include "models/nn/packed_gemm.h"
 #include "models/nn/tensor.h"
 
@@ -34,23 +35,43 @@ class LSTMCell {
   }
   int hidden() const { return h_; }
   int in() const { return in_; }
+  bool UseBf16() const { return std::is_same_v<S, float> && bf16_gemm; }
 
   // The weights prepared for many forward products of few rows, valid
   // until the weights change. float with AVX-512: packed once
   // (PackedWeight; at the Baseline's size and 64 rows, 1.2x OpenBLAS, which
   // repacks W_ih at every call). Otherwise transposed copies, (in, 4H) and
   // (H, 4H), for the BLAS.
+  //
+  // With `bf16_gemm` (float only; a run-time choice, not part of the model),
+  // the three products with W_ih, which are 71% of the Baseline's
+  // arithmetic at paper sizes (x W_ih^T forward; dW_ih = dG^T X and
+  // dX = dG W_ih in BackwardSequence), run in bfloat16 with float32
+  // accumulation (models/nn/bf16_gemm.h); W_hh and everything else stay
+  // float32. BackwardSequence needs the Packed of the forward for it.
   static constexpr bool kPacked = std::is_same_v<S, float> && PackedWeight::kVectorized;
   struct Packed {
     PackedWeight ih, hh;
     Mat<S> w_ih_t, w_hh_t;
+    bool bf16_gemm = false;
+    bf16::Panels ih_bf, ih_t_bf;  // V = W_ih (forward), V = W_ih^T (dX)
   };
+  bool bf16_gemm = false;
   void Pack(Packed* t) const {
+    const bool half = UseBf16();
+    t->bf16_gemm = half;
+    if constexpr (std::is_same_v<S, float>) {
+      if (half) {
+        const Mat<S>& w = w_ih.Eff();
+        t->ih_bf.Pack(w.data(), w.cols(), int(w.rows()), int(w.cols()), /*transposed=*/false);
+        t->ih_t_bf.Pack(w.data(), w.cols(), int(w.cols()), int(w.rows()), /*transposed=*/true);
+      }
+    }
     if constexpr (kPacked) {
-      t->ih.Pack(w_ih.Eff());
+      if (!half) t->ih.Pack(w_ih.Eff());
       t->hh.Pack(w_hh.Eff());
     } else {
-      TransposeTiled(w_ih.Eff(), &t->w_ih_t);
+      if (!half) TransposeTiled(w_ih.Eff(), &t->w_ih_t);
       TransposeTiled(w_hh.Eff(), &t->w_hh_t);
     }
   }
@@ -62,11 +83,18 @@ class LSTMCell {
     const Eigen::Index n = x.rows();
     Mat<S> gates(n, 4 * h_);
     if (wt) {
+      if constexpr (std::is_same_v<S, float>) {
+        if (wt->bf16_gemm) {
+          bf16::Rows xr;
+          xr.Pack(x.data(), x.cols(), int(n), in_, /*transposed=*/false);
+          bf16::Multiply(xr, wt->ih_bf, gates.data(), gates.cols(), /*accumulate=*/false);
+        }
+      }
       if constexpr (kPacked) {
-        wt->ih.Multiply(x, &gates, false);
+        if (!wt->bf16_gemm) wt->ih.Multiply(x, &gates, false);
         wt->hh.Multiply(h, &gates, true);
       } else {
-        gates.noalias() = x * wt->w_ih_t;
+        if (!wt->bf16_gemm) gates.noalias() = x * wt->w_ih_t;
         gates.noalias() += h * wt->w_hh_t;
       }
     } else {
@@ -119,9 +147,11 @@ class LSTMCell {
   // initial state. The weight gradients are two GEMMs over all steps.
   // `resets` (optional, per step, per row): 1 where the state entering step
   // t was zeroed (a new episode began), so no gradient flows back through it.
+  // `wt`: the forward's packed weights; when they are bf16 the W_ih
+  // products run in bf16 too.
   void BackwardSequence(const std::vector<Cache>& caches, const std::vector<Mat<S>>& dh_out, const Mat<S>& dh_T,
                         const Mat<S>& dc_T, std::vector<Mat<S>>* dxs, Mat<S>* dh0, Mat<S>* dc0,
-                        const std::vector<std::vector<uint8_t>>* resets = nullptr) {
+                        const std::vector<std::vector<uint8_t>>* resets = nullptr, const Packed* wt = nullptr) {
     const size_t T = caches.size();
     ZSNAV_CHECK_EQ(dh_out.size(), T) << "LSTMCell::BackwardSequence(): steps";
     const Eigen::Index n = dh_T.rows();
@@ -139,12 +169,31 @@ class LSTMCell {
         for (Eigen::Index r = 0; r < n; ++r)
           if ((*resets)[t][size_t(r)]) dh.row(r).setZero(), dc.row(r).setZero();
     }
-    w_ih.grad.noalias() += dG.transpose() * X;
+    const bool half = wt && wt->bf16_gemm;
+    if constexpr (std::is_same_v<S, float>) {
+      if (half) {
+        const int R = int(dG.rows()), G = int(dG.cols());
+        bf16::Rows a;  // dG^T: 4H rows over the T·n steps
+        a.Pack(dG.data(), G, G, R, /*transposed=*/true);
+        bf16::Panels v;  // X^T
+        v.Pack(X.data(), X.cols(), in_, R, /*transposed=*/true);
+        bf16::Multiply(a, v, w_ih.grad.data(), w_ih.grad.cols(), /*accumulate=*/true);
+      }
+    }
+    if (!half) w_ih.grad.noalias() += dG.transpose() * X;
     w_hh.grad.noalias() += dG.transpose() * H;
     b_ih.grad.row(0) += dG.colwise().sum();
     b_hh.grad.row(0) += dG.colwise().sum();
     if (dxs) {
-      Mat<S> dX = dG * w_ih.Eff();
+      Mat<S> dX(dG.rows(), in_);
+      if constexpr (std::is_same_v<S, float>) {
+        if (half) {
+          bf16::Rows a;
+          a.Pack(dG.data(), dG.cols(), int(dG.rows()), int(dG.cols()), /*transposed=*/false);
+          bf16::Multiply(a, wt->ih_t_bf, dX.data(), dX.cols(), /*accumulate=*/false);
+        }
+      }
+      if (!half) dX.noalias() = dG * w_ih.Eff();
       dxs->resize(T);
       for (size_t t = 0; t < T; ++t) (*dxs)[t] = dX.middleRows(Eigen::Index(t) * n, n);
     }

@@ -115,12 +115,20 @@ Status BenchTrain(const BenchTrainOptions& opt) {
       w.memory_bytes += map_bytes + det_bytes;
     }
   }
-  TrainOptions o;
-  o.steps = opt.steps, o.workers = opt.workers, o.quiet = true, o.seed = 1;
-  TrainReport r;
-  Status st = TrainOn(w, s, o, &r);
+  std::vector<std::string> gemms = {opt.gemm};
+  if (opt.gemm == "both") gemms = {"fp32", "bf16"};
+  std::vector<TrainReport> reports;
+  Status st;
+  for (const std::string& g : gemms) {
+    TrainOptions o;
+    o.steps = opt.steps, o.workers = opt.workers, o.quiet = true, o.seed = 1, o.gemm = g;
+    reports.emplace_back();
+    st = TrainOn(w, s, o, &reports.back());
+    if (!st.ok()) break;
+  }
   if (w.streamed) std::filesystem::remove_all(opt.tmp);
   ZSNAV_RETURN_IF_ERROR(st);
+  const TrainReport& r = reports.back();
   const auto& m = w.Fit(s.sizes);
   std::printf("profile: %s  maps %dx%dx%d  classes %d  det_dim %d  lstm %d->%d\n", opt.profile.c_str(), channels, side,
               side, w.classes, det_dim, m.lstm_input(), m.hidden);
@@ -129,8 +137,13 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   std::printf("obs: %s  maps+detector features %.0f MB (%s)%s\n", opt.obs.c_str(), w.stream_bytes / 1e6,
               w.streamed ? "on disk, read per step" : "in memory",
               w.streamed ? ("; files written in " + std::to_string(int(write_s)) + " s").c_str() : "");
-  std::printf("steps: %lld  updates: %lld  episodes: %lld  seconds: %.2f\n", (long long)r.steps, (long long)r.updates,
-              (long long)r.episodes, r.seconds);
+  for (const TrainReport& q : reports) {
+    std::printf("gemm: %s  steps: %lld  updates: %lld  episodes: %lld  seconds: %.2f\n", q.gemm.c_str(),
+                (long long)q.steps, (long long)q.updates, (long long)q.episodes, q.seconds);
+    if (reports.size() > 1) std::printf("train_steps_per_s_%s: %.0f\n", q.gemm.c_str(), q.steps_per_s);
+  }
+  if (reports.size() > 1)
+    std::printf("bf16_speedup: %.2f  (bf16 over fp32, one run)\n", reports[1].steps_per_s / reports[0].steps_per_s);
   // This machine's one-core GEMM peak in the same run: these machines vary
   // (we measured 46 to 158 GFLOP/s on days apart), so compare the ratio.
   Eigen::setNbThreads(1);

@@ -218,6 +218,7 @@ int CmdTrain(int argc, char** argv) {
       "lr", po::value<double>(&o.lr)->default_value(0), "shared Adam learning rate (0: profile's)")(
       "targets", po::value<std::string>(&o.targets)->default_value("known"), "known | known+unknown (the UOT row)")(
       "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto (stream above 2 GiB) | memory | stream")(
+      "gemm", po::value<std::string>(&o.gemm)->default_value("auto"), "LSTM W_ih products: auto (bf16 with AVX512_BF16) | fp32 | bf16")(
       "restart-stale", po::bool_switch(&o.restart_stale), "a --out trained on other perception: move it aside, train anew")(
       "checkpoint-every", po::value<int64_t>(&o.checkpoint_every)->default_value(0), "steps (0: a tenth of the budget)")(
       "quiet", "no progress lines");
@@ -229,10 +230,10 @@ int CmdTrain(int argc, char** argv) {
   Status s = stages::Train(o, &r);
   if (!s.ok()) return Fail(s);
   const auto& last = r.curve.empty() ? stages::CurveRow{} : r.curve.back();
-  std::printf("trained: %s\nsteps: %lld (this run %lld in %.1f s)\nepisodes: %lld\ntrain_steps_per_s: %.0f\n"
+  std::printf("trained: %s\nsteps: %lld (this run %lld in %.1f s)\nepisodes: %lld\ngemm: %s\ntrain_steps_per_s: %.0f\n"
               "last window: reward %.3f, SR %.1f%%, length %.1f\npeak_rss_mb: %.0f\n",
               o.out.c_str(), (long long)r.steps, (long long)(r.steps - r.start_step), r.seconds, (long long)r.episodes,
-              r.steps_per_s, last.reward, last.success, last.length, r.peak_rss_kb / 1024.0);
+              r.gemm.c_str(), r.steps_per_s, last.reward, last.success, last.length, r.peak_rss_kb / 1024.0);
   return 0;
 }
 
@@ -365,6 +366,7 @@ int CmdBench(int argc, char** argv) {
       "envs", po::value<int>(&bt.envs)->default_value(0), "train: environments per worker (0: the profile's)")(
       "scenes", po::value<int>(&bt.scenes)->default_value(1), "train: rooms, each with its own random maps")(
       "obs", po::value<std::string>(&bt.obs)->default_value("memory"), "train: memory | stream (HDF5 files under --tmp)")(
+      "gemm", po::value<std::string>(&bt.gemm)->default_value("auto"), "train: auto | fp32 | bf16 | both (fp32, then bf16)")(
       "tmp", po::value<std::string>(&bt.tmp)->default_value("/tmp/zsnav-bench-train"), "train: folder for the streamed files (removed after)")(
       "train-steps", po::value<int64_t>(&bt.steps)->default_value(40000), "train: environment steps to time");
   po::positional_options_description pos;

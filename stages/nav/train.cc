@@ -289,6 +289,8 @@ Status WriteModelAttrs(pipeline::H5File* f, const Shared& sh, const Json& run, i
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "model", std::string("baseline")));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "model_config", models::BaselineConfigToJson(sh.net.config()).dump()));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "run", run.dump()));
+  // Provenance only: a run may resume in the other precision.
+  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "gemm", std::string(sh.net.lstm.bf16_gemm ? "bf16" : "fp32")));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "world", sh.world->dir));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "backbone_fingerprint", sh.world->backbone_fingerprint));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "detector_fingerprint", sh.world->detector_fingerprint));
@@ -590,6 +592,16 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   if (world.scenes.empty()) return Status::InvalidArgument("Train(): no training scene");
   if (opt.workers < 1) return Status::InvalidArgument("--workers: expected >= 1, got " + std::to_string(opt.workers));
   if (s.envs < 1 || s.rollout < 1) return Status::InvalidArgument("--envs and --rollout: expected >= 1");
+  bool bf16_gemm = false;
+  if (opt.gemm == "bf16") {
+    if (!models::bf16::Supported())
+      return Status::InvalidArgument("--gemm bf16: this CPU has no AVX512_BF16 (use fp32 or auto)");
+    bf16_gemm = true;
+  } else if (opt.gemm == "auto") {
+    bf16_gemm = models::bf16::Supported();
+  } else if (opt.gemm != "fp32") {
+    return Status::InvalidArgument("--gemm: expected auto | fp32 | bf16, got '" + opt.gemm + "'");
+  }
   std::vector<int> kinds;
   if (opt.targets == "known")
     kinds = {int(data::TargetKind::kKnown)};
@@ -611,6 +623,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   sh.opt = &opt;
   pipeline::Rng init(pipeline::SplitSeed(opt.seed, "baseline-init", 0));
   sh.net = Net(world.Fit(s.sizes), &init);
+  sh.net.lstm.bf16_gemm = bf16_gemm;
   sh.params = models::CollectParams<float>(&sh.net);
   models::AdamOptions ao;
   ao.lr = s.lr;
@@ -720,6 +733,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   report->peak_rss_kb = PeakRssKb();
   report->curve = curve;
   report->kinds_trained = sh.kinds;
+  report->gemm = sh.net.lstm.bf16_gemm ? "bf16" : "fp32";
   return Status::Ok();
 }
 

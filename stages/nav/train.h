@@ -56,7 +56,10 @@ struct TrainOptions {
   int64_t checkpoint_every = 0, log_every = 0;  // 0: a tenth, a hundredth of the budget
   std::string targets = "known";  // "known" (the paper's Baseline) or "known+unknown" (its UOT row)
   std::string obs = "auto";       // observations: auto | memory | stream (NavWorld's ObsStore)
-  bool restart_stale = false;     // a CKPT of other perception: move it aside and start anew (else refused)
+  // The LSTM's W_ih products: auto (bf16 on a CPU with AVX512_BF16, else
+  // fp32) | fp32 | bf16 (bfloat16 operands, float32 sums; models/nn/bf16_gemm.h).
+  std::string gemm = "auto";
+  bool restart_stale = false;  // a CKPT of other perception: move it aside and start anew (else refused)
   bool quiet = false;
   // Tests: train on these episodes (scene = index among the training
   // scenes), cycled per worker, instead of sampled ones.
@@ -76,6 +79,7 @@ struct TrainReport {
   int64_t peak_rss_kb = 0;
   std::vector<CurveRow> curve;
   std::vector<int> kinds_trained;  // target kinds of every episode started (tests: never unseen)
+  std::string gemm;                // the precision the run used: fp32 | bf16
 };
 
 // Trains on the world's training scenes (--world), resuming from --out.

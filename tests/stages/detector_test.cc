@@ -114,7 +114,9 @@ TEST_F(DetectorTest, OverfitsAFewTrainingFrames) {
     const double t = double(s->targets.size());
     ce_norm += t + w.no_object * (ds.net.queries - t), nb += t;
   }
-  for (int step = 0; step < 500; ++step) {
+  // 800 steps: at 500 a class with two boxes was still missed on one CPU
+  // (AMD EPYC with AVX512_BF16, 2026-12-17), everything else at AP 1.
+  for (int step = 0; step < 800; ++step) {
     models::ZeroGrad<float>(&det);
     for (size_t n = 0; n < picked.size(); ++n) det.TrainImage(maps[n].data(), picked[n]->targets, w, ce_norm, nb);
     models::ClipGradNorm(params, 1.0);
@@ -129,7 +131,10 @@ TEST_F(DetectorTest, OverfitsAFewTrainingFrames) {
     gts.push_back(picked[n]->truths);
   }
   auto ap = models::AveragePrecision(dets, gts, ds.net.classes, 0.5);
-  EXPECT_GT(ap.mean, 0.9);
+  std::string per_class;
+  for (size_t k = 0; k < ap.ap.size(); ++k)
+    if (ap.positives[k] > 0) per_class += " " + std::to_string(k) + ":" + std::to_string(ap.ap[k]);
+  EXPECT_GT(ap.mean, 0.9) << "per class (index:AP)" << per_class;
 }
 
 TEST_F(DetectorTest, StagesAreDeterministicAndBuffersHaveTheirShapes) {

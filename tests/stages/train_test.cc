@@ -63,6 +63,7 @@ class TrainTest : public ::testing::Test {
     ZSNAV_SKIP_WITHOUT_OSMESA();
     world_ = testing::PerceivedTinyWorld();
   }
+  void ResumeEqualsUninterrupted(const std::string& gemm);
   TrainOptions Options(const std::string& out, int64_t steps, int workers = 1) {
     TrainOptions o;
     o.world = world_, o.out = out, o.steps = steps, o.workers = workers, o.quiet = true;
@@ -131,14 +132,30 @@ TEST_F(TrainTest, StrictlyZeroShotTargets) {
   }
 }
 
+// In both precisions of the LSTM's W_ih products (bf16 where the CPU has
+// AVX512_BF16).
 TEST_F(TrainTest, ResumeEqualsUninterruptedForOneWorker) {
-  const std::string dir = testing::FreshDir("train_resume");
+  for (const std::string gemm : {"fp32", "bf16"}) {
+    if (gemm == "bf16" && !models::bf16::Supported()) continue;
+    SCOPED_TRACE("gemm " + gemm);
+    ResumeEqualsUninterrupted(gemm);
+  }
+}
+
+void TrainTest::ResumeEqualsUninterrupted(const std::string& gemm) {
+  const std::string dir = testing::FreshDir("train_resume_" + gemm);
+  auto opts = [&](const std::string& out, int64_t steps) {
+    TrainOptions o = Options(out, steps);
+    o.gemm = gemm;
+    return o;
+  };
   TrainReport r;
-  ASSERT_TRUE(Train(Options(dir + "/a.h5", 6400), &r).ok());
-  TrainOptions half = Options(dir + "/b.h5", 3200);
+  ASSERT_TRUE(Train(opts(dir + "/a.h5", 6400), &r).ok());
+  EXPECT_EQ(r.gemm, gemm);
+  TrainOptions half = opts(dir + "/b.h5", 3200);
   ASSERT_TRUE(Train(half, &r).ok());
   EXPECT_EQ(r.steps, 3200);
-  TrainOptions rest = Options(dir + "/b.h5", 6400);
+  TrainOptions rest = opts(dir + "/b.h5", 6400);
   ASSERT_TRUE(Train(rest, &r).ok());
   EXPECT_EQ(r.start_step, 3200);
   EXPECT_EQ(r.steps, 6400);
@@ -146,15 +163,52 @@ TEST_F(TrainTest, ResumeEqualsUninterruptedForOneWorker) {
   ASSERT_EQ(a.size(), b.size());
   for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(a[i] == b[i]) << "parameter " << i << " differs";
   // Another run's options are refused, naming both.
-  TrainOptions other = Options(dir + "/b.h5", 9600);
+  TrainOptions other = opts(dir + "/b.h5", 9600);
   other.targets = "known+unknown";
   Status s = Train(other, &r);
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.ToString().find("known+unknown"), std::string::npos) << s.ToString();
   // Same seed, same bytes: a second uninterrupted run equals the first.
-  ASSERT_TRUE(Train(Options(dir + "/c.h5", 6400), &r).ok());
+  ASSERT_TRUE(Train(opts(dir + "/c.h5", 6400), &r).ok());
   auto c = Params(dir + "/c.h5");
   for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(a[i] == c[i]);
+  // The checkpoint records the precision.
+  auto f = pipeline::H5File::Open(dir + "/a.h5");
+  ASSERT_TRUE(f.ok());
+  EXPECT_EQ(f.value().GetAttrString("/", "gemm").value(), gemm);
+}
+
+// bf16 changes the arithmetic (the runs differ); a precision other than
+// auto, fp32 or bf16 is refused, naming the option.
+TEST_F(TrainTest, GemmPrecisionIsARunSetting) {
+  const std::string dir = testing::FreshDir("train_gemm");
+  TrainReport r;
+  TrainOptions bad = Options(dir + "/x.h5", 640);
+  bad.gemm = "fp16";
+  Status s = Train(bad, &r);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.ToString().find("--gemm"), std::string::npos) << s.ToString();
+  EXPECT_NE(s.ToString().find("fp16"), std::string::npos) << s.ToString();
+  TrainOptions autoo = Options(dir + "/auto.h5", 640);
+  ASSERT_TRUE(Train(autoo, &r).ok());
+  EXPECT_EQ(r.gemm, models::bf16::Supported() ? "bf16" : "fp32");
+  if (!models::bf16::Supported()) {
+    TrainOptions half = Options(dir + "/half.h5", 640);
+    half.gemm = "bf16";
+    s = Train(half, &r);
+    ASSERT_FALSE(s.ok());
+    EXPECT_NE(s.ToString().find("AVX512_BF16"), std::string::npos) << s.ToString();
+    return;
+  }
+  TrainOptions full = Options(dir + "/fp32.h5", 3200), half = Options(dir + "/bf16.h5", 3200);
+  full.gemm = "fp32", half.gemm = "bf16";
+  TrainReport rf, rh;
+  ASSERT_TRUE(Train(full, &rf).ok());
+  ASSERT_TRUE(Train(half, &rh).ok());
+  auto a = Params(full.out), b = Params(half.out);
+  bool differ = false;
+  for (size_t i = 0; i < a.size(); ++i) differ |= !(a[i] == b[i]);
+  EXPECT_TRUE(differ) << "bf16 and fp32 trained the same bytes: the bf16 path did not run";
 }
 
 TEST_F(TrainTest, BaselineOverfitsOneEpisode) {
