@@ -34,7 +34,7 @@ pipeline::Status BenchBackbone(int reps);
 // workers per second, after a warm-up).
 struct BenchTrainOptions {
   std::string model = "baseline", profile = "paper", obs = "memory", tmp = "/tmp/zsnav-bench-train";
-  std::string gemm = "auto";  // auto | fp32 | bf16 (TrainOptions::gemm), or both: fp32 then bf16 in one run
+  std::string gemm = "fp32";  // fp32 | bf16 (TrainOptions::gemm), or both: fp32 then bf16 in one run
   int workers = 2, envs = 0, scenes = 1;
   int64_t steps = 40000;
 };

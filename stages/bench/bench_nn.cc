@@ -8,6 +8,7 @@
 
 #include "graph/sparse_ops.h"
 #include "models/nn/attention.h"
+#include "models/nn/bf16_gemm.h"
 #include "models/nn/conv.h"
 #include "models/nn/layers.h"
 #include "models/nn/losses.h"
@@ -188,6 +189,56 @@ pipeline::Status BenchNn() {
     F xi = Random(B, 3136, 5), h = F::Zero(B, 512), cc = F::Zero(B, 512), hn, cn;
     t = MedianSeconds([&] { lstm.Forward(xi, h, cc, &hn, &cn, nullptr); }, 21);
     std::printf("lstm_step_b%d_us: %.1f\n", B, t * 1e6);
+  }
+  // The LSTM's three W_ih products at the paper-size trainer's shapes (one
+  // worker: 64 environments, rollout 20, so 1,280 rows backwards), float32
+  // (the packed forward, OpenBLAS backwards) against bf16 (models/nn/
+  // bf16_gemm.h), the bf16 times including the packing of their operands.
+  {
+    const int M = 64, R = 1280, K = 3136, N = 2048;
+    const F w = Random(N, K, 8), x = Random(M, K, 9), dg = Random(R, N, 10), X = Random(R, K, 11);
+    F y(M, N), dw = F::Zero(N, K), dx(R, K);
+    models::PackedWeight pw(w);
+    models::bf16::Panels v, vt;
+    v.Pack(w.data(), K, N, K, false);
+    vt.Pack(w.data(), K, K, N, true);
+    const double fwd_flop = 2.0 * M * K * N, bwd_flop = 2.0 * R * K * N;
+    const double f32[3] = {MedianSeconds([&] { pw.Multiply(x, &y, false); }, 9),
+                           MedianSeconds([&] { dw.noalias() += dg.transpose() * X; }, 3),
+                           MedianSeconds([&] { dx.noalias() = dg * w; }, 3)};
+    const double b16[3] = {MedianSeconds(
+                               [&] {
+                                 models::bf16::Rows a;
+                                 a.Pack(x.data(), K, M, K, false);
+                                 models::bf16::Multiply(a, v, y.data(), N, false);
+                               },
+                               9),
+                           MedianSeconds(
+                               [&] {
+                                 models::bf16::Rows a;
+                                 models::bf16::Panels xv;
+                                 a.Pack(dg.data(), N, N, R, true);
+                                 xv.Pack(X.data(), K, K, R, true);
+                                 models::bf16::Multiply(a, xv, dw.data(), K, true);
+                               },
+                               3),
+                           MedianSeconds(
+                               [&] {
+                                 models::bf16::Rows a;
+                                 a.Pack(dg.data(), N, R, N, false);
+                                 models::bf16::Multiply(a, vt, dx.data(), K, false);
+                               },
+                               3)};
+    const char* names[3] = {"fwd_64", "dw_1280", "dx_1280"};
+    for (int q = 0; q < 3; ++q) {
+      const double flop = q == 0 ? fwd_flop : bwd_flop;
+      std::printf("lstm_wih_%s_fp32_gflops: %.1f\n", names[q], flop / f32[q] / 1e9);
+      std::printf("lstm_wih_%s_bf16_gflops: %.1f\n", names[q], flop / b16[q] / 1e9);
+    }
+    // One rollout's W_ih work: 20 forwards, one dW and one dX.
+    const double t32 = 20 * f32[0] + f32[1] + f32[2], t16 = 20 * b16[0] + b16[1] + b16[2];
+    std::printf("bf16_kernel: %s\n", models::bf16::Supported() ? "avx512_bf16" : "portable (no AVX512_BF16)");
+    std::printf("lstm_wih_rollout_bf16_speedup: %.2f\n", t32 / t16);
   }
   // DETR-size transformer layers (d 256, 8 heads, FFN 2048): encoder over
   // the 49 tokens of a 7x7 map, decoder of 100 queries over them.

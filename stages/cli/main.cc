@@ -218,7 +218,7 @@ int CmdTrain(int argc, char** argv) {
       "lr", po::value<double>(&o.lr)->default_value(0), "shared Adam learning rate (0: profile's)")(
       "targets", po::value<std::string>(&o.targets)->default_value("known"), "known | known+unknown (the UOT row)")(
       "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto (stream above 2 GiB) | memory | stream")(
-      "gemm", po::value<std::string>(&o.gemm)->default_value("auto"), "LSTM W_ih products: auto (bf16 with AVX512_BF16) | fp32 | bf16")(
+      "gemm", po::value<std::string>(&o.gemm)->default_value("fp32"), "LSTM W_ih products: fp32 | bf16 (AVX512_BF16 CPUs)")(
       "restart-stale", po::bool_switch(&o.restart_stale), "a --out trained on other perception: move it aside, train anew")(
       "checkpoint-every", po::value<int64_t>(&o.checkpoint_every)->default_value(0), "steps (0: a tenth of the budget)")(
       "quiet", "no progress lines");
@@ -366,7 +366,7 @@ int CmdBench(int argc, char** argv) {
       "envs", po::value<int>(&bt.envs)->default_value(0), "train: environments per worker (0: the profile's)")(
       "scenes", po::value<int>(&bt.scenes)->default_value(1), "train: rooms, each with its own random maps")(
       "obs", po::value<std::string>(&bt.obs)->default_value("memory"), "train: memory | stream (HDF5 files under --tmp)")(
-      "gemm", po::value<std::string>(&bt.gemm)->default_value("auto"), "train: auto | fp32 | bf16 | both (fp32, then bf16)")(
+      "gemm", po::value<std::string>(&bt.gemm)->default_value("fp32"), "train: fp32 | bf16 | both (fp32, then bf16)")(
       "tmp", po::value<std::string>(&bt.tmp)->default_value("/tmp/zsnav-bench-train"), "train: folder for the streamed files (removed after)")(
       "train-steps", po::value<int64_t>(&bt.steps)->default_value(40000), "train: environment steps to time");
   po::positional_options_description pos;

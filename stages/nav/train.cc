@@ -595,12 +595,10 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   bool bf16_gemm = false;
   if (opt.gemm == "bf16") {
     if (!models::bf16::Supported())
-      return Status::InvalidArgument("--gemm bf16: this CPU has no AVX512_BF16 (use fp32 or auto)");
+      return Status::InvalidArgument("--gemm bf16: this CPU has no AVX512_BF16 (use fp32)");
     bf16_gemm = true;
-  } else if (opt.gemm == "auto") {
-    bf16_gemm = models::bf16::Supported();
   } else if (opt.gemm != "fp32") {
-    return Status::InvalidArgument("--gemm: expected auto | fp32 | bf16, got '" + opt.gemm + "'");
+    return Status::InvalidArgument("--gemm: expected fp32 | bf16, got '" + opt.gemm + "'");
   }
   std::vector<int> kinds;
   if (opt.targets == "known")

@@ -56,9 +56,12 @@ struct TrainOptions {
   int64_t checkpoint_every = 0, log_every = 0;  // 0: a tenth, a hundredth of the budget
   std::string targets = "known";  // "known" (the paper's Baseline) or "known+unknown" (its UOT row)
   std::string obs = "auto";       // observations: auto | memory | stream (NavWorld's ObsStore)
-  // The LSTM's W_ih products: auto (bf16 on a CPU with AVX512_BF16, else
-  // fp32) | fp32 | bf16 (bfloat16 operands, float32 sums; models/nn/bf16_gemm.h).
-  std::string gemm = "auto";
+  // The LSTM's W_ih products: fp32 | bf16 (bfloat16 operands, float32
+  // sums, models/nn/bf16_gemm.h; CPUs with AVX512_BF16). bf16 is faster
+  // (bench train, one run: ×1.36 at paper sizes, ×1.15 at default) but
+  // not the default: at default, three seeds of each on the default thor
+  // world gave bf16 a lower best val SR every time (README).
+  std::string gemm = "fp32";
   bool restart_stale = false;  // a CKPT of other perception: move it aside and start anew (else refused)
   bool quiet = false;
   // Tests: train on these episodes (scene = index among the training

@@ -178,8 +178,8 @@ void TrainTest::ResumeEqualsUninterrupted(const std::string& gemm) {
   EXPECT_EQ(f.value().GetAttrString("/", "gemm").value(), gemm);
 }
 
-// bf16 changes the arithmetic (the runs differ); a precision other than
-// auto, fp32 or bf16 is refused, naming the option.
+// fp32 is the default; bf16 changes the arithmetic (the runs differ); a
+// precision other than fp32 or bf16 is refused, naming the option.
 TEST_F(TrainTest, GemmPrecisionIsARunSetting) {
   const std::string dir = testing::FreshDir("train_gemm");
   TrainReport r;
@@ -189,9 +189,8 @@ TEST_F(TrainTest, GemmPrecisionIsARunSetting) {
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.ToString().find("--gemm"), std::string::npos) << s.ToString();
   EXPECT_NE(s.ToString().find("fp16"), std::string::npos) << s.ToString();
-  TrainOptions autoo = Options(dir + "/auto.h5", 640);
-  ASSERT_TRUE(Train(autoo, &r).ok());
-  EXPECT_EQ(r.gemm, models::bf16::Supported() ? "bf16" : "fp32");
+  ASSERT_TRUE(Train(Options(dir + "/default.h5", 640), &r).ok());
+  EXPECT_EQ(r.gemm, "fp32");
   if (!models::bf16::Supported()) {
     TrainOptions half = Options(dir + "/half.h5", 640);
     half.gemm = "bf16";
