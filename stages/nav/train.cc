@@ -529,7 +529,7 @@ TrainSettings TrainFor(const data::WorldConfig& cfg) {
   models::BaselineConfig& m = s.sizes;
   if (cfg.profile == "tiny") {
     m.img_emb = 16, m.tgt_emb = 16, m.det_emb = 16, m.act_emb = 6, m.mix = 8, m.hidden = 64;
-    s.steps = 300000, s.envs = 8, s.rollout = 10, s.lr = 5e-4;
+    s.steps = 300000, s.envs = 8, s.rollout = 10, s.lr = 3e-3;
   } else if (cfg.profile == "default") {
     m.img_emb = 32, m.tgt_emb = 32, m.det_emb = 32, m.act_emb = 10, m.mix = 16, m.hidden = 256;
     s.steps = 2000000, s.envs = 8, s.rollout = 20, s.lr = 3e-4;
