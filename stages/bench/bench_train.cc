@@ -165,8 +165,8 @@ Status BenchTrain(const BenchTrainOptions& opt) {
     const double achieved = flop * r.steps_per_s / 1e9;
     std::printf("gemm_mflop_per_env_step: %.1f\n", flop / 1e6);
     std::printf("train_gemm_gflops: %.1f\n", achieved);
-    std::printf("train_gemm_fraction_of_peak: %.2f  (over %d workers at the one-core peak)\n",
-                achieved / (gemm * opt.workers), opt.workers);
+    std::printf("train_gemm_fraction_of_peak: %.2f  (over %d workers at the one-core fp32 peak; %s run)\n",
+                achieved / (gemm * opt.workers), opt.workers, r.gemm.c_str());
   }
   std::printf("peak_rss_mb: %.0f\n", r.peak_rss_kb / 1024.0);
   std::printf("train_steps_per_s: %.0f\n", r.steps_per_s);
