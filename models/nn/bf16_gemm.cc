@@ -166,7 +166,7 @@ void Multiply(const Rows& a, const Panels& v, float* c, int64_t ldc, bool accumu
 }
 
 void MultiplyReference(const Rows& a, const Panels& v, float* c, int64_t ldc, bool accumulate) {
-  ZSNAV_CHECK_EQ(a.k, v.k) << "bf16::Multiply(): inner widths";
+  ZSNAV_CHECK_EQ(a.k, v.k) << "bf16::MultiplyReference(): inner widths";
   for (int i = 0; i < a.m; ++i)
     for (int j = 0; j < v.n; ++j) {
       double s = 0;
