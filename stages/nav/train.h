@@ -59,8 +59,8 @@ struct TrainOptions {
   // The LSTM's W_ih products: fp32 | bf16 (bfloat16 operands, float32
   // sums, models/nn/bf16_gemm.h; CPUs with AVX512_BF16). bf16 is faster
   // (bench train, one run: ×1.36 at paper sizes, ×1.15 at default) but
-  // not the default: at default, three seeds of each on the default thor
-  // world gave bf16 a lower best val SR every time (README).
+  // not the default: at default, five seeds of each on the default thor
+  // world gave bf16 the lower best val SR in four (README).
   std::string gemm = "fp32";
   bool restart_stale = false;  // a CKPT of other perception: move it aside and start anew (else refused)
   bool quiet = false;
