@@ -275,6 +275,8 @@ void WithWorkersPaused(Shared* sh, int workers, Fn f) {
 
 std::string Key(int w, const std::string& k) { return "worker" + std::to_string(w) + "/" + k; }
 
+const char* GemmName(const Net& net) { return net.lstm.bf16_gemm ? "bf16" : "fp32"; }
+
 Json RunJson(const Shared& sh) {
   return {{"model", "baseline"},
           {"model_config", models::BaselineConfigToJson(sh.net.config())},
@@ -290,7 +292,7 @@ Status WriteModelAttrs(pipeline::H5File* f, const Shared& sh, const Json& run, i
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "model_config", models::BaselineConfigToJson(sh.net.config()).dump()));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "run", run.dump()));
   // Provenance only: a run may resume in the other precision.
-  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "gemm", std::string(sh.net.lstm.bf16_gemm ? "bf16" : "fp32")));
+  ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "gemm", std::string(GemmName(sh.net))));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "world", sh.world->dir));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "backbone_fingerprint", sh.world->backbone_fingerprint));
   ZSNAV_RETURN_IF_ERROR(f->SetAttr("/", "detector_fingerprint", sh.world->detector_fingerprint));
@@ -731,7 +733,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   report->peak_rss_kb = PeakRssKb();
   report->curve = curve;
   report->kinds_trained = sh.kinds;
-  report->gemm = sh.net.lstm.bf16_gemm ? "bf16" : "fp32";
+  report->gemm = GemmName(sh.net);
   return Status::Ok();
 }
 
