@@ -25,8 +25,18 @@
 // queries from seeing them and each group from seeing the others.
 // Inference has the matching queries alone.
 //
-// The detector has an output for each known class and for no-object, none
-// for unlabeled objects: unknown and unseen classes are background to it.
+// With `focal` (Deformable DETR's and DINO's classification): the class
+// head has one sigmoid output per known class and no no-object column; the
+// class loss is the sigmoid focal loss (Lin et al. 2017; α 0.25, γ 2) over
+// every (query, class) pair, summed and divided by the batch's boxes, and
+// the matching's class cost is its positive minus its negative term for the
+// target's class. Unmatched queries are negatives of every class, and
+// confident wrong ones weigh most, where the softmax's no-object weight of
+// 0.1 pushes them all alike.
+//
+// The detector has an output for each known class (and, with the softmax,
+// one for no-object), none for unlabeled objects: unknown and unseen classes
+// are background to it.
 #pragma once
 
 #include <algorithm>
@@ -52,6 +62,7 @@ struct DetectorConfig {
   bool anchors = true;
   int dn_groups = 0;  // denoising groups in training (0: none)
   double dn_box_noise = 0.4, dn_label_noise = 0.2;
+  bool focal = false;  // sigmoid focal classification (K outputs) instead of the softmax (K + 1)
 };
 
 // A ground-truth box: known-class index and (cx, cy, w, h) in [0, 1].
@@ -63,6 +74,14 @@ struct DetTarget {
 struct SetLossWeights {
   double ce = 1, l1 = 5, giou = 2, no_object = 0.1;
   double cost_class = 1, cost_l1 = 5, cost_giou = 2;
+  bool focal = false;  // the logits are sigmoid scores per class (DetectorConfig::focal)
+  double alpha = 0.25, gamma = 2;
+  // Deformable DETR's weights for the focal loss: class 2, L1 5, GIoU 2, class cost 2.
+  static SetLossWeights Focal() {
+    SetLossWeights w;
+    w.focal = true, w.ce = 2, w.cost_class = 2;
+    return w;
+  }
 };
 
 // One image's set loss against one decoder layer's predictions.
@@ -73,6 +92,23 @@ struct SetLossTerms {
 };
 
 inline double Sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
+
+// The sigmoid focal loss of one logit against target t ∈ {0, 1} and its
+// derivative in the logit.
+inline double FocalTerm(double x, bool t, double alpha, double gamma, double* dx) {
+  const double p = Sigmoid(x);
+  // log p and log(1 − p) from the logit, exact far into the tails.
+  const double logp = x >= 0 ? -std::log1p(std::exp(-x)) : x - std::log1p(std::exp(x));
+  const double log1mp = logp - x;
+  if (t) {
+    const double m = std::pow(1 - p, gamma);
+    *dx = alpha * m * (gamma * p * logp - (1 - p));
+    return -alpha * m * logp;
+  }
+  const double m = std::pow(p, gamma);
+  *dx = (1 - alpha) * m * (p - gamma * (1 - p) * log1mp);
+  return -(1 - alpha) * m * log1mp;
+}
 
 template <typename S>
 Mat<double> SoftmaxRows(const Mat<S>& logits) {
@@ -89,14 +125,27 @@ Mat<double> SoftmaxRows(const Mat<S>& logits) {
 // The loss of a fixed assignment: row q has class cls[q] (K1 − 1:
 // no-object, weighted w.no_object), and each (row, target) pair an L1 and
 // a GIoU term against that target's box. `prob` is the softmax of the logits.
+// With w.focal, `logits` are the raw scores (prob unused, cls[q] = K: no
+// class) and the class loss is the focal loss over every pair, divided by
+// num_boxes (ce_norm unused).
 template <typename S>
-void AssignedLoss(const Mat<double>& prob, const Mat<S>& boxes, const std::vector<DetTarget>& targets,
-                  const std::vector<int>& cls, const std::vector<std::pair<int, int>>& pairs, const SetLossWeights& w,
-                  double ce_norm, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes, SetLossTerms* out) {
-  const int Q = int(prob.rows()), K1 = int(prob.cols());
+void AssignedLoss(const Mat<double>& prob, const Mat<S>& logits, const Mat<S>& boxes,
+                  const std::vector<DetTarget>& targets, const std::vector<int>& cls,
+                  const std::vector<std::pair<int, int>>& pairs, const SetLossWeights& w, double ce_norm,
+                  double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes, SetLossTerms* out) {
+  const int Q = int(logits.rows()), K1 = int(logits.cols());
   dlogits->setZero(Q, K1);
   dboxes->setZero(Q, 4);
   for (int q = 0; q < Q; ++q) {
+    if (w.focal) {
+      const double s = w.ce / num_boxes;
+      for (int k = 0; k < K1; ++k) {
+        double dx = 0;
+        out->ce += s * FocalTerm(double(logits(q, k)), k == cls[size_t(q)], w.alpha, w.gamma, &dx);
+        (*dlogits)(q, k) = S(s * dx);
+      }
+      continue;
+    }
     const double wq = cls[size_t(q)] == K1 - 1 ? w.no_object : 1.0, s = w.ce * wq / ce_norm;
     out->ce += -s * std::log(std::max(prob(q, cls[size_t(q)]), 1e-300));
     for (int k = 0; k < K1; ++k) (*dlogits)(q, k) = S(s * (prob(q, k) - (k == cls[size_t(q)] ? 1.0 : 0.0)));
@@ -128,7 +177,7 @@ SetLossTerms SetLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vecto
                      const SetLossWeights& w, double ce_norm, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes) {
   const int Q = int(logits.rows()), K1 = int(logits.cols()), T = int(targets.size());
   ZSNAV_CHECK_LE(T, Q) << "SetLoss(): more targets than queries";
-  const Mat<double> prob = SoftmaxRows(logits);
+  const Mat<double> prob = w.focal ? Mat<double>() : SoftmaxRows(logits);
   SetLossTerms out;
   if (T > 0) {
     Mat<double> cost(T, Q);
@@ -139,19 +188,26 @@ SetLossTerms SetLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vecto
         for (int k = 0; k < 4; ++k) l1 += std::fabs(double(boxes(q, k)) - targets[size_t(t)].cxcywh[size_t(k)]);
         const Box qb =
             CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
-        cost(t, q) =
-            -w.cost_class * prob(q, targets[size_t(t)].cls) + w.cost_l1 * l1 - w.cost_giou * Giou(qb, tb, nullptr);
+        double cls_cost = 0;
+        if (w.focal) {  // Deformable DETR's: the focal loss's positive term minus its negative one
+          double unused = 0;
+          const double x = double(logits(q, targets[size_t(t)].cls));
+          cls_cost = FocalTerm(x, true, w.alpha, w.gamma, &unused) - FocalTerm(x, false, w.alpha, w.gamma, &unused);
+        } else {
+          cls_cost = -prob(q, targets[size_t(t)].cls);
+        }
+        cost(t, q) = w.cost_class * cls_cost + w.cost_l1 * l1 - w.cost_giou * Giou(qb, tb, nullptr);
       }
     }
     out.match = HungarianMatch(cost);
   }
-  std::vector<int> cls(size_t(Q), K1 - 1);
+  std::vector<int> cls(size_t(Q), w.focal ? K1 : K1 - 1);  // no-object, or no class
   std::vector<std::pair<int, int>> pairs;
   for (int t = 0; t < T; ++t) {
     cls[size_t(out.match[size_t(t)])] = targets[size_t(t)].cls;
     pairs.push_back({out.match[size_t(t)], t});
   }
-  AssignedLoss(prob, boxes, targets, cls, pairs, w, ce_norm, num_boxes, dlogits, dboxes, &out);
+  AssignedLoss(prob, logits, boxes, targets, cls, pairs, w, ce_norm, num_boxes, dlogits, dboxes, &out);
   return out;
 }
 
@@ -169,7 +225,8 @@ SetLossTerms DenoiseLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::v
     for (int t = 0; t < T; ++t) cls[size_t(g * T + t)] = targets[size_t(t)].cls, pairs.push_back({g * T + t, t});
   SetLossTerms out;
   const double norm = double(groups) * num_boxes;
-  AssignedLoss(SoftmaxRows(logits), boxes, targets, cls, pairs, w, norm, norm, dlogits, dboxes, &out);
+  AssignedLoss(w.focal ? Mat<double>() : SoftmaxRows(logits), logits, boxes, targets, cls, pairs, w, norm, norm,
+               dlogits, dboxes, &out);
   return out;
 }
 
@@ -213,7 +270,7 @@ class Detector {
       : cfg_(c),
         proj_(c.channels, c.d, rng),
         norm_(c.d),
-        cls_(c.d, c.classes + 1, rng),
+        cls_(c.d, c.classes + (c.focal ? 0 : 1), rng),
         b1_(c.d, c.d, rng),
         b2_(c.d, c.d, rng),
         b3_(c.d, 4, rng) {
@@ -225,6 +282,9 @@ class Detector {
       label_.Init("label_enc.weight", c.classes, c.d);
       for (Eigen::Index i = 0; i < label_.value.size(); ++i) label_.value.data()[i] = S(rng->Normal());
     }
+    // Focal: every class starts at probability 0.01 (RetinaNet's prior), so
+    // the many negatives do not swamp the first steps.
+    if (c.focal) cls_.bias.value.setConstant(S(-std::log((1 - 0.01) / 0.01)));
     pos_ = SinePositionEmbedding<S>(c.map_side, c.map_side, c.d / 2);
     anchor_logit_ = Mat<S>::Zero(c.queries, 4);
     if (c.anchors) {
@@ -240,7 +300,7 @@ class Detector {
   }
   const DetectorConfig& config() const { return cfg_; }
   int classes() const { return cfg_.classes; }  // known classes
-  int outputs() const { return cls_.out(); }    // classes + 1 (no-object)
+  int outputs() const { return cls_.out(); }    // classes + 1 (no-object), or classes with focal
   int tokens() const { return cfg_.map_side * cfg_.map_side; }
 
   // Noised copies of `targets` (DN-DETR) from `rng`; none without targets.
@@ -495,7 +555,9 @@ class Detector {
 };
 
 // One image's detections. Postprocess is DETR's PostProcess: per query, the
-// best known class (no-object excluded) and its probability.
+// best known class (no-object excluded) and its probability. `sigmoid`:
+// the logits are a focal head's (DetectorConfig::focal), one independent
+// score per class and no no-object column.
 // PostprocessTopK is Deformable DETR's and DINO's: the k most probable
 // (query, known class) pairs of the image, so that a query unsure between
 // two classes gives a detection for each (ties: lower query, then class).
@@ -505,27 +567,33 @@ struct Detection {
   Box xyxy{0, 0, 0, 0};  // [0, 1] of the image
 };
 namespace detail {
-// One query's class probabilities (softmax over classes + no-object) and box.
+// One query's known-class scores: the softmax over classes + no-object
+// without the latter, or each class's sigmoid; and its box.
 template <typename S>
-void QueryOutput(const Mat<S>& logits, const Mat<S>& boxes, int q, std::vector<double>* p, Box* xyxy) {
+void QueryOutput(const Mat<S>& logits, const Mat<S>& boxes, int q, bool sigmoid, std::vector<double>* p, Box* xyxy) {
   const int K1 = int(logits.cols());
-  double m = -1e300, z = 0;
-  for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
   p->resize(size_t(K1));
-  for (int k = 0; k < K1; ++k) z += ((*p)[size_t(k)] = std::exp(double(logits(q, k)) - m));
-  for (double& v : *p) v /= z;
+  if (sigmoid) {
+    for (int k = 0; k < K1; ++k) (*p)[size_t(k)] = Sigmoid(double(logits(q, k)));
+  } else {
+    double m = -1e300, z = 0;
+    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
+    for (int k = 0; k < K1; ++k) z += ((*p)[size_t(k)] = std::exp(double(logits(q, k)) - m));
+    for (double& v : *p) v /= z;
+    p->pop_back();
+  }
   *xyxy = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
 }
 }  // namespace detail
 
 template <typename S>
-std::vector<Detection> PostprocessTopK(const Mat<S>& logits, const Mat<S>& boxes, int k) {
+std::vector<Detection> PostprocessTopK(const Mat<S>& logits, const Mat<S>& boxes, int k, bool sigmoid = false) {
   std::vector<Detection> all;
   std::vector<double> p;
   Box xyxy;
   for (int q = 0; q < logits.rows(); ++q) {
-    detail::QueryOutput(logits, boxes, q, &p, &xyxy);
-    for (int c = 0; c + 1 < int(p.size()); ++c) all.push_back({q, c, p[size_t(c)], xyxy});
+    detail::QueryOutput(logits, boxes, q, sigmoid, &p, &xyxy);
+    for (int c = 0; c < int(p.size()); ++c) all.push_back({q, c, p[size_t(c)], xyxy});
   }
   const size_t n = std::min(all.size(), size_t(std::max(0, k)));
   std::partial_sort(all.begin(), all.begin() + std::ptrdiff_t(n), all.end(),
@@ -537,15 +605,15 @@ std::vector<Detection> PostprocessTopK(const Mat<S>& logits, const Mat<S>& boxes
   return all;
 }
 template <typename S>
-std::vector<Detection> Postprocess(const Mat<S>& logits, const Mat<S>& boxes) {
+std::vector<Detection> Postprocess(const Mat<S>& logits, const Mat<S>& boxes, bool sigmoid = false) {
   std::vector<Detection> out;
   std::vector<double> p;
   for (int q = 0; q < logits.rows(); ++q) {
     Detection d;
     d.query = q;
     d.score = -1;
-    detail::QueryOutput(logits, boxes, q, &p, &d.xyxy);
-    for (int k = 0; k + 1 < int(p.size()); ++k)
+    detail::QueryOutput(logits, boxes, q, sigmoid, &p, &d.xyxy);
+    for (int k = 0; k < int(p.size()); ++k)
       if (p[size_t(k)] > d.score) d.score = p[size_t(k)], d.cls = k;
     out.push_back(d);
   }

@@ -39,10 +39,14 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     s.steps = 60000, s.batch = 32, s.min_pixels = 100, s.lr = 1e-4, s.clip = 0.1, s.lr_drop = 2.0 / 3;
   } else if (cfg.profile == "default") {
     // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps),
-    // image by image; batched 14.2 (18,000 steps in 21 min).
+    // image by image; batched 14.2 (18,000 steps in 21 min). The focal
+    // head: val mAP@0.5 0.230 against 0.211 for the softmax on the same
+    // maps (2026-12-17); its scores run lower, so a class is present from
+    // 0.3 (val precision / recall 0.70 / 0.63; 0.92 / 0.31 at 0.5).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
-    n.dn_groups = 3;
+    n.dn_groups = 3, n.focal = true;
     s.steps = 16000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
+    s.present_threshold = 0.3;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
@@ -104,7 +108,8 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
          {"lr_drop", s.lr_drop},
          {"min_pixels", s.min_pixels},
          {"present_threshold", s.present_threshold},
-         {"loss", "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer"}};
+         {"loss", n.focal ? "focal 2 (alpha 0.25, gamma 2) + l1 5 + giou 2, aux at every decoder layer"
+                          : "ce 1 (no-object 0.1) + l1 5 + giou 2, aux at every decoder layer"}};
   // Only denoising runs carry its keys: other runs keep their fingerprints.
   if (n.dn_groups > 0)
     j["denoising"] = {{"groups", n.dn_groups}, {"box_noise", n.dn_box_noise}, {"label_noise", n.dn_label_noise}};
@@ -190,9 +195,13 @@ StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& di
 }
 
 Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped) {
+  return RunDetectorStage(dir, cfg, DetectorFor(cfg), opt, skipped);
+}
+
+Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, DetectorSettings ds,
+                        const StageOptions& opt, bool* skipped) {
   ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "detector"));
   const data::Catalog& cat = data::Catalog::Embedded();
-  DetectorSettings ds = DetectorFor(cfg);
   ds.net.classes = static_cast<int>(cat.Targets(cfg.family, data::TargetKind::kKnown).size());
   WorldPaths w{dir};
   auto bi = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema);
@@ -237,7 +246,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   ao.eps = 1e-8;
   ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
-  models::SetLossWeights lw;
+  const models::SetLossWeights lw = ds.net.focal ? models::SetLossWeights::Focal() : models::SetLossWeights();
   const int64_t row = int64_t(ds.net.channels) * ds.net.map_side * ds.net.map_side;
   models::Mat<float> x(ds.batch, row);
   std::vector<const DetectorSample*> batch(size_t(ds.batch));
@@ -302,6 +311,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, co
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_ce", ce));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_l1", l1));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_giou", giou));
+  if (ds.net.focal) ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "focal", int64_t{1}));
   if (ds.net.dn_groups > 0) {
     ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_dn", dnl));
     ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "dn_groups", int64_t{ds.net.dn_groups}));
@@ -344,6 +354,15 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
     *a.second = int(v.value());
   }
   c.anchors = anchors != 0;
+  // Written only by focal training (absent: the softmax head).
+  if (f.HasAttr("/", "focal")) {
+    auto v = f.GetAttrInt("/", "focal");
+    if (!v.ok()) return v.status();
+    if (v.value() != 0 && v.value() != 1)
+      return Status::DataError(DetectorPath(dir) + ": attribute focal: expected 0 or 1, got " +
+                               std::to_string(v.value()));
+    c.focal = v.value() == 1;
+  }
   // Written only by denoising training (its label embedding is stored too).
   if (f.HasAttr("/", "dn_groups")) {
     auto g = f.GetAttrInt("/", "dn_groups");
@@ -364,17 +383,14 @@ struct BestQuery {
   int query = -1;
   double score = 0;
 };
-std::vector<BestQuery> BestPerClass(const models::Mat<float>& logits) {
-  const int Q = int(logits.rows()), K1 = int(logits.cols());
-  std::vector<BestQuery> best(size_t(K1 - 1));
-  for (int q = 0; q < Q; ++q) {
-    double m = -1e300, z = 0;
-    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
-    for (int k = 0; k < K1; ++k) z += std::exp(double(logits(q, k)) - m);
-    for (int k = 0; k + 1 < K1; ++k) {
-      const double p = std::exp(double(logits(q, k)) - m) / z;
-      if (p > best[size_t(k)].score) best[size_t(k)] = {q, p};
-    }
+std::vector<BestQuery> BestPerClass(const models::Detector<float>::Output& o, const models::DetectorConfig& dc) {
+  std::vector<BestQuery> best(size_t(dc.classes));
+  std::vector<double> p;
+  models::Box unused;
+  for (int q = 0; q < int(o.logits.back().rows()); ++q) {
+    models::detail::QueryOutput(o.logits.back(), o.boxes.back(), q, dc.focal, &p, &unused);
+    for (int k = 0; k < dc.classes; ++k)
+      if (p[size_t(k)] > best[size_t(k)].score) best[size_t(k)] = {q, p[size_t(k)]};
   }
   return best;
 }
@@ -426,6 +442,8 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   std::vector<std::vector<models::Detection>> dets, dets1;
   std::vector<std::vector<models::GroundTruth>> gts;
   int64_t tp = 0, fp = 0, fn = 0;
+  constexpr int kSweep = 9;  // thresholds 0.1 .. 0.9
+  int64_t stp[kSweep] = {}, sfp[kSweep] = {}, sfn[kSweep] = {};
   std::vector<int> per_scene(names.size(), 0);
   const int K = dc.classes;
   std::vector<std::vector<float>> pscore(static_cast<size_t>(K));
@@ -458,16 +476,20 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
     }
     models::Detector<float>::Output out;
     net.value().Forward(map.data(), &out, nullptr);
-    dets.push_back(models::PostprocessTopK(out.logits.back(), out.boxes.back(), kDetectionsPerImage));
-    dets1.push_back(models::Postprocess(out.logits.back(), out.boxes.back()));
+    dets.push_back(models::PostprocessTopK(out.logits.back(), out.boxes.back(), kDetectionsPerImage, dc.focal));
+    dets1.push_back(models::Postprocess(out.logits.back(), out.boxes.back(), dc.focal));
     gts.push_back(s.truths);
     // The buffers' present flags against the classes really there.
-    const auto best = BestPerClass(out.logits.back());
+    const auto best = BestPerClass(out, dc);
     std::vector<char> there(best.size(), 0);
     for (const auto& t : s.targets) there[size_t(t.cls)] = 1;
     for (size_t c = 0; c < best.size(); ++c) {
       const bool said = best[c].score >= ds.present_threshold;
       tp += said && there[c], fp += said && !there[c], fn += !said && there[c];
+      for (int k = 0; k < kSweep; ++k) {
+        const bool at = best[c].score >= 0.1 * (k + 1);
+        stp[k] += at && there[c], sfp[k] += at && !there[c], sfn[k] += !at && there[c];
+      }
     }
   }
   e.images = int(dets.size());
@@ -479,6 +501,11 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   e.ap_larger = models::AveragePrecision(dets, gts, dc.classes, iou, {cell, std::numeric_limits<double>::infinity()});
   e.precision = tp + fp ? double(tp) / double(tp + fp) : 0.0;
   e.recall = tp + fn ? double(tp) / double(tp + fn) : 0.0;
+  for (int k = 0; k < kSweep; ++k) {
+    e.sweep_threshold.push_back(0.1 * (k + 1));
+    e.sweep_precision.push_back(stp[k] + sfp[k] ? double(stp[k]) / double(stp[k] + sfp[k]) : 0.0);
+    e.sweep_recall.push_back(stp[k] + sfn[k] ? double(stp[k]) / double(stp[k] + sfn[k]) : 0.0);
+  }
   auto mean = [](const std::vector<double>& v) {
     double sum = 0;
     int n = 0;
@@ -518,6 +545,12 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
   std::snprintf(line, sizeof(line), "%s split, %d images; object buffers' present flags: precision %.3f, recall %.3f\n",
                 e.split.c_str(), e.images, e.precision, e.recall);
   md += line;
+  md += "present flags by threshold (precision/recall):";
+  for (size_t k = 0; k < e.sweep_threshold.size(); ++k) {
+    std::snprintf(line, sizeof(line), " %.1f %.2f/%.2f", e.sweep_threshold[k], e.sweep_precision[k], e.sweep_recall[k]);
+    md += line;
+  }
+  md += "\n";
   auto boxes = [](const models::ApResult& r) {
     int n = 0;
     for (int p : r.positives) n += p;
@@ -552,7 +585,9 @@ std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
          {"per_class", per},
          {"backbone_presence_map", e.presence_map},
          {"present_precision", e.precision},
-         {"present_recall", e.recall}};
+         {"present_recall", e.recall},
+         {"present_sweep",
+          {{"threshold", e.sweep_threshold}, {"precision", e.sweep_precision}, {"recall", e.sweep_recall}}}};
   if (e.has_cell_head) j["backbone_cell_map"] = e.cell_map;
   return j.dump(2);
 }
@@ -612,7 +647,7 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
     ZSNAV_RETURN_IF_ERROR(ff.ReadBlock("/features", hsize_t(s), Dims{1, hsize_t(row)}, x.data()));
     models::Detector<float>::Output o;
     net.value().Forward(x.data(), &o, nullptr);
-    const auto best = BestPerClass(o.logits.back());
+    const auto best = BestPerClass(o, dc);
     bool depth_read = false;
     for (int c = 0; c < dc.classes; ++c) {
       const BestQuery& bq = best[size_t(c)];

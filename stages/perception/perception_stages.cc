@@ -33,12 +33,15 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
     s.input = 224, s.width = 64, s.steps = 20000, s.batch = 32, s.lr_drop = 0.75, s.cell_head = true;
   else if (cfg.profile == "default")
     // 400 steps left the backbone under-trained (presence AP 0.53 on its own
-    // training rooms' frames, 0.41 on val), 1,200 still (0.62 / 0.49). The
-    // 96² frames are taken as they are, without the max-pool, instead of
-    // upsampled to 192² (the same 6×6 maps, the stem at a quarter of the
-    // work), which buys the steps. The cell head teaches the maps where
-    // the classes are (the detector's boxes need it).
-    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 1600, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true;
+    // training rooms' frames, 0.41 on val), 1,200 still (0.62 / 0.49), and
+    // 1,600 (0.51 on val); 4,800 with flips reach 0.64 on val and lift the
+    // detector's val mAP from 0.14 to 0.21 (softmax head). The 96² frames
+    // are taken as they are, without the max-pool, instead of upsampled to
+    // 192² (the same 6×6 maps, the stem at a quarter of the work), which
+    // buys the steps. The cell head teaches the maps where the classes are
+    // (the detector's boxes need it).
+    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 4800, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true,
+    s.flip = true;
   else  // 60 steps: too few to anneal, and with the cell head the tiny detector found nothing
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;
@@ -47,24 +50,26 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
 namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
-  return Json{{"input", s.input},
-              {"width", s.width},
-              {"stem_pool", s.stem_pool},
-              {"cell_head", s.cell_head},
-              {"steps", s.steps},
-              {"batch", s.batch},
-              {"lr", s.lr},
-              {"lr_drop", s.lr_drop},
-              {"classes", classes},
-              {"threads", s.threads},
-              {"normalise", "(v/255-0.5)/0.25"}}
-      .dump();
+  Json j{{"input", s.input},
+         {"width", s.width},
+         {"stem_pool", s.stem_pool},
+         {"cell_head", s.cell_head},
+         {"steps", s.steps},
+         {"batch", s.batch},
+         {"lr", s.lr},
+         {"lr_drop", s.lr_drop},
+         {"classes", classes},
+         {"threads", s.threads},
+         {"normalise", "(v/255-0.5)/0.25"}};
+  if (s.flip) j["flip"] = true;  // only flipping runs carry the key: other runs keep their fingerprints
+  return j.dump();
 }
 
 // One frame, resized to the backbone's input, as a normalised row.
-Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row) {
+Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row, bool mirror = false) {
   std::vector<uint8_t> rgb(size_t(H) * W * 3);
   ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/rgb", hsize_t(state), Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
+  if (mirror) MirrorImage(rgb.data(), H, W, 3);
   if (H == side && W == side) {
     models::Backbone::Preprocess(rgb.data(), side, row);
     return Status::Ok();
@@ -200,12 +205,14 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "backbone/batch", uint64_t(step)));
     for (int b = 0; b < bs.batch; ++b) {
       const auto& s = samples.value()[rng.Below(samples.value().size())];
-      ZSNAV_RETURN_IF_ERROR(
-          LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side, x.row(b).data()));
+      const bool mirror = bs.flip && rng.Below(2) == 1;  // no draw without flips: their batches stay the same
+      ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
+                                      x.row(b).data(), mirror));
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
       if (bs.cell_head) {
         ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock(
             "/instance", hsize_t(s.state), Dims{1, hsize_t(cfg.image_height), hsize_t(cfg.image_width)}, mask.data()));
+        if (mirror) MirrorImage(mask.data(), cfg.image_height, cfg.image_width, 1);
         CellTargets(mask.data(), cfg.image_height, cfg.image_width, map_side, s, K, yc.row(b).data());
       }
     }

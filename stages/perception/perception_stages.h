@@ -11,8 +11,10 @@
 // objects are background to it.
 #pragma once
 
+#include <cstddef>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "data/world/world_config.h"
@@ -33,11 +35,22 @@ struct BackboneSettings {
   int threads = 2;        // the convolutions split each batch's frames between them
   double lr = 1e-3;       // Adam
   double lr_drop = 1.0;   // lr ÷10 from this fraction of the steps on (1: never)
+  bool flip = false;      // mirror each training frame (and its cell targets) with probability 1/2
 };
 // tiny: 64² input, width 8, presence head only; default: the 96² frames as
 // they are, width 16, no max-pool (6×6 maps), cell head; paper: ResNet-18
 // at 224² (frames resized from 300²), cell head.
 BackboneSettings BackboneFor(const data::WorldConfig& cfg);
+
+// Mirrors an H × W image of `channels` interleaved values per pixel left to
+// right, in place (the backbone's flip: the RGB frame and its instance mask).
+template <typename T>
+void MirrorImage(T* px, int H, int W, int channels) {
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W / 2; ++x)
+      for (int c = 0; c < channels; ++c)
+        std::swap(px[(size_t(y) * W + x) * channels + c], px[(size_t(y) * W + W - 1 - x) * channels + c]);
+}
 
 struct BackboneSample {
   int scene = 0;  // index into the scene names returned with the samples
@@ -101,6 +114,10 @@ StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& di
                                                            std::vector<std::string>* scenes);
 
 Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped);
+// The same with other settings (tests, sweeps); channels, map_side and
+// classes are filled in as for the profile's.
+Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, DetectorSettings ds,
+                        const StageOptions& opt, bool* skipped);
 Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                        const StageOptions& opt, bool* skipped);
 
@@ -122,6 +139,8 @@ struct DetectorEvaluation {
   models::ApResult ap_within_cell, ap_larger;
   std::vector<std::string> names;    // the known classes
   double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
+  // The same at thresholds 0.1, 0.2, ..., 0.9 (what present_threshold trades).
+  std::vector<double> sweep_threshold, sweep_precision, sweep_recall;
   // The backbone's pretraining head on the same images, against its own
   // labels (min_visible_pixels of a class in the frame): ranking AP per
   // known class (NaN without a positive) and the mean. Whether the frozen

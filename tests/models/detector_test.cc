@@ -56,6 +56,84 @@ TEST(GradCheck, DetectorSetLossAndParameters) {
   EXPECT_EQ(det.outputs(), 4);
 }
 
+// The focal term's derivative against central differences, from deep in
+// the negative tail to deep in the positive one, for both targets.
+TEST(GradCheck, FocalTerm) {
+  for (bool t : {false, true})
+    for (double x : {-30.0, -6.0, -1.0, -0.1, 0.0, 0.3, 2.0, 8.0, 30.0}) {
+      double dx = 0, unused = 0;
+      const double f = FocalTerm(x, t, 0.25, 2.0, &dx);
+      const double h = 1e-5;
+      const double num = (FocalTerm(x + h, t, 0.25, 2.0, &unused) - FocalTerm(x - h, t, 0.25, 2.0, &unused)) / (2 * h);
+      EXPECT_TRUE(std::isfinite(f)) << x;
+      EXPECT_NEAR(dx, num, 1e-7 + 1e-5 * std::fabs(num)) << "t " << t << " x " << x;
+      // The same value as the textbook formula where that is exact.
+      if (std::fabs(x) < 10) {
+        const double p = 1 / (1 + std::exp(-x));
+        const double want = t ? -0.25 * (1 - p) * (1 - p) * std::log(p) : -0.75 * p * p * std::log(1 - p);
+        EXPECT_NEAR(f, want, 1e-12) << "t " << t << " x " << x;
+      }
+    }
+}
+
+// The focal head: no no-object output, every parameter against finite
+// differences through the matching and denoising losses, and the
+// postprocessing's scores are the sigmoids.
+TEST(GradCheck, DetectorFocalLoss) {
+  DetectorConfig cfg = SmallConfig();
+  cfg.focal = true;
+  cfg.dn_groups = 1;
+  pipeline::Rng rng(3);
+  Detector<double> det(cfg, &rng);
+  EXPECT_EQ(det.outputs(), 3);
+  const Mat<double> map = RandomMat(1, 6 * 4, 11);
+  std::vector<DetTarget> t{{0, {0.3, 0.4, 0.2, 0.3}}, {2, {0.7, 0.6, 0.3, 0.2}}};
+  const SetLossWeights w = SetLossWeights::Focal();
+  const double nb = 2;
+  const int Q = cfg.queries;
+  auto loss = [&]() {
+    pipeline::Rng noise(9);
+    const auto dn = det.MakeDenoising(t, &noise);
+    Detector<double>::Output out;
+    det.Forward(map.data(), &out, nullptr, &dn);
+    double L = 0;
+    Mat<double> dl, db;
+    for (size_t l = 0; l < out.logits.size(); ++l) {
+      auto s = SetLoss<double>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), t, w, 0, nb, &dl, &db);
+      auto d = DenoiseLoss<double>(out.logits[l].bottomRows(dn.rows()), out.boxes[l].bottomRows(dn.rows()), t,
+                                   dn.groups, w, nb, &dl, &db);
+      L += s.ce + s.l1 + s.giou + d.ce + d.l1 + d.giou;
+    }
+    return L;
+  };
+  auto params = CollectParams<double>(&det);
+  std::vector<GradCheckEntry> e;
+  for (auto* p : params) e.push_back({p->name, &p->value, &p->grad});
+  // The prior keeps many gradients small (class probabilities near 0.01),
+  // down to 1e-7, where the round-off of central differences (|loss| ·
+  // 1e-16 / 1e-6 ≈ 1e-9) is a visible part of them; a larger step does not
+  // do (the first decoder layer's LayerNorm of near-constant rows is too
+  // curved), so agreement is required of gradients above 1e-6 only.
+  testing::GradCheckOptions go;
+  go.abs_floor = 1e-6;
+  GradCheck gc(go);
+  auto rep = gc.Check(e, loss, [&]() {
+    ZeroGrad<double>(&det);
+    pipeline::Rng noise(9);
+    auto terms = det.TrainImage(map.data(), t, w, 0, nb, &noise);
+    EXPECT_GT(terms.ce, 0.0);
+  });
+  EXPECT_TRUE(rep.ok) << rep.table;
+  EXPECT_GT(rep.checked, 300);
+  Detector<double>::Output out;
+  det.Forward(map.data(), &out, nullptr);
+  const auto top = PostprocessTopK(out.logits.back(), out.boxes.back(), 100, true);
+  ASSERT_EQ(top.size(), size_t(Q * 3));  // every (query, class) pair, no no-object
+  for (const auto& d : top) EXPECT_NEAR(d.score, Sigmoid(out.logits.back()(d.query, d.cls)), 1e-12);
+  // The prior: every class starts near probability 0.01.
+  EXPECT_LT(top.front().score, 0.2);
+}
+
 // DN-DETR's denoising queries: every parameter (the label embedding too)
 // against finite differences through both losses, and the mask: the
 // matching queries' predictions do not change when denoising queries join.

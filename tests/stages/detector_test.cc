@@ -137,6 +137,41 @@ TEST_F(DetectorTest, OverfitsAFewTrainingFrames) {
   EXPECT_GT(ap.mean, 0.9) << "per class (index:AP)" << per_class;
 }
 
+// The focal head through the stages: trained, written with its attribute,
+// loaded with K outputs and no no-object, evaluated (with the present-flag
+// sweep) and turned into buffers; a bad attribute is refused by name.
+TEST_F(DetectorTest, FocalDetectorTrainsLoadsEvaluatesAndBuffers) {
+  std::string dir = PerceivedTinyWorld("detector_focal");
+  auto cfg = LoadWorld(dir).value();
+  const int K = int(data::Catalog::Embedded().Targets("thor", data::TargetKind::kKnown).size());
+  DetectorSettings ds = DetectorFor(cfg);
+  ds.net.focal = true;
+  bool skipped = false;
+  StageOptions force;
+  force.force = true;
+  ASSERT_TRUE(RunDetectorStage(dir, cfg, ds, force, &skipped).ok());
+  {
+    auto d = LoadDetector(dir);
+    ASSERT_TRUE(d.ok()) << d.status().ToString();
+    EXPECT_TRUE(d.value().config().focal);
+    EXPECT_EQ(d.value().outputs(), K);  // one sigmoid per known class, no no-object
+  }
+  auto e = EvaluateDetector(dir, cfg, 1, 0, 0.5);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e.value().sweep_threshold.size(), 9u);
+  for (size_t k = 1; k < 9; ++k) EXPECT_LE(e.value().sweep_recall[k], e.value().sweep_recall[k - 1]);
+  const auto j = pipeline::Json::parse(DetectorEvaluationJson(e.value()));
+  EXPECT_EQ(j["present_sweep"]["recall"].size(), 9u);
+  for (const auto& spec : data::ListScenes(cfg)) ASSERT_TRUE(RunBuffersStage(dir, cfg, spec, force, &skipped).ok());
+  auto f = pipeline::H5File::Open(DetectorPath(dir), true);
+  ASSERT_TRUE(f.value().SetAttr("/", "focal", int64_t{2}).ok());
+  ASSERT_TRUE(f.value().Close().ok());
+  auto bad = LoadDetector(dir);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("detector.h5: attribute focal: expected 0 or 1, got 2"), std::string::npos)
+      << bad.status().message();
+}
+
 TEST_F(DetectorTest, StagesAreDeterministicAndBuffersHaveTheirShapes) {
   std::string dir = PerceivedTinyWorld("detector_run");
   auto cfg = LoadWorld(dir).value();
