@@ -24,6 +24,26 @@ DetectorConfig SmallConfig() {
   return c;
 }
 
+// The summed matching and denoising losses of every decoder layer, the
+// denoising queries drawn from Rng(noise_seed): what TrainImage descends.
+double MatchAndDenoiseLoss(const Detector<double>& det, const Mat<double>& map, const std::vector<DetTarget>& t,
+                           const SetLossWeights& w, double ce_norm, double nb, uint64_t noise_seed) {
+  const int Q = det.config().queries;
+  pipeline::Rng noise(noise_seed);
+  const auto dn = det.MakeDenoising(t, &noise);
+  Detector<double>::Output out;
+  det.Forward(map.data(), &out, nullptr, &dn);
+  double L = 0;
+  Mat<double> dl, db;
+  for (size_t l = 0; l < out.logits.size(); ++l) {
+    auto s = SetLoss<double>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), t, w, ce_norm, nb, &dl, &db);
+    auto d = DenoiseLoss<double>(out.logits[l].bottomRows(dn.rows()), out.boxes[l].bottomRows(dn.rows()), t, dn.groups,
+                                 w, nb, &dl, &db);
+    L += s.ce + s.l1 + s.giou + d.ce + d.l1 + d.giou;
+  }
+  return L;
+}
+
 TEST(GradCheck, DetectorSetLossAndParameters) {
   pipeline::Rng rng(3);
   Detector<double> det(SmallConfig(), &rng);
@@ -91,21 +111,7 @@ TEST(GradCheck, DetectorFocalLoss) {
   const SetLossWeights w = SetLossWeights::Focal();
   const double nb = 2;
   const int Q = cfg.queries;
-  auto loss = [&]() {
-    pipeline::Rng noise(9);
-    const auto dn = det.MakeDenoising(t, &noise);
-    Detector<double>::Output out;
-    det.Forward(map.data(), &out, nullptr, &dn);
-    double L = 0;
-    Mat<double> dl, db;
-    for (size_t l = 0; l < out.logits.size(); ++l) {
-      auto s = SetLoss<double>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), t, w, 0, nb, &dl, &db);
-      auto d = DenoiseLoss<double>(out.logits[l].bottomRows(dn.rows()), out.boxes[l].bottomRows(dn.rows()), t,
-                                   dn.groups, w, nb, &dl, &db);
-      L += s.ce + s.l1 + s.giou + d.ce + d.l1 + d.giou;
-    }
-    return L;
-  };
+  auto loss = [&]() { return MatchAndDenoiseLoss(det, map, t, w, 0, nb, 9); };
   auto params = CollectParams<double>(&det);
   std::vector<GradCheckEntry> e;
   for (auto* p : params) e.push_back({p->name, &p->value, &p->grad});
@@ -148,21 +154,7 @@ TEST(GradCheck, DetectorDenoisingQueries) {
   SetLossWeights w;
   const double ce_norm = 2 + 0.1 * 2, nb = 2;
   const int Q = cfg.queries;
-  auto loss = [&]() {
-    pipeline::Rng noise(9);
-    const auto dn = det.MakeDenoising(t, &noise);
-    Detector<double>::Output out;
-    det.Forward(map.data(), &out, nullptr, &dn);
-    double L = 0;
-    Mat<double> dl, db;
-    for (size_t l = 0; l < out.logits.size(); ++l) {
-      auto s = SetLoss<double>(out.logits[l].topRows(Q), out.boxes[l].topRows(Q), t, w, ce_norm, nb, &dl, &db);
-      auto d = DenoiseLoss<double>(out.logits[l].bottomRows(dn.rows()), out.boxes[l].bottomRows(dn.rows()), t,
-                                   dn.groups, w, nb, &dl, &db);
-      L += s.ce + s.l1 + s.giou + d.ce + d.l1 + d.giou;
-    }
-    return L;
-  };
+  auto loss = [&]() { return MatchAndDenoiseLoss(det, map, t, w, ce_norm, nb, 9); };
   auto params = CollectParams<double>(&det);
   bool has_label = false;
   std::vector<GradCheckEntry> e;
