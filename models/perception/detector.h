@@ -476,6 +476,8 @@ class Detector {
     const int B = int(maps.size()), Q = cfg_.queries;
     ZSNAV_CHECK(int(targets.size()) == B && (noise.empty() || int(noise.size()) == B))
         << "Detector::TrainBatch(): one target list (and noise) per image";
+    ZSNAV_CHECK(w.focal == cfg_.focal) << "Detector::TrainBatch(): the loss weights' focal (" << w.focal
+                                       << ") differs from the head's (" << cfg_.focal << ")";
     std::vector<Denoising> dn(size_t(noise.empty() ? 0 : B));
     std::vector<const Denoising*> dns;
     for (size_t b = 0; b < dn.size(); ++b) {
