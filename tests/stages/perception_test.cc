@@ -134,8 +134,8 @@ TEST(MirrorImage, FlipsFramesAndCellTargetsTogether) {
   for (int i = 0; i < 18; ++i) EXPECT_EQ(rgb[i], want[i]) << i;
 }
 
-// Flipping is a training setting: another fingerprint and other weights,
-// the same bytes from the same seed.
+// Flipping is a training setting: another fingerprint and another loss
+// curve (its batches hold mirrored frames), the same curve from the same seed.
 TEST_F(PerceptionTest, BackboneFlipIsASeededSetting) {
   std::string dir = CopyOfTinyWorld("flip");
   auto cfg = LoadWorld(dir).value();
@@ -143,7 +143,7 @@ TEST_F(PerceptionTest, BackboneFlipIsASeededSetting) {
   bool skipped = false;
   StageOptions force;
   force.force = true;
-  auto weights = [&]() {
+  auto settings_and_losses = [&]() {
     auto f = pipeline::H5File::Open(BackbonePath(dir)).take();
     auto info = pipeline::CheckArtifact(BackbonePath(dir), "backbone", kBackboneSchema).take();
     std::vector<float> w;
@@ -151,12 +151,12 @@ TEST_F(PerceptionTest, BackboneFlipIsASeededSetting) {
     return std::make_pair(info.config_json, w);
   };
   ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
-  const auto plain = weights();
+  const auto plain = settings_and_losses();
   bs.flip = true;
   ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
-  const auto flipped = weights();
+  const auto flipped = settings_and_losses();
   ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
-  EXPECT_EQ(weights(), flipped);
+  EXPECT_EQ(settings_and_losses(), flipped);
   EXPECT_NE(flipped.second, plain.second);
   EXPECT_EQ(plain.first.find("flip"), std::string::npos);
   EXPECT_NE(flipped.first.find("\"flip\":true"), std::string::npos) << flipped.first;
