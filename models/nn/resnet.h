@@ -32,6 +32,8 @@ class BasicBlock {
     }
   }
   int out_size() const { return conv2_.shape().out_size(); }
+  int out_channels() const { return conv2_.shape().oc; }
+  int out_hw() const { return conv2_.shape().oh(); }
 
   void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training) {
     Mat<S> t, a, r, u, v, sc;
@@ -131,9 +133,13 @@ class ResNet18 {
   }
   int out_channels() const { return out_c_; }
   int out_hw() const { return out_hw_; }
+  // layer3's output (the map before the last stride): twice the side, half the channels.
+  int layer3_channels() const { return blocks_[5].out_channels(); }
+  int layer3_hw() const { return blocks_[5].out_hw(); }
   bool stem_pool() const { return stem_pool_; }
 
-  void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training) {
+  // With `layer3`, also layer3's output (inference: not kept in the cache).
+  void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training, Mat<S>* layer3 = nullptr) {
     Mat<S> t, a, r, p;
     conv1_.Forward(x, &t, k ? &k->c1 : nullptr);
     bn1_.Forward(t, &a, k ? &k->b1 : nullptr, training);
@@ -147,6 +153,7 @@ class ResNet18 {
       Mat<S> o;
       blocks_[i].Forward(p, &o, k ? &k->blocks[i] : nullptr, training);
       p = std::move(o);
+      if (layer3 && i == 5) *layer3 = p;
     }
     *y = std::move(p);
   }

@@ -46,6 +46,8 @@ class BackboneT {
   const BackboneConfig& config() const { return cfg_; }
   int channels() const { return trunk_.out_channels(); }
   int map_side() const { return trunk_.out_hw(); }
+  int fine_channels() const { return trunk_.layer3_channels(); }  // the fine map: layer3's output
+  int fine_side() const { return trunk_.layer3_hw(); }
 
   // uint8 (side, side, 3) -> one normalised channel-major row.
   static void Preprocess(const uint8_t* rgb, int side, float* row) {
@@ -56,7 +58,11 @@ class BackboneT {
   }
 
   // Feature maps (N, C*h*w) in inference mode (running BN statistics).
-  void Features(const Mat<S>& x, Mat<S>* maps) { trunk_.Forward(x, maps, nullptr, false); }
+  // With `fine`, also layer3's maps (N, fine_channels·fine_side²), the
+  // finer map the detector's last decoder layers may read.
+  void Features(const Mat<S>& x, Mat<S>* maps, Mat<S>* fine = nullptr) {
+    trunk_.Forward(x, maps, nullptr, false, fine);
+  }
 
   // One pretraining step's loss and gradients (accumulated) for a batch with
   // multi-label targets (N, classes) in {0, 1} and, with the cell head,

@@ -63,6 +63,15 @@ struct DetectorConfig {
   int dn_groups = 0;  // denoising groups in training (0: none)
   double dn_box_noise = 0.4, dn_label_noise = 0.2;
   bool focal = false;  // sigmoid focal classification (K outputs) instead of the softmax (K + 1)
+  // The finer map (the backbone's layer3: fine_side = r·map_side, r an
+  // integer, usually 2). With fine_layers > 0 the last fine_layers decoder
+  // layers cross-attend to fine tokens instead of the encoder's memory: a
+  // 1x1 projection of the finer map plus the encoder's memory upsampled
+  // (nearest, an FPN's top-down path), with sine positions in the queries'
+  // convention. A small object covers a fraction of one map cell; its box
+  // needs the finer grid. The input row is then the map followed by the
+  // finer map (input_size()).
+  int fine_channels = 0, fine_side = 0, fine_layers = 0;
 };
 
 // A ground-truth box: known-class index and (cx, cy, w, h) in [0, 1].
@@ -252,12 +261,12 @@ class Detector {
   // matching queries, then its denoising rows.
   struct Layout {
     std::vector<Eigen::Index> rows{0};
-    std::vector<AttentionBlock<S>> enc, self, cross;
+    std::vector<AttentionBlock<S>> enc, self, cross, cross_fine;
     int images() const { return int(rows.size()) - 1; }
   };
   struct Cache {
     Layout layout;
-    typename Linear<S>::Cache proj;
+    typename Linear<S>::Cache proj, fine_proj;
     std::vector<typename TransformerEncoderLayer<S>::Cache> enc;
     std::vector<typename TransformerDecoderLayer<S>::Cache> dec;
     std::vector<typename LayerNorm<S>::Cache> norm;
@@ -282,6 +291,17 @@ class Detector {
       label_.Init("label_enc.weight", c.classes, c.d);
       for (Eigen::Index i = 0; i < label_.value.size(); ++i) label_.value.data()[i] = S(rng->Normal());
     }
+    if (c.fine_layers > 0) {  // drawn after every other weight, as the denoising embedding
+      ZSNAV_CHECK(c.fine_layers <= c.dec_layers && c.fine_channels > 0 && c.map_side > 0 && c.fine_side >= c.map_side &&
+                  c.fine_side % c.map_side == 0)
+          << "Detector: fine map " << c.fine_channels << "x" << c.fine_side << "² for " << c.fine_layers << " of "
+          << c.dec_layers << " decoder layers over a " << c.map_side << "² map";
+      fine_proj_ = Linear<S>(c.fine_channels, c.d, rng);
+      fine_pos_.resize(c.fine_side * c.fine_side, c.d);
+      for (int y = 0; y < c.fine_side; ++y)
+        for (int x = 0; x < c.fine_side; ++x)
+          EmbedPoint((x + 0.5) / c.fine_side, (y + 0.5) / c.fine_side, fine_pos_.row(y * c.fine_side + x));
+    }
     // Focal: every class starts at probability 0.01 (RetinaNet's prior), so
     // the many negatives do not swamp the first steps.
     if (c.focal) cls_.bias.value.setConstant(S(-std::log((1 - 0.01) / 0.01)));
@@ -302,6 +322,9 @@ class Detector {
   int classes() const { return cfg_.classes; }  // known classes
   int outputs() const { return cls_.out(); }    // classes + 1 (no-object), or classes with focal
   int tokens() const { return cfg_.map_side * cfg_.map_side; }
+  int fine_tokens() const { return cfg_.fine_layers > 0 ? cfg_.fine_side * cfg_.fine_side : 0; }
+  // The values of one image's input row: the map, then the finer map.
+  int64_t input_size() const { return int64_t(cfg_.channels) * tokens() + int64_t(cfg_.fine_channels) * fine_tokens(); }
 
   // Noised copies of `targets` (DN-DETR) from `rng`; none without targets.
   Denoising MakeDenoising(const std::vector<DetTarget>& targets, pipeline::Rng* rng) const {
@@ -338,7 +361,8 @@ class Detector {
     return dn;
   }
 
-  // One image: `map` is its channel-major row of C*h*w values. With `dn`,
+  // One image: `map` is its channel-major row of C*h*w values (then the
+  // finer map's, with fine_layers; input_size() in all). With `dn`,
   // the outputs have the Q matching rows then dn->rows() denoising rows.
   void Forward(const S* map, Output* out, Cache* c, const Denoising* dn = nullptr) const {
     ForwardBatch({map}, out, c, dn ? std::vector<const Denoising*>{dn} : std::vector<const Denoising*>{});
@@ -355,7 +379,8 @@ class Detector {
     ZSNAV_CHECK(dns.empty() || int(dns.size()) == B) << "Detector::ForwardBatch(): one denoising entry per image";
     Layout local;
     Layout& lay = c ? c->layout : local;
-    lay.rows.assign(1, 0), lay.enc.clear(), lay.self.clear(), lay.cross.clear();
+    lay.rows.assign(1, 0), lay.enc.clear(), lay.self.clear(), lay.cross.clear(), lay.cross_fine.clear();
+    const int hf = fine_tokens();
     for (int b = 0; b < B; ++b) {
       const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
       const Eigen::Index r0 = lay.rows.back(), n = Q + (dn ? dn->rows() : 0), m0 = Eigen::Index(b) * hw;
@@ -363,6 +388,7 @@ class Detector {
       lay.enc.push_back({m0, hw, m0, hw, nullptr});
       lay.self.push_back({r0, n, r0, n, dn && dn->rows() > 0 ? &dn->mask : nullptr});
       lay.cross.push_back({r0, n, m0, hw, nullptr});
+      lay.cross_fine.push_back({r0, n, Eigen::Index(b) * hf, hf, nullptr});
     }
     const Eigen::Index R = lay.rows.back();
     Mat<S> tok(Eigen::Index(B) * hw, C);
@@ -379,6 +405,17 @@ class Detector {
       enc_[i].Forward(mem, pos, &next, c ? &c->enc[i] : nullptr, &lay.enc);
       mem = std::move(next);
     }
+    Mat<S> fine, fine_pos;
+    if (hf > 0) {
+      const int CF = cfg_.fine_channels;
+      Mat<S> ftok(Eigen::Index(B) * hf, CF);
+      for (int b = 0; b < B; ++b)
+        ftok.middleRows(Eigen::Index(b) * hf, hf) =
+            Eigen::Map<const Mat<S>>(maps[size_t(b)] + int64_t(C) * hw, CF, hf).transpose();
+      fine_proj_.Forward(ftok, &fine, c ? &c->fine_proj : nullptr);
+      UpsampleAdd(mem, B, &fine);
+      fine_pos = B == 1 ? fine_pos_ : Mat<S>(fine_pos_.replicate(B, 1));
+    }
     Mat<S> tgt = Mat<S>::Zero(R, cfg_.d), qpos(R, cfg_.d), anchor(R, 4);
     for (int b = 0; b < B; ++b) {
       const Eigen::Index r0 = lay.rows[size_t(b)], n = lay.rows[size_t(b) + 1] - r0 - Q;
@@ -393,7 +430,11 @@ class Detector {
     for (int l = 0; l < L; ++l) {
       const size_t i = size_t(l);
       Mat<S> next, o, h1, h2, z;
-      dec_[i].Forward(tgt, mem, pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self, &lay.cross);
+      if (IsFine(l))
+        dec_[i].Forward(tgt, fine, fine_pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self,
+                        &lay.cross_fine);
+      else
+        dec_[i].Forward(tgt, mem, pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self, &lay.cross);
       tgt = std::move(next);
       norm_.Forward(tgt, &o, c ? &c->norm[i] : nullptr);
       cls_.Forward(o, &out->logits[i], c ? &c->cls[i] : nullptr);
@@ -422,6 +463,7 @@ class Detector {
     const Layout& lay = c.layout;
     const int B = lay.images();
     Mat<S> dtgt = Mat<S>::Zero(lay.rows.back(), cfg_.d), dmem = Mat<S>::Zero(Eigen::Index(B) * tokens(), cfg_.d);
+    Mat<S> dfine = Mat<S>::Zero(Eigen::Index(B) * fine_tokens(), cfg_.d);
     for (int l = L - 1; l >= 0; --l) {
       const size_t i = size_t(l);
       Mat<S> dz = dboxes[i].cwiseProduct(out.boxes[i].cwiseProduct((S(1) - out.boxes[i].array()).matrix()));
@@ -437,7 +479,7 @@ class Detector {
       dtgt += dh;
       Mat<S> dprev, dm, dqp;
       dec_[i].Backward(dtgt, c.dec[i], &dprev, &dm, &dqp);
-      dmem += dm;
+      (IsFine(l) ? dfine : dmem) += dm;
       for (int b = 0; b < B; ++b)  // the denoising positions are fixed
         query_.grad += dqp.middleRows(lay.rows[size_t(b)], Q);
       dtgt = std::move(dprev);
@@ -448,6 +490,10 @@ class Detector {
       const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
       const Eigen::Index r0 = lay.rows[size_t(b)] + Q;
       for (int r = 0; dn && r < dn->rows(); ++r) label_.grad.row(dn->labels[size_t(r)]) += dtgt.row(r0 + r);
+    }
+    if (fine_tokens() > 0) {
+      fine_proj_.Backward(dfine, c.fine_proj, nullptr);  // the backbone is frozen
+      DownsampleAdd(dfine, B, &dmem);                    // the upsampled memory's gradient
     }
     for (size_t i = enc_.size(); i-- > 0;) {
       Mat<S> dprev;
@@ -530,6 +576,7 @@ class Detector {
     b1_.VisitParameters(v, Join(p, "bbox_embed.layers.0"));
     b2_.VisitParameters(v, Join(p, "bbox_embed.layers.1"));
     b3_.VisitParameters(v, Join(p, "bbox_embed.layers.2"));
+    if (cfg_.fine_layers > 0) fine_proj_.VisitParameters(v, Join(p, "input_proj_fine"));
   }
 
  private:
@@ -546,14 +593,33 @@ class Detector {
     SineEmbedPoint<S>((v + 0.5 / h) * 2 * M_PI, (u + 0.5 / h) * 2 * M_PI, cfg_.d / 2, 10000.0, out);
   }
 
+  bool IsFine(int layer) const { return layer >= cfg_.dec_layers - cfg_.fine_layers; }
+  // fine token (y, x) of image b += memory token (y / r, x / r), r = fine_side / map_side.
+  void UpsampleAdd(const Mat<S>& mem, int B, Mat<S>* fine) const {
+    const int s = cfg_.map_side, f = cfg_.fine_side, r = f / s;
+    for (int b = 0; b < B; ++b)
+      for (int y = 0; y < f; ++y)
+        for (int x = 0; x < f; ++x)
+          fine->row(Eigen::Index(b) * f * f + y * f + x) += mem.row(Eigen::Index(b) * s * s + (y / r) * s + x / r);
+  }
+  // Its adjoint: each memory token gets the sum of its r² fine tokens' gradients.
+  void DownsampleAdd(const Mat<S>& dfine, int B, Mat<S>* dmem) const {
+    const int s = cfg_.map_side, f = cfg_.fine_side, r = f / s;
+    for (int b = 0; b < B; ++b)
+      for (int y = 0; y < f; ++y)
+        for (int x = 0; x < f; ++x)
+          dmem->row(Eigen::Index(b) * s * s + (y / r) * s + x / r) += dfine.row(Eigen::Index(b) * f * f + y * f + x);
+  }
+
   DetectorConfig cfg_;
-  Linear<S> proj_;
+  Linear<S> proj_, fine_proj_;
   std::vector<TransformerEncoderLayer<S>> enc_;
   std::vector<TransformerDecoderLayer<S>> dec_;
   LayerNorm<S> norm_;
   Linear<S> cls_, b1_, b2_, b3_;
   Param<S> query_, label_;
   Mat<S> pos_, anchor_logit_;  // anchor_logit_: (Q, 4) constant, zero without anchors
+  Mat<S> fine_pos_;            // (fine_side², d) with fine_layers
 };
 
 // One image's detections. Postprocess is DETR's PostProcess: per query, the

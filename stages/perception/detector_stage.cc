@@ -113,6 +113,8 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
   // Only denoising runs carry its keys: other runs keep their fingerprints.
   if (n.dn_groups > 0)
     j["denoising"] = {{"groups", n.dn_groups}, {"box_noise", n.dn_box_noise}, {"label_noise", n.dn_label_noise}};
+  if (n.fine_layers > 0)  // the same for the finer map
+    j["fine"] = {{"layers", n.fine_layers}, {"channels", n.fine_channels}, {"side", n.fine_side}};
   return j.dump();
 }
 
@@ -124,6 +126,28 @@ Status MapShape(const H5File& f, int* channels, int* side) {
   if (!s.ok()) return s.status();
   *channels = int(c.value()), *side = int(s.value());
   return Status::Ok();
+}
+// The same for the finer map, which a detector with fine_layers reads.
+Status FineMapShape(const H5File& f, int fine_layers, int* channels, int* side) {
+  if (!f.HasAttr("/", "fine_channels") || !f.HasAttr("/", "fine_side"))
+    return Status::DataError(f.path() + ": attribute fine_channels: expected the finer maps (/fine) that a detector " +
+                             "with fine_layers " + std::to_string(fine_layers) +
+                             " reads, found none; rerun the features stage (zsnav stage features)");
+  auto c = f.GetAttrInt("/", "fine_channels");
+  auto s = f.GetAttrInt("/", "fine_side");
+  if (!c.ok()) return c.status();
+  if (!s.ok()) return s.status();
+  *channels = int(c.value()), *side = int(s.value());
+  return Status::Ok();
+}
+// One state's detector input (Detector::input_size() values): its map,
+// then its finer map when the detector reads one.
+Status ReadDetectorInput(const H5File& f, int state, const models::DetectorConfig& n, float* row) {
+  const int64_t coarse = int64_t(n.channels) * n.map_side * n.map_side;
+  ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/features", hsize_t(state), Dims{1, hsize_t(coarse)}, row));
+  if (n.fine_layers == 0) return Status::Ok();
+  const int64_t fine = int64_t(n.fine_channels) * n.fine_side * n.fine_side;
+  return f.ReadBlock("/fine", hsize_t(state), Dims{1, hsize_t(fine)}, row + coarse);
 }
 
 data::AgentPose PoseOf(const data::FrameStats& st, int s) {
@@ -220,6 +244,8 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
     p.inputs["features/" + spec.name] = f.value().info.fingerprint;
     p.inputs["frames/" + spec.name] = ri.value().fingerprint;
     ZSNAV_RETURN_IF_ERROR(MapShape(f.value().file, &ds.net.channels, &ds.net.map_side));
+    if (ds.net.fine_layers > 0)
+      ZSNAV_RETURN_IF_ERROR(FineMapShape(f.value().file, ds.net.fine_layers, &ds.net.fine_channels, &ds.net.fine_side));
     feats.push_back(std::move(f.value().file));
   }
   p.config_json = DetectorConfigJson(ds);
@@ -247,8 +273,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
   const models::SetLossWeights lw = ds.net.focal ? models::SetLossWeights::Focal() : models::SetLossWeights();
-  const int64_t row = int64_t(ds.net.channels) * ds.net.map_side * ds.net.map_side;
-  models::Mat<float> x(ds.batch, row);
+  models::Mat<float> x(ds.batch, net.input_size());
   std::vector<const DetectorSample*> batch(size_t(ds.batch));
   std::vector<float> losses, ce, l1, giou, dnl;
   for (int step = 0; step < ds.steps; ++step) {
@@ -257,8 +282,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
     for (int b = 0; b < ds.batch; ++b) {
       const auto& s = samples.value()[rng.Below(samples.value().size())];
       batch[size_t(b)] = &s;
-      ZSNAV_RETURN_IF_ERROR(
-          feats[size_t(s.scene)].ReadBlock("/features", hsize_t(s.state), Dims{1, hsize_t(row)}, x.row(b).data()));
+      ZSNAV_RETURN_IF_ERROR(ReadDetectorInput(feats[size_t(s.scene)], s.state, ds.net, x.row(b).data()));
       const double t = double(s.targets.size());
       ce_norm += t + lw.no_object * (ds.net.queries - t), nb += t;
     }
@@ -312,6 +336,11 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_l1", l1));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_giou", giou));
   if (ds.net.focal) ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "focal", int64_t{1}));
+  if (ds.net.fine_layers > 0)
+    for (const auto& [name, v] : {std::pair<const char*, int>{"fine_layers", ds.net.fine_layers},
+                                  {"fine_channels", ds.net.fine_channels},
+                                  {"fine_side", ds.net.fine_side}})
+      ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", name, int64_t{v}));
   if (ds.net.dn_groups > 0) {
     ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_dn", dnl));
     ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "dn_groups", int64_t{ds.net.dn_groups}));
@@ -368,6 +397,22 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
     auto g = f.GetAttrInt("/", "dn_groups");
     if (!g.ok()) return g.status();
     c.dn_groups = int(g.value());
+  }
+  // Written only for a detector that reads the finer map.
+  if (f.HasAttr("/", "fine_layers")) {
+    const std::pair<const char*, int*> fine[] = {
+        {"fine_layers", &c.fine_layers}, {"fine_channels", &c.fine_channels}, {"fine_side", &c.fine_side}};
+    for (const auto& a : fine) {
+      auto v = f.GetAttrInt("/", a.first);
+      if (!v.ok()) return v.status();
+      *a.second = int(v.value());
+    }
+    if (c.fine_layers < 1 || c.fine_layers > c.dec_layers || c.fine_channels < 1 || c.map_side < 1 ||
+        c.fine_side < c.map_side || c.fine_side % c.map_side != 0)
+      return Status::DataError(DetectorPath(dir) + ": attributes fine_layers / fine_channels / fine_side: expected " +
+                               "1.." + std::to_string(c.dec_layers) + " layers and a side that is a multiple of " +
+                               "map_side " + std::to_string(c.map_side) + ", got " + std::to_string(c.fine_layers) +
+                               " / " + std::to_string(c.fine_channels) + " / " + std::to_string(c.fine_side));
   }
   pipeline::Rng init(0);
   models::Detector<float> net(c, &init);
@@ -439,6 +484,7 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   for (int c : cat.Targets(cfg.family, data::TargetKind::kKnown)) e.names.push_back(cat.classes()[size_t(c)].name);
   const auto& dc = net.value().config();
   const int64_t row = int64_t(dc.channels) * dc.map_side * dc.map_side;
+  std::vector<float> input(size_t(net.value().input_size()));
   std::vector<std::vector<models::Detection>> dets, dets1;
   std::vector<std::vector<models::GroundTruth>> gts;
   int64_t tp = 0, fp = 0, fn = 0;
@@ -459,8 +505,8 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
     const auto& b = bsamples.value()[i];
     ZSNAV_CHECK(b.scene == s.scene && b.state == s.state) << "EvaluateDetector(): sample " << i << " differs";
     if (max_states_per_scene > 0 && per_scene[size_t(s.scene)]++ >= max_states_per_scene) continue;
-    ZSNAV_RETURN_IF_ERROR(
-        feats[size_t(s.scene)].ReadBlock("/features", hsize_t(s.state), Dims{1, hsize_t(row)}, map.data()));
+    ZSNAV_RETURN_IF_ERROR(ReadDetectorInput(feats[size_t(s.scene)], s.state, dc, input.data()));
+    map = Eigen::Map<const models::Mat<float>>(input.data(), 1, row);
     backbone.value()->LogitsOfMaps(map, &plogits);
     for (int c = 0; c < K; ++c)
       pscore[size_t(c)].push_back(plogits(0, c)), plabel[size_t(c)].push_back(b.labels[size_t(c)] > 0);
@@ -475,7 +521,7 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
               clabel[size_t(c)].push_back(ctarget[size_t(c) * cells + j] > 0);
     }
     models::Detector<float>::Output out;
-    net.value().Forward(map.data(), &out, nullptr);
+    net.value().Forward(input.data(), &out, nullptr);
     dets.push_back(models::PostprocessTopK(out.logits.back(), out.boxes.back(), kDetectionsPerImage, dc.focal));
     dets1.push_back(models::Postprocess(out.logits.back(), out.boxes.back(), dc.focal));
     gts.push_back(s.truths);
@@ -628,23 +674,30 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
     return Status::DataError(FeaturesPath(dir, spec.name) + ": expected maps of " + std::to_string(dc.channels) + "x" +
                              std::to_string(dc.map_side) + "² (the detector's), found " + std::to_string(C) + "x" +
                              std::to_string(side) + "²");
+  if (dc.fine_layers > 0) {
+    int FC = 0, fs = 0;
+    ZSNAV_RETURN_IF_ERROR(FineMapShape(ff, dc.fine_layers, &FC, &fs));
+    if (FC != dc.fine_channels || fs != dc.fine_side)
+      return Status::DataError(FeaturesPath(dir, spec.name) + ": expected finer maps of " +
+                               std::to_string(dc.fine_channels) + "x" + std::to_string(dc.fine_side) +
+                               "² (the detector's), found " + std::to_string(FC) + "x" + std::to_string(fs) + "²");
+  }
   auto fr = H5File::Open(w.frames(spec.name));
   if (!fr.ok()) return fr.status();
   auto st = data::ReadFrameStats(fr.value());
   if (!st.ok()) return st.status();
   const int S = st.value().num_states(), H = cfg.image_height, W = cfg.image_width, hw = side * side;
-  const int64_t row = int64_t(C) * hw;
   data::ObjectBuffers b;
   b.classes = dc.classes, b.dim = dc.d, b.app_dim = C, b.present_threshold = ds.present_threshold;
   data::RenderOptions camera;  // the renderer's camera model, for back-projection
   camera.width = W, camera.height = H, camera.fov_deg = cfg.fov_deg, camera.camera_height = cfg.camera_height;
-  std::vector<float> x(static_cast<size_t>(row));
+  std::vector<float> x(static_cast<size_t>(net.value().input_size()));  // the map (C·hw values), then the finer map
   std::vector<uint16_t> depth(size_t(H) * W);
   for (int s = 0; s < S; ++s) {
     const data::AgentPose pose = PoseOf(st.value(), s);
     const data::CameraPose cam_pose{pose.x, pose.z, int(pose.yaw_deg), int(pose.horizon_deg)};
     b.pose.insert(b.pose.end(), {pose.x, pose.z, pose.yaw_deg, pose.horizon_deg});
-    ZSNAV_RETURN_IF_ERROR(ff.ReadBlock("/features", hsize_t(s), Dims{1, hsize_t(row)}, x.data()));
+    ZSNAV_RETURN_IF_ERROR(ReadDetectorInput(ff, s, dc, x.data()));
     models::Detector<float>::Output o;
     net.value().Forward(x.data(), &o, nullptr);
     const auto best = BestPerClass(o, dc);

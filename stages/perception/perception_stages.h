@@ -86,6 +86,10 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
                         const StageOptions& opt, bool* skipped);
 Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                         const StageOptions& opt, bool* skipped);
+// The same with or without layer3's finer maps ("/fine", attributes
+// fine_channels and fine_side) whatever the profile's detector reads.
+Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec, bool fine,
+                        const StageOptions& opt, bool* skipped);
 // --- The detector of known objects and its object buffers ---------------
 
 struct DetectorSettings {
@@ -100,6 +104,9 @@ struct DetectorSettings {
   double present_threshold = 0.5;  // object buffers: a class is present at this score
 };
 DetectorSettings DetectorFor(const data::WorldConfig& cfg);
+// Whether the features files carry layer3's finer maps ("/fine") beside
+// the backbone's ("/features"): when the profile's detector reads them.
+inline bool FeaturesCarryFineMaps(const data::WorldConfig& cfg) { return DetectorFor(cfg).net.fine_layers > 0; }
 
 struct DetectorSample {
   int scene = 0, state = 0;

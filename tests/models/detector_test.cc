@@ -24,6 +24,14 @@ DetectorConfig SmallConfig() {
   return c;
 }
 
+// SmallConfig with a 5-channel 4x4 finer map read by the last of its two
+// decoder layers.
+DetectorConfig FineConfig() {
+  DetectorConfig c = SmallConfig();
+  c.fine_channels = 5, c.fine_side = 4, c.fine_layers = 1;
+  return c;
+}
+
 // The summed matching and denoising losses of every decoder layer, the
 // denoising queries drawn from Rng(noise_seed): what TrainImage descends.
 double MatchAndDenoiseLoss(const Detector<double>& det, const Mat<double>& map, const std::vector<DetTarget>& t,
@@ -194,14 +202,13 @@ TEST(GradCheck, DetectorDenoisingQueries) {
 // The batched pass (the training fast path) against image by image (the
 // gradient-checked path): outputs, losses and every parameter's gradient,
 // with denoising queries, an image without targets and ragged row counts.
-TEST(Detector, BatchedTrainingEqualsImageByImage) {
-  DetectorConfig cfg = SmallConfig();
+void ExpectBatchedEqualsImageByImage(DetectorConfig cfg) {
   cfg.dn_groups = 2;
   cfg.dn_label_noise = 0.5;
   pipeline::Rng rng(5);
   Detector<double> one(cfg, &rng), batched = one;
   std::vector<Mat<double>> maps;
-  for (int b = 0; b < 3; ++b) maps.push_back(RandomMat(1, 6 * 4, 20 + b));
+  for (int b = 0; b < 3; ++b) maps.push_back(RandomMat(1, int(one.input_size()), 20 + b));
   const std::vector<std::vector<DetTarget>> t{
       {{0, {0.3, 0.4, 0.2, 0.3}}, {2, {0.7, 0.6, 0.3, 0.2}}}, {}, {{1, {0.5, 0.5, 0.4, 0.6}}}};
   SetLossWeights w;
@@ -246,6 +253,54 @@ TEST(Detector, BatchedTrainingEqualsImageByImage) {
                 1e-12);
     }
   }
+}
+TEST(Detector, BatchedTrainingEqualsImageByImage) { ExpectBatchedEqualsImageByImage(SmallConfig()); }
+// The same with the finer map read by the last decoder layer: the batch's
+// fine tokens and their upsampled memory stay within each image.
+TEST(Detector, BatchedTrainingEqualsImageByImageWithTheFinerMap) { ExpectBatchedEqualsImageByImage(FineConfig()); }
+
+// The finer map: every parameter (the fine projection, and the encoder
+// through the upsampled memory) against finite differences, focal head and
+// denoising on; the first decoder layer reads the coarse memory only, the
+// last the fine tokens.
+TEST(GradCheck, DetectorFinerMap) {
+  DetectorConfig cfg = FineConfig();
+  cfg.focal = true;
+  cfg.dn_groups = 1;
+  pipeline::Rng rng(8);
+  Detector<double> det(cfg, &rng);
+  ASSERT_EQ(det.input_size(), 6 * 4 + 5 * 16);
+  const Mat<double> map = RandomMat(1, int(det.input_size()), 17);
+  const std::vector<DetTarget> t{{0, {0.3, 0.4, 0.2, 0.3}}, {2, {0.7, 0.6, 0.3, 0.2}}};
+  const SetLossWeights w = SetLossWeights::Focal();
+  const double nb = 2;
+  auto loss = [&]() { return MatchAndDenoiseLoss(det, map, t, w, 0, nb, 9); };
+  auto params = CollectParams<double>(&det);
+  std::vector<GradCheckEntry> e;
+  bool has_fine = false;
+  for (auto* p : params) {
+    e.push_back({p->name, &p->value, &p->grad});
+    has_fine = has_fine || p->name.rfind("input_proj_fine", 0) == 0;
+  }
+  EXPECT_TRUE(has_fine);
+  testing::GradCheckOptions go;
+  go.abs_floor = 1e-6;  // as DetectorFocalLoss: below it the central differences are round-off
+  GradCheck gc(go);
+  auto rep = gc.Check(e, loss, [&]() {
+    ZeroGrad<double>(&det);
+    pipeline::Rng noise(9);
+    det.TrainImage(map.data(), t, w, 0, nb, &noise);
+  });
+  EXPECT_TRUE(rep.ok) << rep.table;
+  EXPECT_GT(rep.checked, 400);
+  // Changing the finer map moves the last layer's output only.
+  Mat<double> other = map;
+  for (int64_t i = 6 * 4; i < det.input_size(); ++i) other(0, Eigen::Index(i)) += 0.5;
+  Detector<double>::Output a, b;
+  det.Forward(map.data(), &a, nullptr);
+  det.Forward(other.data(), &b, nullptr);
+  EXPECT_EQ((a.boxes[0] - b.boxes[0]).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_GT((a.boxes[1] - b.boxes[1]).cwiseAbs().maxCoeff(), 1e-6);
 }
 
 TEST(AveragePrecision, HandCases) {

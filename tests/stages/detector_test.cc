@@ -172,6 +172,73 @@ TEST_F(DetectorTest, FocalDetectorTrainsLoadsEvaluatesAndBuffers) {
       << bad.status().message();
 }
 
+// The finer map through the stages: a detector that reads it is refused
+// on features without it (naming the attribute and the stage to rerun);
+// the features stage adds layer3's maps beside unchanged /features; the
+// detector trains, loads (fine attributes), evaluates and makes buffers;
+// a bad fine attribute is refused by name.
+TEST_F(DetectorTest, FinerMapDetectorTrainsLoadsEvaluatesAndBuffers) {
+  std::string dir = PerceivedTinyWorld("detector_fine");
+  auto cfg = LoadWorld(dir).value();
+  ASSERT_FALSE(FeaturesCarryFineMaps(cfg));  // tiny's detector reads the map alone
+  DetectorSettings ds = DetectorFor(cfg);
+  ds.net.fine_layers = 1;
+  bool skipped = false;
+  StageOptions force;
+  force.force = true;
+  Status no_fine = RunDetectorStage(dir, cfg, ds, force, &skipped);
+  ASSERT_FALSE(no_fine.ok());
+  EXPECT_NE(no_fine.message().find(": attribute fine_channels: expected the finer maps (/fine)"), std::string::npos)
+      << no_fine.message();
+  EXPECT_NE(no_fine.message().find("zsnav stage features"), std::string::npos) << no_fine.message();
+
+  const auto all = data::ListAllScenes(cfg);
+  const std::string first = FeaturesPath(dir, all[0].name);
+  std::vector<float> coarse_before, coarse_after, fine;
+  {
+    auto f = pipeline::H5File::Open(first).take();
+    ASSERT_TRUE(f.Read("/features", &coarse_before).ok());
+  }
+  for (const auto& spec : all) ASSERT_TRUE(RunFeaturesStage(dir, cfg, spec, true, force, &skipped).ok()) << spec.name;
+  auto backbone = LoadBackbone(dir).take();
+  {
+    auto f = pipeline::H5File::Open(first).take();
+    ASSERT_TRUE(f.Read("/features", &coarse_after).ok());
+    ASSERT_TRUE(f.Read("/fine", &fine).ok());
+    EXPECT_EQ(f.GetAttrInt("/", "fine_channels").value(), backbone->fine_channels());
+    EXPECT_EQ(f.GetAttrInt("/", "fine_side").value(), backbone->fine_side());
+    EXPECT_EQ(backbone->fine_side(), 2 * backbone->map_side());
+    EXPECT_EQ(backbone->fine_channels() * 2, backbone->channels());
+  }
+  EXPECT_TRUE(coarse_after == coarse_before);  // the navigation's maps are the same bytes
+  ASSERT_EQ(
+      fine.size() * size_t(backbone->channels()) * size_t(backbone->map_side() * backbone->map_side()),
+      coarse_after.size() * size_t(backbone->fine_channels()) * size_t(backbone->fine_side() * backbone->fine_side()));
+
+  ASSERT_TRUE(RunDetectorStage(dir, cfg, ds, force, &skipped).ok());
+  {
+    auto d = LoadDetector(dir);
+    ASSERT_TRUE(d.ok()) << d.status().ToString();
+    EXPECT_EQ(d.value().config().fine_layers, 1);
+    EXPECT_EQ(d.value().config().fine_side, backbone->fine_side());
+    EXPECT_EQ(d.value().input_size(),
+              int64_t(backbone->channels()) * backbone->map_side() * backbone->map_side() +
+                  int64_t(backbone->fine_channels()) * backbone->fine_side() * backbone->fine_side());
+  }
+  auto e = EvaluateDetector(dir, cfg, 1, 0, 0.5);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  EXPECT_GT(e.value().images, 0);
+  for (const auto& spec : data::ListScenes(cfg)) ASSERT_TRUE(RunBuffersStage(dir, cfg, spec, force, &skipped).ok());
+  auto f = pipeline::H5File::Open(DetectorPath(dir), true);
+  ASSERT_TRUE(f.value().SetAttr("/", "fine_side", int64_t{backbone->map_side() + 1}).ok());
+  ASSERT_TRUE(f.value().Close().ok());
+  auto bad = LoadDetector(dir);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("detector.h5: attributes fine_layers / fine_channels / fine_side: expected"),
+            std::string::npos)
+      << bad.status().message();
+}
+
 TEST_F(DetectorTest, StagesAreDeterministicAndBuffersHaveTheirShapes) {
   std::string dir = PerceivedTinyWorld("detector_run");
   auto cfg = LoadWorld(dir).value();
