@@ -42,9 +42,12 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // image by image; batched 14.2 (18,000 steps in 21 min). The focal
     // head: val mAP@0.5 0.230 against 0.211 for the softmax on the same
     // maps (2026-12-17); its scores run lower, so a class is present from
-    // 0.3 (val precision / recall 0.70 / 0.63; 0.92 / 0.31 at 0.5).
+    // 0.3 (val precision / recall 0.70 / 0.63; 0.92 / 0.31 at 0.5). The
+    // finer map for the last two decoder layers: 0.230 → 0.247 on the
+    // 4,800-step backbone, 0.269 → 0.302 on the 9,600-step one, at 29–32
+    // steps/s against 39.
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
-    n.dn_groups = 3, n.focal = true;
+    n.dn_groups = 3, n.focal = true, n.fine_layers = 2;
     s.steps = 16000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
     s.present_threshold = 0.3;
   } else {

@@ -35,12 +35,14 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
     // 400 steps left the backbone under-trained (presence AP 0.53 on its own
     // training rooms' frames, 0.41 on val), 1,200 still (0.62 / 0.49), and
     // 1,600 (0.51 on val); 4,800 with flips reach 0.64 on val and lift the
-    // detector's val mAP from 0.14 to 0.21 (softmax head). The 96² frames
+    // detector's val mAP from 0.14 to 0.21 (softmax head), and 9,600 0.68
+    // (focal head: 0.230 → 0.269; with the finer map 0.247 → 0.302). The
+    // 9,600 steps take ≈ 18 min on a fast day (8.8 steps/s). The 96² frames
     // are taken as they are, without the max-pool, instead of upsampled to
     // 192² (the same 6×6 maps, the stem at a quarter of the work), which
     // buys the steps. The cell head teaches the maps where the classes are
     // (the detector's boxes need it).
-    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 4800, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true,
+    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 9600, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true,
     s.flip = true;
   else  // 60 steps: too few to anneal, and with the cell head the tiny detector found nothing
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
