@@ -143,6 +143,22 @@ Status FineMapShape(const H5File& f, int fine_layers, int* channels, int* side) 
   *channels = int(c.value()), *side = int(s.value());
   return Status::Ok();
 }
+// Whether a features file holds the maps (and finer maps) of a detector's shapes.
+Status CheckDetectorInputs(const H5File& f, const models::DetectorConfig& dc) {
+  int C = 0, side = 0;
+  ZSNAV_RETURN_IF_ERROR(MapShape(f, &C, &side));
+  if (C != dc.channels || side != dc.map_side)
+    return Status::DataError(f.path() + ": expected maps of " + std::to_string(dc.channels) + "x" +
+                             std::to_string(dc.map_side) + "² (the detector's), found " + std::to_string(C) + "x" +
+                             std::to_string(side) + "²");
+  if (dc.fine_layers == 0) return Status::Ok();
+  ZSNAV_RETURN_IF_ERROR(FineMapShape(f, dc.fine_layers, &C, &side));
+  if (C != dc.fine_channels || side != dc.fine_side)
+    return Status::DataError(f.path() + ": expected finer maps of " + std::to_string(dc.fine_channels) + "x" +
+                             std::to_string(dc.fine_side) + "² (the detector's), found " + std::to_string(C) + "x" +
+                             std::to_string(side) + "²");
+  return Status::Ok();
+}
 // One state's detector input (Detector::input_size() values): its map,
 // then its finer map when the detector reads one.
 Status ReadDetectorInput(const H5File& f, int state, const models::DetectorConfig& n, float* row) {
@@ -466,6 +482,7 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   for (const auto& n : names) {
     auto f = OpenFeatures(dir, n);
     if (!f.ok()) return f.status();
+    ZSNAV_RETURN_IF_ERROR(CheckDetectorInputs(f.value().file, net.value().config()));
     feats.push_back(std::move(f.value().file));
   }
   std::vector<std::string> bnames;
@@ -671,20 +688,8 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
   auto net = LoadDetector(dir);
   if (!net.ok()) return net.status();
   const auto& dc = net.value().config();
-  int C = 0, side = 0;
-  ZSNAV_RETURN_IF_ERROR(MapShape(ff, &C, &side));
-  if (C != dc.channels || side != dc.map_side)
-    return Status::DataError(FeaturesPath(dir, spec.name) + ": expected maps of " + std::to_string(dc.channels) + "x" +
-                             std::to_string(dc.map_side) + "² (the detector's), found " + std::to_string(C) + "x" +
-                             std::to_string(side) + "²");
-  if (dc.fine_layers > 0) {
-    int FC = 0, fs = 0;
-    ZSNAV_RETURN_IF_ERROR(FineMapShape(ff, dc.fine_layers, &FC, &fs));
-    if (FC != dc.fine_channels || fs != dc.fine_side)
-      return Status::DataError(FeaturesPath(dir, spec.name) + ": expected finer maps of " +
-                               std::to_string(dc.fine_channels) + "x" + std::to_string(dc.fine_side) +
-                               "² (the detector's), found " + std::to_string(FC) + "x" + std::to_string(fs) + "²");
-  }
+  ZSNAV_RETURN_IF_ERROR(CheckDetectorInputs(ff, dc));
+  const int C = dc.channels, side = dc.map_side;
   auto fr = H5File::Open(w.frames(spec.name));
   if (!fr.ok()) return fr.status();
   auto st = data::ReadFrameStats(fr.value());

@@ -229,6 +229,16 @@ TEST_F(DetectorTest, FinerMapDetectorTrainsLoadsEvaluatesAndBuffers) {
   ASSERT_TRUE(e.ok()) << e.status().ToString();
   EXPECT_GT(e.value().images, 0);
   for (const auto& spec : data::ListScenes(cfg)) ASSERT_TRUE(RunBuffersStage(dir, cfg, spec, force, &skipped).ok());
+  // A val scene's features remade without the finer map: evaluation refuses them by name.
+  for (const auto& spec : data::ListScenes(cfg))
+    if (spec.split == 1) {
+      ASSERT_TRUE(RunFeaturesStage(dir, cfg, spec, false, force, &skipped).ok());
+      auto refused = EvaluateDetector(dir, cfg, 1, 0, 0.5);
+      ASSERT_FALSE(refused.ok());
+      EXPECT_NE(refused.status().message().find(spec.name + ".h5: attribute fine_channels"), std::string::npos)
+          << refused.status().message();
+      break;
+    }
   auto f = pipeline::H5File::Open(DetectorPath(dir), true);
   ASSERT_TRUE(f.value().SetAttr("/", "fine_side", int64_t{backbone->map_side() + 1}).ok());
   ASSERT_TRUE(f.value().Close().ok());
