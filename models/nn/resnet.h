@@ -138,7 +138,7 @@ class ResNet18 {
   int layer3_hw() const { return blocks_[5].out_hw(); }
   bool stem_pool() const { return stem_pool_; }
 
-  // With `layer3`, also layer3's output (inference: not kept in the cache).
+  // With `layer3`, also layer3's output (a copy, in training too).
   void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training, Mat<S>* layer3 = nullptr) {
     Mat<S> t, a, r, p;
     conv1_.Forward(x, &t, k ? &k->c1 : nullptr);
@@ -157,9 +157,12 @@ class ResNet18 {
     }
     *y = std::move(p);
   }
-  void Backward(const Mat<S>& dy, const Cache& k, Mat<S>* dx) {
+  // With `dlayer3`, the loss also depends on layer3's output (Forward's
+  // `layer3`) with that gradient.
+  void Backward(const Mat<S>& dy, const Cache& k, Mat<S>* dx, const Mat<S>* dlayer3 = nullptr) {
     Mat<S> g = dy;
     for (size_t i = blocks_.size(); i-- > 0;) {
+      if (dlayer3 && i == 5) g += *dlayer3;
       Mat<S> d;
       blocks_[i].Backward(g, k.blocks[i], &d);
       g = std::move(d);

@@ -23,13 +23,17 @@ struct BackboneConfig {
   int classes = 20;       // known classes of the pretraining head
   bool stem_pool = true;  // false: no max-pool after the stem (ResNet18's comment)
   bool cell_head = false;  // pretraining also predicts the classes of each map cell
+  // ... and of each cell of layer3's finer map (the detector's finer map):
+  // a small object covers a fraction of one coarse cell, and layer3 learns
+  // where it is only from a loss at its own resolution.
+  bool fine_cell_head = false;
 };
 
 // The loss of one pretraining step, by head.
 template <typename S>
 struct BackboneLoss {
-  S presence = 0, cells = 0;  // BCE means (cells: 0 without the cell head)
-  S total() const { return presence + cells; }
+  S presence = 0, cells = 0, fine_cells = 0;  // BCE means (0 without the head)
+  S total() const { return presence + cells + fine_cells; }
 };
 
 template <typename S>
@@ -42,6 +46,9 @@ class BackboneT {
     if (c.cell_head)
       cells_ =
           Conv2d<S>(ConvShape{trunk_.out_channels(), trunk_.out_hw(), trunk_.out_hw(), c.classes, 1, 1, 1, 0}, rng);
+    if (c.fine_cell_head)  // drawn after every other weight: without it the network is as before
+      fine_cells_ = Conv2d<S>(
+          ConvShape{trunk_.layer3_channels(), trunk_.layer3_hw(), trunk_.layer3_hw(), c.classes, 1, 1, 1, 0}, rng);
   }
   const BackboneConfig& config() const { return cfg_; }
   int channels() const { return trunk_.out_channels(); }
@@ -67,14 +74,19 @@ class BackboneT {
   // One pretraining step's loss and gradients (accumulated) for a batch with
   // multi-label targets (N, classes) in {0, 1} and, with the cell head,
   // cell targets (N, classes·h·w) in {0, 1}, class-major as the maps are
-  // channel-major (row n, column k·h·w + y·w + x).
-  BackboneLoss<S> TrainLoss(const Mat<S>& x, const Mat<S>& targets, const Mat<S>* cell_targets = nullptr) {
+  // channel-major (row n, column k·h·w + y·w + x); with the fine cell head,
+  // the same at layer3's side (N, classes·fine_side²).
+  BackboneLoss<S> TrainLoss(const Mat<S>& x, const Mat<S>& targets, const Mat<S>* cell_targets = nullptr,
+                            const Mat<S>* fine_cell_targets = nullptr) {
     ZSNAV_CHECK(cfg_.cell_head == (cell_targets != nullptr))
         << "Backbone::TrainLoss(): cell targets " << (cfg_.cell_head ? "missing" : "without a cell head");
+    ZSNAV_CHECK(cfg_.fine_cell_head == (fine_cell_targets != nullptr))
+        << "Backbone::TrainLoss(): fine cell targets "
+        << (cfg_.fine_cell_head ? "missing" : "without a fine cell head");
     typename ResNet18<S>::Cache tc;
     typename Linear<S>::Cache hc;
-    Mat<S> maps, pooled, logits, dlogits, dpooled, dmaps;
-    trunk_.Forward(x, &maps, &tc, true);
+    Mat<S> maps, pooled, logits, dlogits, dpooled, dmaps, fine, dfine;
+    trunk_.Forward(x, &maps, &tc, true, cfg_.fine_cell_head ? &fine : nullptr);
     gap_.Forward(maps, &pooled);
     head_.Forward(pooled, &logits, &hc);
     BackboneLoss<S> loss;
@@ -92,7 +104,17 @@ class BackboneT {
       cells_.Backward(dclogits, cc, &dmaps2);
       dmaps += dmaps2;
     }
-    trunk_.Backward(dmaps, tc, nullptr);  // the frames need no gradient
+    if (cfg_.fine_cell_head) {
+      typename Conv2d<S>::Cache fc;
+      Mat<S> flogits, dflogits;
+      ZSNAV_CHECK(fine_cell_targets->rows() == x.rows() && fine_cell_targets->cols() == fine_cells_.shape().out_size())
+          << "Backbone::TrainLoss(): fine cell targets " << fine_cell_targets->rows() << "x"
+          << fine_cell_targets->cols() << ", expected " << x.rows() << "x" << fine_cells_.shape().out_size();
+      fine_cells_.Forward(fine, &flogits, &fc);
+      loss.fine_cells = BceWithLogits(flogits, *fine_cell_targets, &dflogits);
+      fine_cells_.Backward(dflogits, fc, &dfine);
+    }
+    trunk_.Backward(dmaps, tc, nullptr, cfg_.fine_cell_head ? &dfine : nullptr);  // the frames need no gradient
     return loss;
   }
   // Head logits (N, classes) from feature maps (N, C·h·w) as Features()
@@ -112,6 +134,7 @@ class BackboneT {
     trunk_.VisitParameters(v, p);
     head_.VisitParameters(v, Join(p, "head"));
     if (cfg_.cell_head) cells_.VisitParameters(v, Join(p, "cell_head"));
+    if (cfg_.fine_cell_head) fine_cells_.VisitParameters(v, Join(p, "fine_cell_head"));
   }
   void ExportBuffers(std::map<std::string, Mat<S>>* out) const { trunk_.ExportBuffers(out); }
   void ImportBuffers(const std::map<std::string, Mat<S>>& in) { trunk_.ImportBuffers(in); }
@@ -121,7 +144,8 @@ class BackboneT {
   ResNet18<S> trunk_;
   GlobalAvgPool<S> gap_;
   Linear<S> head_;
-  Conv2d<S> cells_;  // the cell head (cfg_.cell_head)
+  Conv2d<S> cells_;       // the cell head (cfg_.cell_head)
+  Conv2d<S> fine_cells_;  // on layer3 (cfg_.fine_cell_head)
 };
 
 using Backbone = BackboneT<float>;

@@ -72,6 +72,13 @@ struct DetectorConfig {
   // needs the finer grid. The input row is then the map followed by the
   // finer map (input_size()).
   int fine_channels = 0, fine_side = 0, fine_layers = 0;
+  // Iterative box refinement (Deformable DETR's): decoder layer l > 0
+  // predicts offsets from layer l − 1's box, sigmoid(z_l + logit(box_{l−1})),
+  // instead of from the query's fixed anchor, so each layer corrects the
+  // last. refine_detach holds the previous box constant in the gradient, as
+  // Deformable DETR does (false: the full gradient, which the gradient check
+  // tests; detaching drops exactly that path).
+  bool refine = false, refine_detach = true;
 };
 
 // A ground-truth box: known-class index and (cx, cy, w, h) in [0, 1].
@@ -445,6 +452,7 @@ class Detector {
       b3_.Forward(r2, &z, c ? &c->b3[i] : nullptr);
       z += anchor;
       out->boxes[i] = z.unaryExpr([](S v) { return S(1) / (S(1) + std::exp(-v)); });
+      if (cfg_.refine) anchor = z;  // the next layer starts from this box
       if (c) c->h1[i] = std::move(h1), c->h2[i] = std::move(h2);
       if (l == L - 1) out->features = std::move(o);
     }
@@ -464,9 +472,14 @@ class Detector {
     const int B = lay.images();
     Mat<S> dtgt = Mat<S>::Zero(lay.rows.back(), cfg_.d), dmem = Mat<S>::Zero(Eigen::Index(B) * tokens(), cfg_.d);
     Mat<S> dfine = Mat<S>::Zero(Eigen::Index(B) * fine_tokens(), cfg_.d);
+    Mat<S> dnext;  // refine without detach: the next layer's box gradient, which flows into this box
     for (int l = L - 1; l >= 0; --l) {
       const size_t i = size_t(l);
       Mat<S> dz = dboxes[i].cwiseProduct(out.boxes[i].cwiseProduct((S(1) - out.boxes[i].array()).matrix()));
+      if (cfg_.refine && !cfg_.refine_detach) {
+        if (dnext.size() > 0) dz += dnext;
+        dnext = dz;
+      }
       Mat<S> dr2, dr1, do1, do2, dO, dh;
       b3_.Backward(dz, c.b3[i], &dr2);
       dr2 = dr2.cwiseProduct((c.h2[i].array() > S(0)).template cast<S>().matrix());

@@ -118,6 +118,7 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
     j["denoising"] = {{"groups", n.dn_groups}, {"box_noise", n.dn_box_noise}, {"label_noise", n.dn_label_noise}};
   if (n.fine_layers > 0)  // the same for the finer map
     j["fine"] = {{"layers", n.fine_layers}, {"channels", n.fine_channels}, {"side", n.fine_side}};
+  if (n.refine) j["refine"] = {{"detach", n.refine_detach}};  // and for box refinement
   return j.dump();
 }
 
@@ -360,6 +361,10 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
                                   {"fine_channels", ds.net.fine_channels},
                                   {"fine_side", ds.net.fine_side}})
       ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", name, int64_t{v}));
+  if (ds.net.refine) {
+    ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "refine", int64_t{1}));
+    ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "refine_detach", int64_t{ds.net.refine_detach ? 1 : 0}));
+  }
   if (ds.net.dn_groups > 0) {
     ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss_dn", dnl));
     ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "dn_groups", int64_t{ds.net.dn_groups}));
@@ -416,6 +421,19 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
     auto g = f.GetAttrInt("/", "dn_groups");
     if (!g.ok()) return g.status();
     c.dn_groups = int(g.value());
+  }
+  // Written only for a detector with box refinement (the detach flag only
+  // matters to training; it is recorded to say how the weights were made).
+  if (f.HasAttr("/", "refine")) {
+    for (const auto& [name, flag] :
+         {std::pair<const char*, bool*>{"refine", &c.refine}, {"refine_detach", &c.refine_detach}}) {
+      auto v = f.GetAttrInt("/", name);
+      if (!v.ok()) return v.status();
+      if (v.value() != 0 && v.value() != 1)
+        return Status::DataError(DetectorPath(dir) + ": attribute " + name + ": expected 0 or 1, got " +
+                                 std::to_string(v.value()));
+      *flag = v.value() == 1;
+    }
   }
   // Written only for a detector that reads the finer map.
   if (f.HasAttr("/", "fine_layers")) {

@@ -64,6 +64,7 @@ std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
          {"threads", s.threads},
          {"normalise", "(v/255-0.5)/0.25"}};
   if (s.flip) j["flip"] = true;  // only flipping runs carry the key: other runs keep their fingerprints
+  if (s.fine_cell_head) j["fine_cell_head"] = true;  // the same
   return j.dump();
 }
 
@@ -190,7 +191,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     frames.push_back(std::move(f.value()));
   }
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "backbone/init", 0));
-  models::Backbone net({bs.input, bs.width, K, bs.stem_pool, bs.cell_head}, &init);
+  models::Backbone net({bs.input, bs.width, K, bs.stem_pool, bs.cell_head, bs.fine_cell_head}, &init);
   auto params = models::CollectParams<float>(&net);
   models::AdamOptions ao;
   ao.lr = bs.lr;
@@ -198,10 +199,11 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
   const int side = bs.input, row = 3 * side * side;
-  const int map_side = net.map_side();
+  const int map_side = net.map_side(), fine_side = net.fine_side();
   models::Mat<float> x(bs.batch, row), y(bs.batch, K), yc(bs.batch, K * map_side * map_side);
+  models::Mat<float> yf(bs.fine_cell_head ? bs.batch : 0, K * fine_side * fine_side);
   std::vector<uint16_t> mask(size_t(cfg.image_height) * cfg.image_width);
-  std::vector<float> losses, cell_losses;
+  std::vector<float> losses, cell_losses, fine_cell_losses;
   models::IntraOpThreads threads(bs.threads);
   for (int step = 0; step < bs.steps; ++step) {
     pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "backbone/batch", uint64_t(step)));
@@ -211,22 +213,25 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
       ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
                                       x.row(b).data(), mirror));
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
-      if (bs.cell_head) {
+      if (bs.cell_head || bs.fine_cell_head) {
         ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock(
             "/instance", hsize_t(s.state), Dims{1, hsize_t(cfg.image_height), hsize_t(cfg.image_width)}, mask.data()));
         if (mirror) MirrorImage(mask.data(), cfg.image_height, cfg.image_width, 1);
-        CellTargets(mask.data(), cfg.image_height, cfg.image_width, map_side, s, K, yc.row(b).data());
       }
+      if (bs.cell_head) CellTargets(mask.data(), cfg.image_height, cfg.image_width, map_side, s, K, yc.row(b).data());
+      if (bs.fine_cell_head)
+        CellTargets(mask.data(), cfg.image_height, cfg.image_width, fine_side, s, K, yf.row(b).data());
     }
     adam.SetLearningRate(step >= int(bs.lr_drop * bs.steps) ? bs.lr / 10 : bs.lr);
     models::ZeroGrad<float>(&net);
-    const auto loss = net.TrainLoss(x, y, bs.cell_head ? &yc : nullptr);
+    const auto loss = net.TrainLoss(x, y, bs.cell_head ? &yc : nullptr, bs.fine_cell_head ? &yf : nullptr);
     if (!std::isfinite(loss.total()))
       return Status::DataError("backbone: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     adam.Step();
     losses.push_back(loss.presence);
     cell_losses.push_back(loss.cells);
+    fine_cell_losses.push_back(loss.fine_cells);
     if (opt.progress) opt.progress->Update(step + 1, bs.steps);
   }
   pipeline::ArtifactWriter aw;
@@ -237,6 +242,10 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   ZSNAV_RETURN_IF_ERROR(models::WriteCheckpoint(&aw.file(), params, nullptr, ex));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/loss", losses));
   if (bs.cell_head) ZSNAV_RETURN_IF_ERROR(aw.file().Write("/cell_loss", cell_losses));
+  if (bs.fine_cell_head) {
+    ZSNAV_RETURN_IF_ERROR(aw.file().Write("/fine_cell_loss", fine_cell_losses));
+    ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "fine_cell_head", int64_t{1}));
+  }
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "input", int64_t{bs.input}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "width", int64_t{bs.width}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "stem_pool", int64_t{bs.stem_pool}));
@@ -267,12 +276,14 @@ StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir)
     *out = v.value() == 1;
     return Status::Ok();
   };
-  bool stem_pool = true, cell_head = false;
+  bool stem_pool = true, cell_head = false, fine_cell_head = false;
   ZSNAV_RETURN_IF_ERROR(flag("stem_pool", true, &stem_pool));
   ZSNAV_RETURN_IF_ERROR(flag("cell_head", false, &cell_head));
+  ZSNAV_RETURN_IF_ERROR(flag("fine_cell_head", false, &fine_cell_head));
   pipeline::Rng init(0);
   auto net = std::make_unique<models::Backbone>(
-      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool, cell_head},
+      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool, cell_head,
+                             fine_cell_head},
       &init);
   models::CheckpointExtras ex;
   net->ExportBuffers(&ex.buffers);  // names and shapes to read back

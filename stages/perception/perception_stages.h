@@ -32,6 +32,7 @@ struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
   bool stem_pool = true;  // false: the trunk has no max-pool (stride 16)
   bool cell_head = false;  // also learn which known classes cover each map cell (CellTargets)
+  bool fine_cell_head = false;  // ... and each cell of layer3's finer map
   int threads = 2;        // the convolutions split each batch's frames between them
   double lr = 1e-3;       // Adam
   double lr_drop = 1.0;   // lr ÷10 from this fraction of the steps on (1: never)

@@ -258,6 +258,12 @@ TEST(Detector, BatchedTrainingEqualsImageByImage) { ExpectBatchedEqualsImageByIm
 // The same with the finer map read by the last decoder layer: the batch's
 // fine tokens and their upsampled memory stay within each image.
 TEST(Detector, BatchedTrainingEqualsImageByImageWithTheFinerMap) { ExpectBatchedEqualsImageByImage(FineConfig()); }
+// And with box refinement (the denoising rows refine too).
+TEST(Detector, BatchedTrainingEqualsImageByImageWithBoxRefinement) {
+  DetectorConfig c = FineConfig();
+  c.refine = true;
+  ExpectBatchedEqualsImageByImage(c);
+}
 
 // The finer map: every parameter (the fine projection, and the encoder
 // through the upsampled memory) against finite differences, focal head and
@@ -301,6 +307,71 @@ TEST(GradCheck, DetectorFinerMap) {
   det.Forward(other.data(), &b, nullptr);
   EXPECT_EQ((a.boxes[0] - b.boxes[0]).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_GT((a.boxes[1] - b.boxes[1]).cwiseAbs().maxCoeff(), 1e-6);
+}
+
+// Iterative box refinement with the full gradient (refine_detach off):
+// every parameter against finite differences, with denoising and the focal
+// head, three decoder layers so that a box's gradient flows through two
+// later ones. Detaching changes the gradient only, never the outputs.
+TEST(GradCheck, DetectorBoxRefinement) {
+  DetectorConfig cfg = SmallConfig();
+  cfg.dec_layers = 3, cfg.focal = true, cfg.dn_groups = 1;
+  cfg.refine = true, cfg.refine_detach = false;
+  pipeline::Rng rng(12);
+  Detector<double> det(cfg, &rng);
+  const Mat<double> map = RandomMat(1, int(det.input_size()), 19);
+  const std::vector<DetTarget> t{{0, {0.3, 0.4, 0.2, 0.3}}, {2, {0.7, 0.6, 0.3, 0.2}}};
+  const SetLossWeights w = SetLossWeights::Focal();
+  const double nb = 2;
+  auto loss = [&]() { return MatchAndDenoiseLoss(det, map, t, w, 0, nb, 9); };
+  auto params = CollectParams<double>(&det);
+  std::vector<GradCheckEntry> e;
+  for (auto* p : params) e.push_back({p->name, &p->value, &p->grad});
+  testing::GradCheckOptions go;
+  go.abs_floor = 1e-6;  // as DetectorFocalLoss
+  GradCheck gc(go);
+  auto train = [&](Detector<double>* d) {
+    ZeroGrad<double>(d);
+    pipeline::Rng noise(9);
+    d->TrainImage(map.data(), t, w, 0, nb, &noise);
+  };
+  auto rep = gc.Check(e, loss, [&]() { train(&det); });
+  EXPECT_TRUE(rep.ok) << rep.table;
+  EXPECT_GT(rep.checked, 300);
+
+  // Against the same weights without refinement: the first layer's boxes
+  // (from the anchors) and every logit are unchanged, later boxes move.
+  DetectorConfig plain_cfg = cfg;
+  plain_cfg.refine = false;
+  Detector<double> plain(plain_cfg, &rng);
+  auto pp = CollectParams<double>(&plain);
+  ASSERT_EQ(pp.size(), params.size());
+  for (size_t i = 0; i < pp.size(); ++i) pp[i]->value = params[i]->value;
+  Detector<double>::Output a, b;
+  det.Forward(map.data(), &a, nullptr);
+  plain.Forward(map.data(), &b, nullptr);
+  EXPECT_EQ((a.boxes[0] - b.boxes[0]).cwiseAbs().maxCoeff(), 0.0);  // the first layer is the anchors'
+  EXPECT_GT((a.boxes[2] - b.boxes[2]).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_EQ((a.logits[2] - b.logits[2]).cwiseAbs().maxCoeff(), 0.0);  // refinement moves boxes only
+
+  // Detached: the same outputs, the gradient without the path through the
+  // previous boxes (so the decoder's and heads' gradients differ).
+  DetectorConfig detached_cfg = cfg;
+  detached_cfg.refine_detach = true;
+  Detector<double> detached(detached_cfg, &rng);
+  auto pd = CollectParams<double>(&detached);
+  for (size_t i = 0; i < pd.size(); ++i) pd[i]->value = params[i]->value;
+  Detector<double>::Output c;
+  detached.Forward(map.data(), &c, nullptr);
+  EXPECT_EQ((a.boxes[2] - c.boxes[2]).cwiseAbs().maxCoeff(), 0.0);
+  train(&det);
+  train(&detached);
+  double diff = 0;
+  for (size_t i = 0; i < pd.size(); ++i) {
+    EXPECT_TRUE(pd[i]->grad.allFinite()) << pd[i]->name;
+    diff = std::max(diff, (pd[i]->grad - params[i]->grad).cwiseAbs().maxCoeff());
+  }
+  EXPECT_GT(diff, 1e-6);
 }
 
 TEST(AveragePrecision, HandCases) {

@@ -183,6 +183,7 @@ TEST_F(DetectorTest, FinerMapDetectorTrainsLoadsEvaluatesAndBuffers) {
   ASSERT_FALSE(FeaturesCarryFineMaps(cfg));  // tiny's detector reads the map alone
   DetectorSettings ds = DetectorFor(cfg);
   ds.net.fine_layers = 1;
+  ds.net.refine = true;  // and box refinement, recorded in detector.h5 as the finer map is
   bool skipped = false;
   StageOptions force;
   force.force = true;
@@ -221,6 +222,8 @@ TEST_F(DetectorTest, FinerMapDetectorTrainsLoadsEvaluatesAndBuffers) {
     ASSERT_TRUE(d.ok()) << d.status().ToString();
     EXPECT_EQ(d.value().config().fine_layers, 1);
     EXPECT_EQ(d.value().config().fine_side, backbone->fine_side());
+    EXPECT_TRUE(d.value().config().refine);
+    EXPECT_TRUE(d.value().config().refine_detach);
     EXPECT_EQ(d.value().input_size(),
               int64_t(backbone->channels()) * backbone->map_side() * backbone->map_side() +
                   int64_t(backbone->fine_channels()) * backbone->fine_side() * backbone->fine_side());
@@ -239,7 +242,18 @@ TEST_F(DetectorTest, FinerMapDetectorTrainsLoadsEvaluatesAndBuffers) {
           << refused.status().message();
       break;
     }
+  {
+    auto g = pipeline::H5File::Open(DetectorPath(dir), true);
+    ASSERT_TRUE(g.value().SetAttr("/", "refine", int64_t{2}).ok());
+    ASSERT_TRUE(g.value().Close().ok());
+    auto bad_refine = LoadDetector(dir);
+    ASSERT_FALSE(bad_refine.ok());
+    EXPECT_NE(bad_refine.status().message().find("detector.h5: attribute refine: expected 0 or 1, got 2"),
+              std::string::npos)
+        << bad_refine.status().message();
+  }
   auto f = pipeline::H5File::Open(DetectorPath(dir), true);
+  ASSERT_TRUE(f.value().SetAttr("/", "refine", int64_t{1}).ok());
   ASSERT_TRUE(f.value().SetAttr("/", "fine_side", int64_t{backbone->map_side() + 1}).ok());
   ASSERT_TRUE(f.value().Close().ok());
   auto bad = LoadDetector(dir);

@@ -243,25 +243,29 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
               testing::ReadBytes(dir + "/e2/" + spec.name + "/zsnav_featuremap.hdf5"));
 }
 
-// The cell head (default and paper profiles) on the tiny world: it trains
-// beside the presence head and learns, backbone.h5 records it, the loader
-// builds it, and a bad attribute is refused naming the file and attribute.
+// The cell heads (default and paper profiles) on the tiny world: they train
+// beside the presence head and learn, backbone.h5 records them, the loader
+// builds them, and a bad attribute is refused naming the file and attribute.
 TEST_F(PerceptionTest, BackboneCellHeadLearnsAndLoads) {
   std::string dir = CopyOfTinyWorld("cell_head");
   auto cfg = LoadWorld(dir).value();
   BackboneSettings bs = BackboneFor(cfg);
-  bs.cell_head = true;
+  bs.cell_head = true, bs.fine_cell_head = true;
   bool skipped = false;
   ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, {}, &skipped).ok());
   auto bf = pipeline::H5File::Open(BackbonePath(dir));
-  std::vector<float> loss, cell_loss;
+  std::vector<float> loss;
   ASSERT_TRUE(bf.value().Read("/loss", &loss).ok());
-  ASSERT_TRUE(bf.value().Read("/cell_loss", &cell_loss).ok());
-  ASSERT_EQ(cell_loss.size(), loss.size());
-  double first = 0, last = 0;
-  for (int i = 0; i < 10; ++i) first += cell_loss[size_t(i)], last += cell_loss[cell_loss.size() - 1 - size_t(i)];
-  EXPECT_LT(last, 0.8 * first) << "cell loss " << first / 10 << " -> " << last / 10;
+  for (const char* name : {"/cell_loss", "/fine_cell_loss"}) {
+    std::vector<float> cell_loss;
+    ASSERT_TRUE(bf.value().Read(name, &cell_loss).ok()) << name;
+    ASSERT_EQ(cell_loss.size(), loss.size());
+    double first = 0, last = 0;
+    for (int i = 0; i < 10; ++i) first += cell_loss[size_t(i)], last += cell_loss[cell_loss.size() - 1 - size_t(i)];
+    EXPECT_LT(last, 0.8 * first) << name << " " << first / 10 << " -> " << last / 10;
+  }
   EXPECT_EQ(bf.value().GetAttrInt("/", "cell_head").value(), 1);
+  EXPECT_EQ(bf.value().GetAttrInt("/", "fine_cell_head").value(), 1);
   bf.value().Close();
   // The same settings again: up to date.
   ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, {}, &skipped).ok());
@@ -270,6 +274,7 @@ TEST_F(PerceptionTest, BackboneCellHeadLearnsAndLoads) {
     auto b = LoadBackbone(dir);
     ASSERT_TRUE(b.ok()) << b.status().ToString();
     EXPECT_TRUE(b.value()->config().cell_head);
+    EXPECT_TRUE(b.value()->config().fine_cell_head);
     models::Mat<float> maps = models::Mat<float>::Zero(1, b.value()->channels() * 4), logits;
     b.value()->CellLogitsOfMaps(maps, &logits);
     EXPECT_EQ(logits.cols(), b.value()->config().classes * 4);  // 2×2 cells
