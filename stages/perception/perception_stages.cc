@@ -65,22 +65,28 @@ std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
          {"normalise", "(v/255-0.5)/0.25"}};
   if (s.flip) j["flip"] = true;  // only flipping runs carry the key: other runs keep their fingerprints
   if (s.fine_cell_head) j["fine_cell_head"] = true;  // the same
+  if (s.crop_min < 1) j["crop_min"] = s.crop_min;
   return j.dump();
 }
 
 // One frame, resized to the backbone's input, as a normalised row.
+// An (H, W) RGB frame resized to the backbone's input, as a normalised row.
+Status ResizeFrame(uint8_t* rgb, int H, int W, int side, float* row) {
+  if (H == side && W == side) {
+    models::Backbone::Preprocess(rgb, side, row);
+    return Status::Ok();
+  }
+  cv::Mat in(H, W, CV_8UC3, rgb), out;
+  cv::resize(in, out, cv::Size(side, side), 0, 0, cv::INTER_AREA);
+  models::Backbone::Preprocess(out.data, side, row);
+  return Status::Ok();
+}
+
 Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row, bool mirror = false) {
   std::vector<uint8_t> rgb(size_t(H) * W * 3);
   ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/rgb", hsize_t(state), Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
   if (mirror) MirrorImage(rgb.data(), H, W, 3);
-  if (H == side && W == side) {
-    models::Backbone::Preprocess(rgb.data(), side, row);
-    return Status::Ok();
-  }
-  cv::Mat in(H, W, CV_8UC3, rgb.data()), out;
-  cv::resize(in, out, cv::Size(side, side), 0, 0, cv::INTER_AREA);
-  models::Backbone::Preprocess(out.data, side, row);
-  return Status::Ok();
+  return ResizeFrame(rgb.data(), H, W, side, row);
 }
 
 }  // namespace
@@ -158,6 +164,29 @@ void CellTargets(const uint16_t* mask, int H, int W, int side, const BackboneSam
     }
 }
 
+void CropTrainingFrame(uint8_t* rgb, uint16_t* mask, int H, int W, int x0, int y0, int c, const BackboneSample& s,
+                       int min_pixels, int K, float* labels, BackboneSample* zoomed) {
+  const cv::Rect roi(x0, y0, c, c);
+  cv::Mat frame(H, W, CV_8UC3, rgb), ids(H, W, CV_16UC1, mask), f2, m2;
+  cv::resize(frame(roi), f2, cv::Size(W, H), 0, 0, cv::INTER_LINEAR);
+  cv::resize(ids(roi), m2, cv::Size(W, H), 0, 0, cv::INTER_NEAREST);
+  f2.copyTo(frame), m2.copyTo(ids);
+  std::vector<int> pixels(s.instances.size(), 0);
+  for (size_t i = 0; i < size_t(H) * W; ++i)
+    if (mask[i] != 0)
+      for (size_t k = 0; k < s.instances.size(); ++k)
+        if (s.instances[k].first == mask[i]) {
+          ++pixels[k];
+          break;
+        }
+  *zoomed = s;
+  zoomed->instances.clear();
+  std::fill(labels, labels + K, 0.f);
+  for (size_t k = 0; k < s.instances.size(); ++k)
+    if (pixels[k] >= min_pixels) labels[s.instances[k].second] = 1.f, zoomed->instances.push_back(s.instances[k]);
+  zoomed->labels.assign(labels, labels + K);
+}
+
 Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const StageOptions& opt, bool* skipped) {
   return RunBackboneStage(dir, cfg, BackboneFor(cfg), opt, skipped);
 }
@@ -203,6 +232,8 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   models::Mat<float> x(bs.batch, row), y(bs.batch, K), yc(bs.batch, K * map_side * map_side);
   models::Mat<float> yf(bs.fine_cell_head ? bs.batch : 0, K * fine_side * fine_side);
   std::vector<uint16_t> mask(size_t(cfg.image_height) * cfg.image_width);
+  std::vector<uint8_t> rgb(size_t(cfg.image_height) * cfg.image_width * 3);
+  BackboneSample zoomed;  // a cropped frame's instances
   std::vector<float> losses, cell_losses, fine_cell_losses;
   models::IntraOpThreads threads(bs.threads);
   for (int step = 0; step < bs.steps; ++step) {
@@ -210,17 +241,32 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     for (int b = 0; b < bs.batch; ++b) {
       const auto& s = samples.value()[rng.Below(samples.value().size())];
       const bool mirror = bs.flip && rng.Below(2) == 1;  // no draw without flips: their batches stay the same
-      ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
-                                      x.row(b).data(), mirror));
-      for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
-      if (bs.cell_head || bs.fine_cell_head) {
+      const bool crop = bs.crop_min < 1;                 // the same for crops
+      const bool need_mask = bs.cell_head || bs.fine_cell_head || crop;
+      if (need_mask) {
         ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock(
             "/instance", hsize_t(s.state), Dims{1, hsize_t(cfg.image_height), hsize_t(cfg.image_width)}, mask.data()));
         if (mirror) MirrorImage(mask.data(), cfg.image_height, cfg.image_width, 1);
       }
-      if (bs.cell_head) CellTargets(mask.data(), cfg.image_height, cfg.image_width, map_side, s, K, yc.row(b).data());
+      for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
+      if (!crop) {
+        ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
+                                        x.row(b).data(), mirror));
+      } else {
+        const int H = cfg.image_height, W = cfg.image_width;
+        const int c = std::max(1, int(std::lround((bs.crop_min + (1 - bs.crop_min) * rng.Uniform()) * std::min(H, W))));
+        const int x0 = int(rng.Below(uint64_t(W - c + 1))), y0 = int(rng.Below(uint64_t(H - c + 1)));
+        ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock("/rgb", hsize_t(s.state),
+                                                                Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
+        if (mirror) MirrorImage(rgb.data(), H, W, 3);
+        CropTrainingFrame(rgb.data(), mask.data(), H, W, x0, y0, c, s, cfg.min_visible_pixels, K, y.row(b).data(),
+                          &zoomed);
+        ZSNAV_RETURN_IF_ERROR(ResizeFrame(rgb.data(), H, W, side, x.row(b).data()));
+      }
+      const BackboneSample& t = crop ? zoomed : s;
+      if (bs.cell_head) CellTargets(mask.data(), cfg.image_height, cfg.image_width, map_side, t, K, yc.row(b).data());
       if (bs.fine_cell_head)
-        CellTargets(mask.data(), cfg.image_height, cfg.image_width, fine_side, s, K, yf.row(b).data());
+        CellTargets(mask.data(), cfg.image_height, cfg.image_width, fine_side, t, K, yf.row(b).data());
     }
     adam.SetLearningRate(step >= int(bs.lr_drop * bs.steps) ? bs.lr / 10 : bs.lr);
     models::ZeroGrad<float>(&net);

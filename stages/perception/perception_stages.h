@@ -37,6 +37,12 @@ struct BackboneSettings {
   double lr = 1e-3;       // Adam
   double lr_drop = 1.0;   // lr ÷10 from this fraction of the steps on (1: never)
   bool flip = false;      // mirror each training frame (and its cell targets) with probability 1/2
+  // Random resized crops: each training frame is cut to a square of side
+  // s·W (s uniform in [crop_min, 1], at a uniform place) and resized back,
+  // its instance mask with it (nearest), so the presence labels and cell
+  // targets are those of the zoomed frame (an instance is present if it
+  // keeps min_visible_pixels there). 1: whole frames.
+  double crop_min = 1.0;
 };
 // tiny: 64² input, width 8, presence head only; default: the 96² frames as
 // they are, width 16, no max-pool (6×6 maps), cell head; paper: ResNet-18
@@ -61,6 +67,15 @@ struct BackboneSample {
   // min_visible_pixels): instance id and index among the known classes.
   std::vector<std::pair<int, int>> instances;
 };
+
+// A random resized crop of a training frame (BackboneSettings::crop_min),
+// in place: the square [x0, x0 + c) × [y0, y0 + c) of the (H, W) RGB frame
+// and of its instance mask, resized back to (H, W), the frame bilinear and
+// the mask nearest. `labels` (K) and `zoomed` are sample `s`'s presence
+// labels and labelled instances in the zoomed frame: those of its instances
+// that keep at least min_pixels there.
+void CropTrainingFrame(uint8_t* rgb, uint16_t* mask, int H, int W, int x0, int y0, int c, const BackboneSample& s,
+                       int min_pixels, int K, float* labels, BackboneSample* zoomed);
 
 // A frame's cell targets for the backbone's cell head: the (H, W)
 // instance mask cut into side × side cells; known class k covers a cell

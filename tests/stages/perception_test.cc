@@ -134,9 +134,43 @@ TEST(MirrorImage, FlipsFramesAndCellTargetsTogether) {
   for (int i = 0; i < 18; ++i) EXPECT_EQ(rgb[i], want[i]) << i;
 }
 
-// Flipping is a training setting: another fingerprint and another loss
-// curve (its batches hold mirrored frames), the same curve from the same seed.
-TEST_F(PerceptionTest, BackboneFlipIsASeededSetting) {
+// A crop by hand: an 8×8 frame whose pixels hold 10·x, two labelled
+// instances; the bottom-right quadrant zoomed 2× keeps one of them.
+TEST(CropTrainingFrame, ZoomsTheFrameItsMaskAndItsLabels) {
+  const int H = 8, W = 8, K = 3;
+  std::vector<uint8_t> rgb(size_t(H) * W * 3);
+  std::vector<uint16_t> mask(size_t(H) * W, 0);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      for (int c = 0; c < 3; ++c) rgb[(size_t(y) * W + x) * 3 + c] = uint8_t(10 * x);
+      if (y < 2 && x < 2) mask[size_t(y) * W + x] = 3;    // instance 3 (class 1): 4 pixels, top left
+      if (y >= 4 && x >= 4) mask[size_t(y) * W + x] = 5;  // instance 5 (class 0): the bottom-right quadrant
+    }
+  BackboneSample s;
+  s.labels = {1, 1, 0};
+  s.instances = {{3, 1}, {5, 0}};
+  std::vector<float> labels(K, -1.f);
+  BackboneSample zoomed;
+  CropTrainingFrame(rgb.data(), mask.data(), H, W, 4, 4, 4, s, 6, K, labels.data(), &zoomed);
+  EXPECT_EQ(labels, (std::vector<float>{1, 0, 0}));
+  ASSERT_EQ(zoomed.instances.size(), 1u);
+  EXPECT_EQ(zoomed.instances[0], std::make_pair(5, 0));
+  EXPECT_EQ(zoomed.labels, labels);
+  EXPECT_EQ(mask, std::vector<uint16_t>(size_t(H) * W, 5));  // the quadrant fills the frame
+  EXPECT_EQ(rgb[0], 40);                                     // its left column was x = 4
+  EXPECT_EQ(rgb[(size_t(0) * W + 7) * 3], 70);               // its right one x = 7
+  // The whole frame, a 5-pixel minimum: the 4-pixel instance is dropped.
+  std::vector<uint16_t> m2(size_t(H) * W, 0);
+  for (int x = 0; x < 2; ++x) m2[size_t(x)] = m2[size_t(W) + x] = 3;
+  CropTrainingFrame(rgb.data(), m2.data(), H, W, 0, 0, 8, s, 5, K, labels.data(), &zoomed);
+  EXPECT_EQ(labels, (std::vector<float>{0, 0, 0}));
+  EXPECT_TRUE(zoomed.instances.empty());
+}
+
+// Flipping and crops are training settings: another fingerprint and another
+// loss curve (their batches hold other frames), the same curve from the same
+// seed.
+TEST_F(PerceptionTest, BackboneFlipAndCropAreSeededSettings) {
   std::string dir = CopyOfTinyWorld("flip");
   auto cfg = LoadWorld(dir).value();
   BackboneSettings bs = BackboneFor(cfg);
@@ -160,6 +194,15 @@ TEST_F(PerceptionTest, BackboneFlipIsASeededSetting) {
   EXPECT_NE(flipped.second, plain.second);
   EXPECT_EQ(plain.first.find("flip"), std::string::npos);
   EXPECT_NE(flipped.first.find("\"flip\":true"), std::string::npos) << flipped.first;
+  bs.crop_min = 0.5;
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
+  const auto cropped = settings_and_losses();
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
+  EXPECT_EQ(settings_and_losses(), cropped);
+  EXPECT_NE(cropped.second, flipped.second);
+  for (float l : cropped.second) EXPECT_TRUE(std::isfinite(l));
+  EXPECT_EQ(flipped.first.find("crop_min"), std::string::npos);
+  EXPECT_NE(cropped.first.find("\"crop_min\":0.5"), std::string::npos) << cropped.first;
 }
 
 TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
