@@ -41,9 +41,11 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
     // are taken as they are, without the max-pool, instead of upsampled to
     // 192² (the same 6×6 maps, the stem at a quarter of the work), which
     // buys the steps. The cell head teaches the maps where the classes are
-    // (the detector's boxes need it).
+    // (the detector's boxes need it); the fine cell head teaches layer3,
+    // the detector's finer map, the same at 12×12: val mAP 0.302 → 0.370
+    // (presence AP 0.676 → 0.700, cell AP 0.479 → 0.513; 2026-12-17).
     s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 9600, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true,
-    s.flip = true;
+    s.flip = true, s.fine_cell_head = true;
   else  // 60 steps: too few to anneal, and with the cell head the tiny detector found nothing
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;

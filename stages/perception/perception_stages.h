@@ -45,7 +45,7 @@ struct BackboneSettings {
   double crop_min = 1.0;
 };
 // tiny: 64² input, width 8, presence head only; default: the 96² frames as
-// they are, width 16, no max-pool (6×6 maps), cell head; paper: ResNet-18
+// they are, width 16, no max-pool (6×6 maps), cell heads on the map and on layer3; paper: ResNet-18
 // at 224² (frames resized from 300²), cell head.
 BackboneSettings BackboneFor(const data::WorldConfig& cfg);
 
