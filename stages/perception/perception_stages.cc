@@ -71,7 +71,6 @@ std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
   return j.dump();
 }
 
-// One frame, resized to the backbone's input, as a normalised row.
 // An (H, W) RGB frame resized to the backbone's input, as a normalised row.
 Status ResizeFrame(uint8_t* rgb, int H, int W, int side, float* row) {
   if (H == side && W == side) {
@@ -84,6 +83,7 @@ Status ResizeFrame(uint8_t* rgb, int H, int W, int side, float* row) {
   return Status::Ok();
 }
 
+// State `state` of a frames file (mirrored with `mirror`), the same.
 Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row, bool mirror = false) {
   std::vector<uint8_t> rgb(size_t(H) * W * 3);
   ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/rgb", hsize_t(state), Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
