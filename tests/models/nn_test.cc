@@ -225,6 +225,9 @@ TEST(GradCheck, Conv2dGeneralAndPointwise) {
   ConvShape s{3, 6, 5, 4, 3, 3, 2, 1};  // 3x6x5 -> 4 channels, 3x3, stride 2, pad 1
   Conv2d<double> c(s, &rng);
   CheckModule(&c, RandomMat(2, s.in_size(), 4), "Conv2d 3x3/2");
+  ConvShape same{3, 5, 4, 4, 3, 3, 1, 1};  // stride 1, pad 1: the banded copies' "same" branch
+  Conv2d<double> cs(same, &rng);
+  CheckModule(&cs, RandomMat(2, same.in_size(), 12), "Conv2d 3x3/1");
   ConvShape p{8, 4, 4, 5, 1, 1, 1, 0};
   Conv2d<double> pw(p, &rng);
   ASSERT_TRUE(pw.pointwise());
