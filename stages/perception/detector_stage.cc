@@ -293,20 +293,48 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
   const models::SetLossWeights lw = ds.net.focal ? models::SetLossWeights::Focal() : models::SetLossWeights();
-  models::Mat<float> x(ds.batch, net.input_size());
-  std::vector<const DetectorSample*> batch(size_t(ds.batch));
-  std::vector<float> losses, ce, l1, giou, dnl;
-  for (int step = 0; step < ds.steps; ++step) {
-    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "detector/batch", uint64_t(step)));
+  // A step's batch: its images' maps, samples and loss normalisers. The
+  // next step's is read on a side thread while this one trains (the reads
+  // were a tenth of the stage's time with one core idle); only that thread
+  // touches the HDF5 files meanwhile.
+  struct Batch {
+    models::Mat<float> x;
+    std::vector<const DetectorSample*> samples;
     double ce_norm = 0, nb = 0;
+    Status status;
+  };
+  auto read_batch = [&](int step, Batch* bt) {
+    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "detector/batch", uint64_t(step)));
+    bt->x.resize(ds.batch, net.input_size());
+    bt->samples.assign(size_t(ds.batch), nullptr);
+    bt->ce_norm = 0, bt->nb = 0;
     for (int b = 0; b < ds.batch; ++b) {
       const auto& s = samples.value()[rng.Below(samples.value().size())];
-      batch[size_t(b)] = &s;
-      ZSNAV_RETURN_IF_ERROR(ReadDetectorInput(feats[size_t(s.scene)], s.state, ds.net, x.row(b).data()));
+      bt->samples[size_t(b)] = &s;
+      bt->status = ReadDetectorInput(feats[size_t(s.scene)], s.state, ds.net, bt->x.row(b).data());
+      if (!bt->status.ok()) return;
       const double t = double(s.targets.size());
-      ce_norm += t + lw.no_object * (ds.net.queries - t), nb += t;
+      bt->ce_norm += t + lw.no_object * (ds.net.queries - t), bt->nb += t;
     }
-    nb = std::max(nb, 1.0);
+    bt->nb = std::max(bt->nb, 1.0);
+  };
+  Batch current, next;
+  if (ds.steps > 0) read_batch(0, &current);
+  std::vector<float> losses, ce, l1, giou, dnl;
+  for (int step = 0; step < ds.steps; ++step) {
+    ZSNAV_RETURN_IF_ERROR(current.status);
+    std::thread reader;
+    if (step + 1 < ds.steps) reader = std::thread(read_batch, step + 1, &next);
+    // Joined on every path out of this step (an error returns mid-step).
+    struct Join {
+      std::thread* t;
+      ~Join() {
+        if (t->joinable()) t->join();
+      }
+    } join{&reader};
+    const models::Mat<float>& x = current.x;
+    const std::vector<const DetectorSample*>& batch = current.samples;
+    const double ce_norm = current.ce_norm, nb = current.nb;
     std::vector<models::SetLossTerms> terms(size_t(ds.batch));
     // Each worker takes images t, t + T, ... of the batch in one pass.
     auto work = [&](int t) {
@@ -345,6 +373,8 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
     losses.push_back(float(loss)), ce.push_back(float(sce)), l1.push_back(float(sl1)), giou.push_back(float(sg));
     dnl.push_back(float(sdn));
     if (opt.progress) opt.progress->Update(step + 1, ds.steps);
+    if (reader.joinable()) reader.join();
+    std::swap(current, next);
   }
   pipeline::ArtifactWriter aw;
   ZSNAV_RETURN_IF_ERROR(aw.Open(DetectorPath(dir), p));
