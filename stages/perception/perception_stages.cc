@@ -83,11 +83,17 @@ Status ResizeFrame(uint8_t* rgb, int H, int W, int side, float* row) {
   return Status::Ok();
 }
 
-// State `state` of a frames file (mirrored with `mirror`), the same.
+// State `state`'s (H, W) RGB frame from a frames file, mirrored with `mirror`.
+Status ReadFrame(const H5File& f, int state, int H, int W, bool mirror, uint8_t* rgb) {
+  ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/rgb", hsize_t(state), Dims{1, hsize_t(H), hsize_t(W), 3}, rgb));
+  if (mirror) MirrorImage(rgb, H, W, 3);
+  return Status::Ok();
+}
+
+// The same frame resized to the backbone's input, as a normalised row.
 Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row, bool mirror = false) {
   std::vector<uint8_t> rgb(size_t(H) * W * 3);
-  ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/rgb", hsize_t(state), Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
-  if (mirror) MirrorImage(rgb.data(), H, W, 3);
+  ZSNAV_RETURN_IF_ERROR(ReadFrame(f, state, H, W, mirror, rgb.data()));
   return ResizeFrame(rgb.data(), H, W, side, row);
 }
 
@@ -258,9 +264,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
         const int H = cfg.image_height, W = cfg.image_width;
         const int c = std::max(1, int(std::lround((bs.crop_min + (1 - bs.crop_min) * rng.Uniform()) * std::min(H, W))));
         const int x0 = int(rng.Below(uint64_t(W - c + 1))), y0 = int(rng.Below(uint64_t(H - c + 1)));
-        ZSNAV_RETURN_IF_ERROR(frames[size_t(s.scene)].ReadBlock("/rgb", hsize_t(s.state),
-                                                                Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
-        if (mirror) MirrorImage(rgb.data(), H, W, 3);
+        ZSNAV_RETURN_IF_ERROR(ReadFrame(frames[size_t(s.scene)], s.state, H, W, mirror, rgb.data()));
         CropTrainingFrame(rgb.data(), mask.data(), H, W, x0, y0, c, s, cfg.min_visible_pixels, K, y.row(b).data(),
                           &zoomed);
         ZSNAV_RETURN_IF_ERROR(ResizeFrame(rgb.data(), H, W, side, x.row(b).data()));
