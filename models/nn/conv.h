@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <limits>
 
+#include "models/nn/eigen_gemm.h"
 #include "models/nn/parallel.h"
 #include "models/nn/tensor.h"
 
@@ -171,15 +172,15 @@ class Conv2d {
     const int P = s_.oh() * s_.ow(), K = s_.c * s_.kh * s_.kw;
     y->resize(x.rows(), s_.out_size());
     using MapM = Eigen::Map<Mat<S>>;
-    using CMapM = Eigen::Map<const Mat<S>>;
     const int T = Workspaces(x.rows());
     ParallelChunks(x.rows(), T, [&](int t, Eigen::Index n0, Eigen::Index n1) {
       Mat<S>& cols = ws_[size_t(t)].cols;
       if (!pointwise()) cols.resize(K, Band() * s_.ow());  // one band's columns
       for (Eigen::Index n = n0; n < n1; ++n) {
         MapM out(y->row(n).data(), s_.oc, P);
+        const S* w = weight.Eff().data();
         if (pointwise()) {
-          out.noalias() = weight.Eff() * CMapM(x.row(n).data(), K, P);
+          Gemm<S>(s_.oc, P, K, w, K, false, x.row(n).data(), P, false, out.data(), P, false);  // W x
         } else {
           // Output rows in bands whose column block stays in L2 (~1 MB).
           const int ow = s_.ow(), oh = s_.oh();
@@ -187,7 +188,7 @@ class Conv2d {
           for (int y0 = 0; y0 < oh; y0 += band) {
             const int y1 = std::min(oh, y0 + band), np = (y1 - y0) * ow;
             Im2ColRows(x.row(n).data(), s_, y0, y1, cols.data());
-            out.middleCols(y0 * ow, np).noalias() = weight.Eff() * CMapM(cols.data(), K, np);
+            Gemm<S>(s_.oc, np, K, w, K, false, cols.data(), np, false, out.data() + y0 * ow, P, false);  // W cols
           }
         }
         if (has_bias_) out.colwise() += bias.Eff().row(0).transpose();
@@ -201,34 +202,33 @@ class Conv2d {
   void Backward(const Mat<S>& dy, const Cache& c, Mat<S>* dx) {
     const int P = s_.oh() * s_.ow(), K = s_.c * s_.kh * s_.kw;
     using CMapM = Eigen::Map<const Mat<S>>;
-    using MapM = Eigen::Map<Mat<S>>;
     if (dx) dx->setZero(dy.rows(), s_.in_size());
     const int T = Workspaces(dy.rows());
     ParallelChunks(dy.rows(), T, [&](int t, Eigen::Index n0, Eigen::Index n1) {
-      Workspace& w = ws_[size_t(t)];
-      Mat<S>& gw = T == 1 ? weight.grad : w.gw;
-      Mat<S>& gb = T == 1 ? bias.grad : w.gb;
+      Workspace& ws = ws_[size_t(t)];
+      Mat<S>& gw = T == 1 ? weight.grad : ws.gw;
+      Mat<S>& gb = T == 1 ? bias.grad : ws.gb;
       if (T > 1) gw.setZero(weight.grad.rows(), weight.grad.cols()), gb.setZero(1, s_.oc);
-      if (!pointwise()) w.cols.resize(K, Band() * s_.ow()), w.dcols.resize(K, Band() * s_.ow());
+      if (!pointwise()) ws.cols.resize(K, Band() * s_.ow()), ws.dcols.resize(K, Band() * s_.ow());
       for (Eigen::Index n = n0; n < n1; ++n) {
         CMapM g(dy.row(n).data(), s_.oc, P);
         if (has_bias_) gb.row(0) += g.rowwise().sum().transpose();
+        const S* w = weight.Eff().data();
         if (pointwise()) {
-          gw.noalias() += g * CMapM(c.x.row(n).data(), K, P).transpose();
-          if (dx) MapM(dx->row(n).data(), K, P).noalias() = weight.Eff().transpose() * g;
+          Gemm<S>(s_.oc, K, P, g.data(), P, false, c.x.row(n).data(), P, true, gw.data(), K, true);   // += g x^T
+          if (dx) Gemm<S>(K, P, s_.oc, w, K, true, g.data(), P, false, dx->row(n).data(), P, false);  // W^T g
         } else {
           // In output-row bands, as Forward (the column block stays in L2).
           const int ow = s_.ow(), oh = s_.oh();
           const int band = Band();
           for (int y0 = 0; y0 < oh; y0 += band) {
             const int y1 = std::min(oh, y0 + band), np = (y1 - y0) * ow;
-            const auto gband = g.middleCols(y0 * ow, np);
-            Im2ColRows(c.x.row(n).data(), s_, y0, y1, w.cols.data());
-            gw.noalias() += gband * CMapM(w.cols.data(), K, np).transpose();
+            const S* gband = g.data() + y0 * ow;  // columns [y0·OW, y1·OW) of g (stride P)
+            Im2ColRows(c.x.row(n).data(), s_, y0, y1, ws.cols.data());
+            Gemm<S>(s_.oc, K, np, gband, P, false, ws.cols.data(), np, true, gw.data(), K, true);  // += g cols^T
             if (dx) {
-              MapM dc(w.dcols.data(), K, np);
-              dc.noalias() = weight.Eff().transpose() * gband;
-              Col2ImRows(w.dcols.data(), s_, y0, y1, dx->row(n).data());
+              Gemm<S>(K, np, s_.oc, w, K, true, gband, P, false, ws.dcols.data(), np, false);  // W^T g
+              Col2ImRows(ws.dcols.data(), s_, y0, y1, dx->row(n).data());
             }
           }
         }

@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "models/nn/eigen_gemm.h"
 #include "models/nn/tensor.h"
 
 namespace zsnav::models {
@@ -27,17 +28,19 @@ class Linear {
   void Forward(const Mat<S>& x, Mat<S>* y, Cache* cache) const {
     ZSNAV_CHECK_EQ(x.cols(), in_) << "Linear::Forward(): input width";
     y->resize(x.rows(), out_);
-    y->noalias() = x * weight.Eff().transpose();
+    const Mat<S>& w = weight.Eff();
+    Gemm<S>(x.rows(), out_, in_, x.data(), in_, false, w.data(), in_, true, y->data(), out_, false);  // x W^T
     if (has_bias_) y->rowwise() += bias.Eff().row(0);
     if (cache) cache->x = x;
   }
   void Backward(const Mat<S>& dy, const Cache& c, Mat<S>* dx) {
     ZSNAV_CHECK_EQ(dy.rows(), c.x.rows()) << "Linear::Backward(): batch";
-    weight.grad.noalias() += dy.transpose() * c.x;
+    const Eigen::Index n = dy.rows();
+    Gemm<S>(out_, in_, n, dy.data(), out_, true, c.x.data(), in_, false, weight.grad.data(), in_, true);  // += dy^T x
     if (has_bias_) bias.grad.row(0) += dy.colwise().sum();
     if (dx) {
-      dx->resize(dy.rows(), in_);
-      dx->noalias() = dy * weight.Eff();
+      dx->resize(n, in_);
+      Gemm<S>(n, in_, out_, dy.data(), out_, false, weight.Eff().data(), in_, false, dx->data(), in_, false);  // dy W
     }
   }
   void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {

@@ -45,14 +45,20 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // 0.3 (val precision / recall 0.70 / 0.63; 0.92 / 0.31 at 0.5). The
     // finer map for the last two decoder layers: 0.230 → 0.247 on the
     // 4,800-step backbone, 0.269 → 0.302 on the 9,600-step one, at 29–32
-    // steps/s against 39.
+    // steps/s against 39. 24,000 steps: 0.370 → 0.407 (2026-12-17), in the
+    // time budget since Conv2d and Linear run Eigen's own kernels (Gemm);
+    // lr 1e-3 (0.299) and batch 8 × 32,000 steps (0.346) lost to 5e-4 and
+    // batch 16 (2026-12-18).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
     n.dn_groups = 3, n.focal = true, n.fine_layers = 2;
-    s.steps = 16000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
+    s.steps = 24000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
     s.present_threshold = 0.3;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
+    // The tiny detector's scores stay low (val precision / recall 0.31 /
+    // 0.04 at 0.3, none above 0.5 but by chance), as the default's do.
+    s.present_threshold = 0.3;
   }
   return s;
 }

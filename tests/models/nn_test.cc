@@ -3,6 +3,8 @@
 // against slow references, optimizers, fast weights, checkpoints.
 #include <gtest/gtest.h>
 
+#include <array>
+
 #include "models/checkpoint.h"
 #include "models/nn/conv.h"
 #include "models/nn/gcn.h"
@@ -95,6 +97,48 @@ void CheckProductsAgainstALoop() {
   close(rows, loop(g.middleRows(20, 30), h), "block x B");
   MS v = x.row(5) * w.transpose();  // a row vector times a matrix (gemv)
   close(v, loop(x.row(5), w.transpose()), "row vector");
+}
+
+// Gemm (Eigen's own kernels under zsnav's driver; Conv2d and Linear) and
+// its reference (Eigen expressions, so OpenBLAS) against a loop in double:
+// every transposition, = and +=, leading dimensions wider than the
+// operands, sizes on both sides of kOwnGemmMinMacs and blocks that do not
+// divide the kernels' panels.
+template <typename S>
+void CheckGemmAgainstALoop() {
+  const double tol = sizeof(S) == 4 ? 2e-5 : 1e-13;
+  int own = 0;
+  for (const auto& mnk : {std::array<int, 3>{3, 5, 7}, std::array<int, 3>{70, 130, 33},
+                          std::array<int, 3>{17, 300, 129}, std::array<int, 3>{129, 40, 100}})
+    for (int at = 0; at < 2; ++at)
+      for (int bt = 0; bt < 2; ++bt)
+        for (int acc = 0; acc < 2; ++acc)
+          for (int ref = 0; ref < 2; ++ref) {
+            const int M = mnk[0], N = mnk[1], K = mnk[2], pad = 3;
+            const Mat<S> a = RandomMat(at ? K : M, (at ? M : K) + pad, 70 + at).template cast<S>();
+            const Mat<S> b = RandomMat(bt ? N : K, (bt ? K : N) + pad, 72 + bt).template cast<S>();
+            const Mat<S> c0 = RandomMat(M, N + pad, 74).template cast<S>();
+            Mat<S> c = c0;
+            (ref ? GemmReference<S> : Gemm<S>)(M, N, K, a.data(), a.cols(), at, b.data(), b.cols(), bt, c.data(),
+                                               c.cols(), acc);
+            double err = 0, scale = 1;
+            for (int i = 0; i < M; ++i)
+              for (int j = 0; j < N + pad; ++j) {
+                double want = acc || j >= N ? double(c0(i, j)) : 0;
+                if (j < N)
+                  for (int k = 0; k < K; ++k) want += double(at ? a(k, i) : a(i, k)) * double(bt ? b(j, k) : b(k, j));
+                err = std::max(err, std::abs(double(c(i, j)) - want)), scale = std::max(scale, std::abs(want));
+              }
+            EXPECT_LT(err, tol * scale * K)
+                << M << "x" << N << "x" << K << " at " << at << " bt " << bt << " acc " << acc << " ref " << ref;
+            own += !ref && int64_t(M) * N * K >= kOwnGemmMinMacs;
+          }
+  EXPECT_EQ(own, 24) << "three shapes above the cutoff, eight cases each";
+}
+
+TEST(Gemm, OwnKernelsAndReferenceEqualALoop) {
+  CheckGemmAgainstALoop<float>();
+  CheckGemmAgainstALoop<double>();
 }
 
 TEST(Blas, EigenProductsRunThroughOpenBlasOnTheCallingThread) {
