@@ -5,8 +5,9 @@
 // on an AVX-512 machine (the machines here set OPENBLAS_CORETYPE=Haswell,
 // because older OpenBLAS builds fail on their processors), Eigen's own
 // AVX-512 kernels are faster at the shapes of perception: measured
-// 2026-12-18, one core, 512³ 156–159 GFLOP/s against 96 (`zsnav bench nn`,
-// a build with ZSNAV_EIGEN_BLAS=OFF against the default). Eigen keeps its
+// 2026-12-18, one core, 512³ 156–159 GFLOP/s against 96 (`zsnav bench nn`'s
+// gemm_gflops, a trial build without EIGEN_USE_BLAS against this one;
+// README, "Dense products"). Eigen keeps its
 // kernels (gebp_kernel, gemm_pack_lhs / gemm_pack_rhs) for every scalar
 // type; only its driver for float and double is replaced by the BLAS call.
 // Gemm() drives those kernels itself, sequentially, as Eigen's own
