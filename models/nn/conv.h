@@ -176,9 +176,9 @@ class Conv2d {
     ParallelChunks(x.rows(), T, [&](int t, Eigen::Index n0, Eigen::Index n1) {
       Mat<S>& cols = ws_[size_t(t)].cols;
       if (!pointwise()) cols.resize(K, Band() * s_.ow());  // one band's columns
+      const S* w = weight.Eff().data();
       for (Eigen::Index n = n0; n < n1; ++n) {
         MapM out(y->row(n).data(), s_.oc, P);
-        const S* w = weight.Eff().data();
         if (pointwise()) {
           Gemm<S>(s_.oc, P, K, w, K, false, x.row(n).data(), P, false, out.data(), P, false);  // W x
         } else {
@@ -210,10 +210,10 @@ class Conv2d {
       Mat<S>& gb = T == 1 ? bias.grad : ws.gb;
       if (T > 1) gw.setZero(weight.grad.rows(), weight.grad.cols()), gb.setZero(1, s_.oc);
       if (!pointwise()) ws.cols.resize(K, Band() * s_.ow()), ws.dcols.resize(K, Band() * s_.ow());
+      const S* w = weight.Eff().data();
       for (Eigen::Index n = n0; n < n1; ++n) {
         CMapM g(dy.row(n).data(), s_.oc, P);
         if (has_bias_) gb.row(0) += g.rowwise().sum().transpose();
-        const S* w = weight.Eff().data();
         if (pointwise()) {
           Gemm<S>(s_.oc, K, P, g.data(), P, false, c.x.row(n).data(), P, true, gw.data(), K, true);   // += g x^T
           if (dx) Gemm<S>(K, P, s_.oc, w, K, true, g.data(), P, false, dx->row(n).data(), P, false);  // W^T g

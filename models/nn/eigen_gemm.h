@@ -98,9 +98,8 @@ template <typename S>
 void Gemm(Eigen::Index M, Eigen::Index N, Eigen::Index K, const S* A, Eigen::Index lda, bool a_trans, const S* B,
           Eigen::Index ldb, bool b_trans, S* C, Eigen::Index ldc, bool accumulate) {
   if (M * N * K < kOwnGemmMinMacs) return GemmReference(M, N, K, A, lda, a_trans, B, ldb, b_trans, C, ldc, accumulate);
-  if (!accumulate)
+  if (!accumulate)  // (an empty product is below the cutoff)
     for (Eigen::Index i = 0; i < M; ++i) std::fill(C + i * ldc, C + i * ldc + N, S(0));
-  if (M == 0 || N == 0 || K == 0) return;
   // C^T (N × M, column-major, stride ldc) += op(B)^T (N × K) · op(A)^T (K × M).
   // op(B)^T(n, k) is B[k·ldb + n] (column-major) or, with b_trans, B[n·ldb + k]
   // (row-major); op(A)^T(k, m) is A[m·lda + k] (column-major) or A[k·lda + m].

@@ -45,8 +45,10 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // 0.3 (val precision / recall 0.70 / 0.63; 0.92 / 0.31 at 0.5). The
     // finer map for the last two decoder layers: 0.230 → 0.247 on the
     // 4,800-step backbone, 0.269 → 0.302 on the 9,600-step one, at 29–32
-    // steps/s against 39. 24,000 steps: 0.370 → 0.407 (2026-12-17), in the
-    // time budget since Conv2d and Linear run Eigen's own kernels (Gemm);
+    // steps/s against 39. 24,000 steps: 0.370 → 0.407 on the same maps
+    // (2026-12-17), in the time budget since Conv2d and Linear run Eigen's
+    // own kernels (Gemm): 26.7 min with the backbone, and 0.353 in that one
+    // run, whose backbone came out weaker (presence AP 0.690 against 0.700);
     // lr 1e-3 (0.299) and batch 8 × 32,000 steps (0.346) lost to 5e-4 and
     // batch 16 (2026-12-18).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
@@ -300,9 +302,9 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   models::Adam<float> adam(params, ao);
   const models::SetLossWeights lw = ds.net.focal ? models::SetLossWeights::Focal() : models::SetLossWeights();
   // A step's batch: its images' maps, samples and loss normalisers. The
-  // next step's is read on a side thread while this one trains (the reads
-  // were a tenth of the stage's time with one core idle); only that thread
-  // touches the HDF5 files meanwhile.
+  // next step's is read on a side thread while this one trains (in perf the
+  // reads were ≈ 5% of the stage's samples, on one thread while the other
+  // core waited); only that thread touches the HDF5 files meanwhile.
   struct Batch {
     models::Mat<float> x;
     std::vector<const DetectorSample*> samples;
