@@ -58,6 +58,11 @@ class Sgd {
 struct AdamOptions {
   double lr = 1e-4, beta1 = 0.9, beta2 = 0.999, eps = 1e-3;
   bool amsgrad = true;
+  // Decoupled weight decay (AdamW, Loshchilov & Hutter; PyTorch's AdamW:
+  // θ ← θ·(1 − lr·weight_decay) before the Adam step), on the parameters
+  // that are matrices (weights of convolutions and linear layers) only:
+  // vectors (biases, BatchNorm's scale and shift) are not decayed.
+  double weight_decay = 0;
 };
 
 template <typename S>
@@ -86,6 +91,8 @@ class Adam {
     for (size_t i = 0; i < params_.size(); ++i) {
       const Mat<S>& g = grads ? *(*grads)[i] : params_[i]->grad;
       State& s = state_[i];
+      Mat<S>& w = params_[i]->value;
+      if (o_.weight_decay > 0 && w.rows() > 1 && w.cols() > 1) w *= S(1 - o_.lr * o_.weight_decay);
       s.m = b1 * s.m + (S(1) - b1) * g;
       s.v = b2 * s.v + (S(1) - b2) * g.cwiseProduct(g);
       const Mat<S>* v = &s.v;

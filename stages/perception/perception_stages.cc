@@ -68,6 +68,8 @@ std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
   if (s.flip) j["flip"] = true;  // only flipping runs carry the key: other runs keep their fingerprints
   if (s.fine_cell_head) j["fine_cell_head"] = true;  // the same
   if (s.crop_min < 1) j["crop_min"] = s.crop_min;
+  if (s.jitter > 0) j["jitter"] = s.jitter;
+  if (s.weight_decay > 0) j["weight_decay"] = s.weight_decay;
   return j.dump();
 }
 
@@ -82,6 +84,21 @@ Status ResizeFrame(uint8_t* rgb, int H, int W, int side, float* row) {
   models::Backbone::Preprocess(out.data, side, row);
   return Status::Ok();
 }
+
+}  // namespace
+
+void JitterFrame(uint8_t* rgb, int H, int W, double jitter, pipeline::Rng* rng) {
+  const double b = rng->Uniform(1 - jitter, 1 + jitter);
+  float gain[3];
+  for (float& g : gain) g = float(b * rng->Uniform(1 - jitter / 2, 1 + jitter / 2));
+  for (size_t i = 0, n = size_t(H) * size_t(W); i < n; ++i)
+    for (int c = 0; c < 3; ++c) {
+      const float v = std::round(float(rgb[3 * i + size_t(c)]) * gain[c]);
+      rgb[3 * i + size_t(c)] = uint8_t(std::min(255.f, std::max(0.f, v)));
+    }
+}
+
+namespace {
 
 // State `state`'s (H, W) RGB frame from a frames file, mirrored with `mirror`.
 Status ReadFrame(const H5File& f, int state, int H, int W, bool mirror, uint8_t* rgb) {
@@ -234,6 +251,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   ao.lr = bs.lr;
   ao.eps = 1e-8;
   ao.amsgrad = false;
+  ao.weight_decay = bs.weight_decay;
   models::Adam<float> adam(params, ao);
   const int side = bs.input, row = 3 * side * side;
   const int map_side = net.map_side(), fine_side = net.fine_side();
@@ -257,7 +275,12 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
         if (mirror) MirrorImage(mask.data(), cfg.image_height, cfg.image_width, 1);
       }
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
-      if (!crop) {
+      if (!crop && bs.jitter > 0) {
+        ZSNAV_RETURN_IF_ERROR(
+            ReadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, mirror, rgb.data()));
+        JitterFrame(rgb.data(), cfg.image_height, cfg.image_width, bs.jitter, &rng);
+        ZSNAV_RETURN_IF_ERROR(ResizeFrame(rgb.data(), cfg.image_height, cfg.image_width, side, x.row(b).data()));
+      } else if (!crop) {
         ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
                                         x.row(b).data(), mirror));
       } else {
@@ -267,6 +290,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
         ZSNAV_RETURN_IF_ERROR(ReadFrame(frames[size_t(s.scene)], s.state, H, W, mirror, rgb.data()));
         CropTrainingFrame(rgb.data(), mask.data(), H, W, x0, y0, c, s, cfg.min_visible_pixels, K, y.row(b).data(),
                           &zoomed);
+        if (bs.jitter > 0) JitterFrame(rgb.data(), H, W, bs.jitter, &rng);
         ZSNAV_RETURN_IF_ERROR(ResizeFrame(rgb.data(), H, W, side, x.row(b).data()));
       }
       const BackboneSample& t = crop ? zoomed : s;

@@ -43,7 +43,14 @@ struct BackboneSettings {
   // targets are those of the zoomed frame (an instance is present if it
   // keeps min_visible_pixels there). 1: whole frames.
   double crop_min = 1.0;
+  // Photometric jitter: each training frame's RGB values are scaled by
+  // b·g_c (clamped to 0..255), b uniform in [1 − jitter, 1 + jitter] (brightness)
+  // and g_c uniform in [1 − jitter/2, 1 + jitter/2] per channel (tint). 0: none.
+  double jitter = 0;
+  double weight_decay = 0;  // Adam's decoupled weight decay (AdamOptions::weight_decay)
 };
+// Scales an RGB frame's values as BackboneSettings::jitter says, from `rng`.
+void JitterFrame(uint8_t* rgb, int H, int W, double jitter, pipeline::Rng* rng);
 // tiny: 64² input, width 8, presence head only; default: the 96² frames as
 // they are, width 16, no max-pool (6×6 maps), cell heads on the map and on layer3; paper: ResNet-18
 // at 224² (frames resized from 300²), cell head.

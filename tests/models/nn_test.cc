@@ -563,6 +563,30 @@ TEST(Optim, AdamAmsgradMatchesTheFormulaAndConverges) {
   EXPECT_TRUE((adam.state()[0].vmax.array() >= adam.state()[0].v.array()).all());
 }
 
+// Decoupled weight decay (AdamW): matrices shrink by (1 − lr·wd) before the
+// Adam step, vectors (biases, BatchNorm) not at all.
+TEST(Optim, AdamWeightDecayIsDecoupledAndSkipsVectors) {
+  Param<double> w, b;
+  w.Init("w", 2, 2);
+  b.Init("b", 1, 2);
+  w.value = RandomMat(2, 2, 31);
+  b.value = RandomMat(1, 2, 32);
+  w.grad = RandomMat(2, 2, 33);
+  b.grad = RandomMat(1, 2, 34);
+  AdamOptions plain;
+  plain.lr = 0.1;
+  AdamOptions decayed = plain;
+  decayed.weight_decay = 0.5;
+  Param<double> w0 = w, b0 = b;
+  Adam<double>({&w0, &b0}, plain).Step();  // the same step without decay
+  const M wv = w.value, bv = b.value;
+  Adam<double>({&w, &b}, decayed).Step();
+  // w·(1 − 0.05) then the same Adam update (which does not depend on θ).
+  EXPECT_LT((w.value - (wv * 0.95 + (w0.value - wv))).cwiseAbs().maxCoeff(), 1e-14);
+  EXPECT_LT((b.value - b0.value).cwiseAbs().maxCoeff(), 1e-15);
+  EXPECT_GT((w.value - w0.value).cwiseAbs().maxCoeff(), 1e-3);
+}
+
 TEST(Optim, ClipGradNorm) {
   Param<double> a, b;
   a.Init("a", 1, 2);

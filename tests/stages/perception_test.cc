@@ -134,6 +134,38 @@ TEST(MirrorImage, FlipsFramesAndCellTargetsTogether) {
   for (int i = 0; i < 18; ++i) EXPECT_EQ(rgb[i], want[i]) << i;
 }
 
+// The backbone's photometric jitter: one brightness and three channel gains
+// per frame, from the frame's own draws (the same seed, the same bytes),
+// within the documented ranges, clamped to 0..255.
+TEST(JitterFrame, ScalesChannelsWithinItsRangesDeterministically) {
+  const int H = 4, W = 5;
+  std::vector<uint8_t> base(size_t(H) * W * 3);
+  for (size_t i = 0; i < base.size(); ++i) base[i] = uint8_t(100 + (i % 3) * 10);
+  base[0] = 250;  // clamps when the gain is above 1.02
+  auto jittered = [&](uint64_t seed) {
+    std::vector<uint8_t> px = base;
+    pipeline::Rng rng(seed);
+    JitterFrame(px.data(), H, W, 0.2, &rng);
+    return px;
+  };
+  const auto a = jittered(7), b = jittered(7), c = jittered(8);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, c);
+  bool any_changed = false;
+  for (int ch = 0; ch < 3; ++ch) {
+    // Every pixel of a channel is scaled by the same gain in [0.8·0.9, 1.2·1.1].
+    const double g = double(a[size_t(3 + ch)]) / base[size_t(3 + ch)];
+    EXPECT_GE(g, 0.72 - 0.01);
+    EXPECT_LE(g, 1.32 + 0.01);
+    for (size_t i = 1; i < size_t(H) * W; ++i) EXPECT_EQ(a[3 * i + size_t(ch)], a[size_t(3 + ch)]) << i << " " << ch;
+    any_changed |= a[size_t(3 + ch)] != base[size_t(3 + ch)];
+  }
+  EXPECT_TRUE(any_changed);
+  EXPECT_LE(a[0], 255);
+  const double g0 = double(a[3]) / base[3];
+  EXPECT_NEAR(a[0], std::min(255.0, std::round(250 * g0)), 2.0);  // pixel 0 takes channel 0's gain too
+}
+
 // A crop by hand: an 8×8 frame whose pixels hold 10·x, two labelled
 // instances; the bottom-right quadrant zoomed 2× keeps one of them.
 TEST(CropTrainingFrame, ZoomsTheFrameItsMaskAndItsLabels) {
