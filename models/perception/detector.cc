@@ -63,16 +63,18 @@ ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
     for (const auto& d : all) {
       // Best unmatched real ground truth first, then any ignored one.
       int best = -1;
-      double best_iou = iou;
+      double best_iou = 0;
       bool best_ignore = false;
       const auto& g = gts[d.image];
       for (size_t k = 0; k < g.size(); ++k) {
         if (g[k].cls != c || used[d.image][k]) continue;
         const double o = Iou(d.box, g[k].xyxy);
-        if (o < best_iou) continue;
+        if (o < iou) continue;
         const bool ignore = g[k].ignore || !area.Contains(g[k].xyxy);
-        // A real match beats an ignored one (COCO).
+        // A real match beats an ignored one whatever their IoUs (COCO, which
+        // sorts the ignored ground truths last); among equals the higher IoU.
         if (best >= 0 && !best_ignore && ignore) continue;
+        if (best >= 0 && best_ignore == ignore && o < best_iou) continue;
         best = int(k), best_iou = o, best_ignore = ignore;
       }
       if (best >= 0 && best_ignore) continue;           // neither TP nor FP

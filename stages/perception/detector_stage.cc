@@ -195,6 +195,8 @@ StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& di
                                                            std::vector<std::string>* scenes) {
   const data::Catalog& cat = data::Catalog::Embedded();
   const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
+  const auto& unseen = cat.Targets(cfg.family, data::TargetKind::kUnseen);
+  const auto& unknown = cat.Targets(cfg.family, data::TargetKind::kUnknown);
   const DetectorSettings ds = DetectorFor(cfg);
   const double W = cfg.image_width, H = cfg.image_height;
   std::vector<DetectorSample> out;
@@ -220,9 +222,14 @@ StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& di
       for (int k = fs.inst_offsets[size_t(s)]; k < fs.inst_offsets[size_t(s) + 1]; ++k) {
         const int cls = scene.value().instances[size_t(fs.inst_ids[size_t(k)] - 1)].class_id;
         const auto it = std::find(known.begin(), known.end(), cls);
-        if (it == known.end()) continue;  // unknown (and, in val/test, unseen): background
         const int32_t* bb = &fs.inst_bbox[size_t(k) * 4];
         const models::Box xyxy{bb[0] / W, bb[1] / H, (bb[2] + 1) / W, (bb[3] + 1) / H};
+        if (it == known.end()) {  // unknown (and, in val/test, unseen): background
+          auto in = [cls](const std::vector<int>& v) { return std::find(v.begin(), v.end(), cls) != v.end(); };
+          if (in(unseen)) b.unseen_boxes.push_back(xyxy);
+          if (in(unknown)) b.unknown_boxes.push_back(xyxy);
+          continue;  // furniture and structure (no target kind) are neither
+        }
         models::GroundTruth g;
         g.cls = int(it - known.begin());
         g.xyxy = xyxy;
@@ -562,7 +569,7 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   const int64_t row = int64_t(dc.channels) * dc.map_side * dc.map_side;
   std::vector<float> input(size_t(net.value().input_size()));
   std::vector<std::vector<models::Detection>> dets, dets1;
-  std::vector<std::vector<models::GroundTruth>> gts;
+  std::vector<std::vector<models::GroundTruth>> gts, gts_unseen, gts_others;
   int64_t tp = 0, fp = 0, fn = 0;
   constexpr int kSweep = 9;  // thresholds 0.1 .. 0.9
   int64_t stp[kSweep] = {}, sfp[kSweep] = {}, sfn[kSweep] = {};
@@ -601,6 +608,15 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
     dets.push_back(models::PostprocessTopK(out.logits.back(), out.boxes.back(), kDetectionsPerImage, dc.focal));
     dets1.push_back(models::Postprocess(out.logits.back(), out.boxes.back(), dc.focal));
     gts.push_back(s.truths);
+    // The diagnostics: each other object's box, ignored for every known class.
+    auto with_ignored = [&](const std::vector<models::Box>& boxes, std::vector<models::GroundTruth> g) {
+      for (const auto& box : boxes)
+        for (int c = 0; c < K; ++c) g.push_back({c, box, true});
+      return g;
+    };
+    gts_unseen.push_back(with_ignored(s.unseen_boxes, s.truths));
+    e.images_with_unseen += !s.unseen_boxes.empty();
+    gts_others.push_back(with_ignored(s.unknown_boxes, gts_unseen.back()));
     // The buffers' present flags against the classes really there.
     const auto best = BestPerClass(out, dc);
     std::vector<char> there(best.size(), 0);
@@ -621,6 +637,8 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   const double cell = 1.0 / (double(dc.map_side) * dc.map_side);
   e.ap_within_cell = models::AveragePrecision(dets, gts, dc.classes, iou, {0, cell});
   e.ap_larger = models::AveragePrecision(dets, gts, dc.classes, iou, {cell, std::numeric_limits<double>::infinity()});
+  e.ap_unseen_ignored = models::AveragePrecision(dets, gts_unseen, dc.classes, iou);
+  e.ap_others_ignored = models::AveragePrecision(dets, gts_others, dc.classes, iou);
   e.precision = tp + fp ? double(tp) / double(tp + fp) : 0.0;
   e.recall = tp + fn ? double(tp) / double(tp + fn) : 0.0;
   for (int k = 0; k < kSweep; ++k) {
@@ -681,6 +699,11 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
   std::snprintf(line, sizeof(line), "by size: within one map cell %.4f (%d boxes), larger %.4f (%d boxes)\n",
                 e.ap_within_cell.mean, boxes(e.ap_within_cell), e.ap_larger.mean, boxes(e.ap_larger));
   md += line;
+  std::snprintf(line, sizeof(line),
+                "detections on unseen objects not counted: %.4f; on unseen or unknown ones: %.4f (%d images with an "
+                "unseen object)\n",
+                e.ap_unseen_ignored.mean, e.ap_others_ignored.mean, e.images_with_unseen);
+  md += line;
   std::snprintf(line, sizeof(line), "one detection per query (DETR's PostProcess): mAP@%g %.4f\n", e.iou,
                 e.ap_one_per_query.mean);
   md += line;
@@ -704,6 +727,9 @@ std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
          {"detections_per_image", kDetectionsPerImage},
          {"map_within_cell", e.ap_within_cell.mean},
          {"map_larger", e.ap_larger.mean},
+         {"map_unseen_ignored", e.ap_unseen_ignored.mean},
+         {"map_unseen_unknown_ignored", e.ap_others_ignored.mean},
+         {"images_with_unseen", e.images_with_unseen},
          {"per_class", per},
          {"backbone_presence_map", e.presence_map},
          {"present_precision", e.precision},

@@ -135,6 +135,9 @@ struct DetectorSample {
   int scene = 0, state = 0;
   std::vector<models::DetTarget> targets;   // training targets (known, >= min_pixels)
   std::vector<models::GroundTruth> truths;  // evaluation: targets plus ignored small ones
+  // Evaluation's diagnostics: the boxes of the unseen and of the unknown
+  // instances in the frame (any size; neither is ever a target).
+  std::vector<models::Box> unseen_boxes, unknown_boxes;
 };
 // The states of every scene of `split` with their known-class boxes, and
 // with `with_perception` (split 0) those of the perception-only scenes after
@@ -167,6 +170,13 @@ struct DetectorEvaluation {
   // The same AP over boxes smaller than one cell of the detector's map
   // (area < 1 / side², COCO's area ranges) and over the others.
   models::ApResult ap_within_cell, ap_larger;
+  // Diagnostics of the zero-shot split: the same AP with the detections
+  // that fall on an unseen object (IoU ≥ the threshold with its box, any
+  // known class) counted neither true nor false positives, and with those
+  // on an unseen or unknown one. How much of the loss is known classes
+  // fired on the other classes' objects rather than missed or misplaced.
+  models::ApResult ap_unseen_ignored, ap_others_ignored;
+  int images_with_unseen = 0;
   std::vector<std::string> names;    // the known classes
   double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
   // The same at thresholds 0.1, 0.2, ..., 0.9 (what present_threshold trades).

@@ -410,6 +410,12 @@ TEST(AveragePrecision, HandCases) {
   // an ignored ground truth: AP 1.
   EXPECT_NEAR(rl.ap[0], 1.0, 1e-12);
   EXPECT_NEAR(AveragePrecision(ds, gs, 1, 0.5).ap[0], (51 + 50 * 2.0 / 3) / 101, 1e-12);
+  // A real match beats an ignored one even when the ignored box, listed
+  // first, overlaps the detection more (COCO): the detection is a true
+  // positive (AP 1), not swallowed (which would leave the truth missed, AP 0).
+  std::vector<std::vector<GroundTruth>> gi{{{0, {0, 0, 0.5, 0.5}, true}, {0, {0, 0, 0.5, 0.4}}}};
+  std::vector<std::vector<Detection>> di{{{0, 0, 0.9, {0, 0, 0.5, 0.5}}}};  // IoU 1 with the ignored, 0.8 with the real
+  EXPECT_NEAR(AveragePrecision(di, gi, 1, 0.5).ap[0], 1.0, 1e-12);
 }
 
 // Top-k (query, class) pairs against the one-per-query PostProcess.

@@ -71,6 +71,13 @@ TEST_F(DetectorTest, TrainingSetIsStrictlyZeroShot) {
       ++boxes;
     }
   EXPECT_GT(boxes, 100);
+  // No unseen box in any training frame; unknown ones (background) there are.
+  int unknown_boxes = 0;
+  for (const auto& s : samples.value()) {
+    EXPECT_TRUE(s.unseen_boxes.empty());
+    unknown_boxes += int(s.unknown_boxes.size());
+  }
+  EXPECT_GT(unknown_boxes, 0);
   // The detector has an output per known class and one for no-object: none
   // for unlabeled objects.
   DetectorSettings ds = DetectorFor(cfg);
@@ -162,6 +169,14 @@ TEST_F(DetectorTest, FocalDetectorTrainsLoadsEvaluatesAndBuffers) {
   for (size_t k = 1; k < 9; ++k) EXPECT_LE(e.value().sweep_recall[k], e.value().sweep_recall[k - 1]);
   const auto j = pipeline::Json::parse(DetectorEvaluationJson(e.value()));
   EXPECT_EQ(j["present_sweep"]["recall"].size(), 9u);
+  // The zero-shot diagnostics: val frames hold unseen objects; not counting
+  // the detections on them (then on unknown ones too) only removes false
+  // positives, so the mean AP cannot fall.
+  EXPECT_GT(e.value().images_with_unseen, 0);
+  EXPECT_GE(e.value().ap_unseen_ignored.mean, e.value().ap.mean - 1e-12);
+  EXPECT_GE(e.value().ap_others_ignored.mean, e.value().ap_unseen_ignored.mean - 1e-12);
+  EXPECT_EQ(j["images_with_unseen"].get<int>(), e.value().images_with_unseen);
+  EXPECT_TRUE(j.contains("map_unseen_unknown_ignored"));
   for (const auto& spec : data::ListScenes(cfg)) ASSERT_TRUE(RunBuffersStage(dir, cfg, spec, force, &skipped).ok());
   auto f = pipeline::H5File::Open(DetectorPath(dir), true);
   ASSERT_TRUE(f.value().SetAttr("/", "focal", int64_t{2}).ok());
