@@ -127,6 +127,8 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
   if (n.fine_layers > 0)  // the same for the finer map
     j["fine"] = {{"layers", n.fine_layers}, {"channels", n.fine_channels}, {"side", n.fine_side}};
   if (n.refine) j["refine"] = {{"detach", n.refine_detach}};  // and for box refinement
+  if (s.input_dropout > 0) j["input_dropout"] = s.input_dropout;  // and the rest
+  if (s.weight_decay > 0) j["weight_decay"] = s.weight_decay;
   return j.dump();
 }
 
@@ -189,6 +191,14 @@ data::AgentPose PoseOf(const data::FrameStats& st, int s) {
 }
 
 }  // namespace
+
+void DropChannels(float* row, int channels, int plane, double p, pipeline::Rng* rng) {
+  const float keep = float(1 / (1 - p));
+  for (int c = 0; c < channels; ++c) {
+    const float m = rng->Uniform() < p ? 0.f : keep;
+    for (int i = 0; i < plane; ++i) row[int64_t(c) * plane + i] *= m;
+  }
+}
 
 StatusOr<std::vector<DetectorSample>> BuildDetectorSamples(const std::string& dir, const data::WorldConfig& cfg,
                                                            int split, bool with_perception,
@@ -306,6 +316,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   ao.lr = ds.lr;
   ao.eps = 1e-8;
   ao.amsgrad = false;
+  ao.weight_decay = ds.weight_decay;
   models::Adam<float> adam(params, ao);
   const models::SetLossWeights lw = ds.net.focal ? models::SetLossWeights::Focal() : models::SetLossWeights();
   // A step's batch: its images' maps, samples and loss normalisers. The
@@ -328,6 +339,16 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
       bt->samples[size_t(b)] = &s;
       bt->status = ReadDetectorInput(feats[size_t(s.scene)], s.state, ds.net, bt->x.row(b).data());
       if (!bt->status.ok()) return;
+      if (ds.input_dropout > 0) {  // its own draws: the batches stay those of runs without it
+        pipeline::Rng drop(
+            pipeline::SplitSeed(cfg.seed, "detector/input_dropout", uint64_t(step) * uint64_t(ds.batch) + uint64_t(b)));
+        float* row = bt->x.row(b).data();
+        const auto& n = ds.net;
+        DropChannels(row, n.channels, n.map_side * n.map_side, ds.input_dropout, &drop);
+        if (n.fine_layers > 0)
+          DropChannels(row + int64_t(n.channels) * n.map_side * n.map_side, n.fine_channels, n.fine_side * n.fine_side,
+                       ds.input_dropout, &drop);
+      }
       const double t = double(s.targets.size());
       bt->ce_norm += t + lw.no_object * (ds.net.queries - t), bt->nb += t;
     }

@@ -125,7 +125,15 @@ struct DetectorSettings {
   // smaller ones are "ignore" in evaluation (neither hit nor miss).
   int min_pixels = 8;
   double present_threshold = 0.5;  // object buffers: a class is present at this score
+  // Channel dropout on the frozen input maps in training: each channel of
+  // each image's map (and finer map) is zeroed with this probability, the
+  // others scaled by 1 / (1 − p) (DropChannels). 0: none.
+  double input_dropout = 0;
+  double weight_decay = 0;  // Adam's decoupled weight decay (AdamOptions::weight_decay)
 };
+// Zeroes each of the `channels` planes of `plane` values in `row` with
+// probability p (draws from `rng`, in channel order) and scales the others by 1 / (1 − p).
+void DropChannels(float* row, int channels, int plane, double p, pipeline::Rng* rng);
 DetectorSettings DetectorFor(const data::WorldConfig& cfg);
 // Whether the features files carry layer3's finer maps ("/fine") beside
 // the backbone's ("/features"): when the profile's detector reads them.

@@ -40,6 +40,34 @@ class DetectorTest : public ::testing::Test {
   }
 };
 
+// The detector's input dropout: whole channel planes zeroed, the others
+// scaled by 1 / (1 − p), from the row's own draws.
+TEST(DropChannels, ZeroesWholePlanesAndScalesTheRest) {
+  const int C = 64, plane = 9;
+  std::vector<float> row(size_t(C) * plane);
+  for (size_t i = 0; i < row.size(); ++i) row[i] = 1.f + float(i);
+  auto dropped = [&](uint64_t seed) {
+    std::vector<float> r = row;
+    pipeline::Rng rng(seed);
+    DropChannels(r.data(), C, plane, 0.25, &rng);
+    return r;
+  };
+  const auto a = dropped(3), b = dropped(3), c = dropped(4);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, c);
+  int zeroed = 0;
+  for (int ch = 0; ch < C; ++ch) {
+    const bool off = a[size_t(ch) * plane] == 0.f;
+    zeroed += off;
+    for (int i = 0; i < plane; ++i) {
+      const size_t k = size_t(ch) * plane + size_t(i);
+      EXPECT_FLOAT_EQ(a[k], off ? 0.f : row[k] / 0.75f) << ch << " " << i;
+    }
+  }
+  EXPECT_GT(zeroed, 4);  // 16 expected of 64
+  EXPECT_LT(zeroed, 32);
+}
+
 TEST_F(DetectorTest, TrainingSetIsStrictlyZeroShot) {
   std::string dir = testing::TinyWorld("thor");
   auto cfg = LoadWorld(dir).value();
