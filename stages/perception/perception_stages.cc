@@ -70,6 +70,7 @@ std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
   if (s.crop_min < 1) j["crop_min"] = s.crop_min;
   if (s.jitter > 0) j["jitter"] = s.jitter;
   if (s.weight_decay > 0) j["weight_decay"] = s.weight_decay;
+  if (s.low_input > 0) j["progressive"] = {{"low_input", s.low_input}, {"low_fraction", s.low_fraction}};
   return j.dump();
 }
 
@@ -253,16 +254,37 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   ao.amsgrad = false;
   ao.weight_decay = bs.weight_decay;
   models::Adam<float> adam(params, ao);
-  const int side = bs.input, row = 3 * side * side;
-  const int map_side = net.map_side(), fine_side = net.fine_side();
-  models::Mat<float> x(bs.batch, row), y(bs.batch, K), yc(bs.batch, K * map_side * map_side);
-  models::Mat<float> yf(bs.fine_cell_head ? bs.batch : 0, K * fine_side * fine_side);
+  // The low-resolution phase's network reads `net`'s weights (fast
+  // pointers) and keeps its own gradients and BatchNorm statistics.
+  const bool progressive = bs.low_input > 0 && bs.low_fraction > 0;
+  const int low_steps = progressive ? int(bs.low_fraction * bs.steps) : 0;
+  std::unique_ptr<models::Backbone> low;
+  std::vector<models::Param<float>*> low_params;
+  if (progressive) {
+    pipeline::Rng unused(pipeline::SplitSeed(cfg.seed, "backbone/low_init", 0));  // its own weights are never read
+    low = std::make_unique<models::Backbone>(
+        models::BackboneConfig{bs.low_input, bs.width, K, bs.stem_pool, bs.cell_head, bs.fine_cell_head}, &unused);
+    low_params = models::CollectParams<float>(low.get());
+    for (size_t i = 0; i < params.size(); ++i) low_params[i]->fast = &params[i]->value;
+  }
+  models::Mat<float> x, y(bs.batch, K), yc, yf;
   std::vector<uint16_t> mask(size_t(cfg.image_height) * cfg.image_width);
   std::vector<uint8_t> rgb(size_t(cfg.image_height) * cfg.image_width * 3);
   BackboneSample zoomed;  // a cropped frame's instances
   std::vector<float> losses, cell_losses, fine_cell_losses;
   models::IntraOpThreads threads(bs.threads);
   for (int step = 0; step < bs.steps; ++step) {
+    const bool lo = step < low_steps;
+    models::Backbone& trained = lo ? *low : net;
+    const int side = lo ? bs.low_input : bs.input, map_side = trained.map_side(), fine_side = trained.fine_side();
+    x.resize(bs.batch, 3 * side * side);
+    yc.resize(bs.batch, K * map_side * map_side);
+    yf.resize(bs.fine_cell_head ? bs.batch : 0, K * fine_side * fine_side);
+    if (progressive && step == low_steps) {  // the full-size phase starts from the low phase's statistics
+      std::map<std::string, models::Mat<float>> stats;
+      low->ExportBuffers(&stats);
+      net.ImportBuffers(stats);
+    }
     pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "backbone/batch", uint64_t(step)));
     for (int b = 0; b < bs.batch; ++b) {
       const auto& s = samples.value()[rng.Below(samples.value().size())];
@@ -299,10 +321,12 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
         CellTargets(mask.data(), cfg.image_height, cfg.image_width, fine_side, t, K, yf.row(b).data());
     }
     adam.SetLearningRate(step >= int(bs.lr_drop * bs.steps) ? bs.lr / 10 : bs.lr);
-    models::ZeroGrad<float>(&net);
-    const auto loss = net.TrainLoss(x, y, bs.cell_head ? &yc : nullptr, bs.fine_cell_head ? &yf : nullptr);
+    models::ZeroGrad<float>(&trained);
+    const auto loss = trained.TrainLoss(x, y, bs.cell_head ? &yc : nullptr, bs.fine_cell_head ? &yf : nullptr);
     if (!std::isfinite(loss.total()))
       return Status::DataError("backbone: non-finite loss at step " + std::to_string(step));
+    if (lo)
+      for (size_t i = 0; i < params.size(); ++i) params[i]->grad = low_params[i]->grad;
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     adam.Step();
     losses.push_back(loss.presence);

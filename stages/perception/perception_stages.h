@@ -48,6 +48,13 @@ struct BackboneSettings {
   // and g_c uniform in [1 − jitter/2, 1 + jitter/2] per channel (tint). 0: none.
   double jitter = 0;
   double weight_decay = 0;  // Adam's decoupled weight decay (AdamOptions::weight_decay)
+  // Progressive resizing (as FFCV's ResNet recipes): the first low_fraction
+  // of the steps train on frames resized to low_input² (cheaper steps, the
+  // same weights: the convolutions do not depend on the input's size), the
+  // rest at `input`, whose BatchNorm statistics start from the low phase's.
+  // 0: none.
+  int low_input = 0;
+  double low_fraction = 0;
 };
 // Scales an RGB frame's values as BackboneSettings::jitter says, from `rng`.
 void JitterFrame(uint8_t* rgb, int H, int W, double jitter, pipeline::Rng* rng);

@@ -235,6 +235,59 @@ TEST_F(PerceptionTest, BackboneFlipAndCropAreSeededSettings) {
   for (float l : cropped.second) EXPECT_TRUE(std::isfinite(l));
   EXPECT_EQ(flipped.first.find("crop_min"), std::string::npos);
   EXPECT_NE(cropped.first.find("\"crop_min\":0.5"), std::string::npos) << cropped.first;
+  // Photometric jitter and weight decay: the same rules.
+  bs.crop_min = 1, bs.jitter = 0.2, bs.weight_decay = 0.05;
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
+  const auto jittered = settings_and_losses();
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
+  EXPECT_EQ(settings_and_losses(), jittered);
+  EXPECT_NE(jittered.second, flipped.second);
+  EXPECT_NE(jittered.first.find("\"jitter\":0.2"), std::string::npos) << jittered.first;
+  EXPECT_NE(jittered.first.find("\"weight_decay\":0.05"), std::string::npos) << jittered.first;
+  // Progressive resizing, with both cell heads (their targets at each
+  // phase's sides): half the steps at 32², then 64²; the file is the 64² net's.
+  bs.jitter = 0, bs.weight_decay = 0, bs.cell_head = true, bs.fine_cell_head = true;
+  bs.low_input = 32, bs.low_fraction = 0.5;
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
+  const auto progressive = settings_and_losses();
+  ASSERT_TRUE(RunBackboneStage(dir, cfg, bs, force, &skipped).ok());
+  EXPECT_EQ(settings_and_losses(), progressive);
+  EXPECT_NE(progressive.first.find("\"progressive\":{\"low_fraction\":0.5,\"low_input\":32}"), std::string::npos)
+      << progressive.first;
+  ASSERT_EQ(progressive.second.size(), size_t(bs.steps));
+  for (float l : progressive.second) EXPECT_TRUE(std::isfinite(l));
+  auto loaded = LoadBackbone(dir);
+  ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+  EXPECT_EQ(loaded.value()->config().input, 64);
+}
+
+// The low-resolution phase's network reads the main network's weights
+// through fast pointers: its loss and gradients are those of a network of
+// its size that holds the same weights.
+TEST(Backbone, AnotherInputSizeReadsTheSameWeights) {
+  pipeline::Rng r1(5), r2(6), r3(7);
+  const models::BackboneConfig big{64, 8, 3, true, true, true}, small{32, 8, 3, true, true, true};
+  models::Backbone main(big, &r1), reader(small, &r2), own(small, &r3);
+  auto pm = models::CollectParams<float>(&main), pr = models::CollectParams<float>(&reader),
+       po = models::CollectParams<float>(&own);
+  ASSERT_EQ(pm.size(), pr.size());
+  for (size_t i = 0; i < pm.size(); ++i) {
+    ASSERT_EQ(pm[i]->value.rows(), po[i]->value.rows()) << pm[i]->name;
+    ASSERT_EQ(pm[i]->value.cols(), po[i]->value.cols()) << pm[i]->name;
+    pr[i]->fast = &pm[i]->value;
+    po[i]->value = pm[i]->value;
+  }
+  pipeline::Rng d(8);
+  models::Mat<float> x(2, 3 * 32 * 32), y(2, 3), yc(2, 3 * 1 * 1), yf(2, 3 * 2 * 2);
+  for (Eigen::Index i = 0; i < x.size(); ++i) x.data()[i] = float(d.Normal());
+  y << 1, 0, 1, 0, 1, 0;
+  yc = y;
+  yf.setZero();
+  yf(0, 1) = 1;
+  const auto a = reader.TrainLoss(x, y, &yc, &yf), b = own.TrainLoss(x, y, &yc, &yf);
+  EXPECT_EQ(a.total(), b.total());
+  for (size_t i = 0; i < pm.size(); ++i) EXPECT_EQ(pr[i]->grad, po[i]->grad) << pm[i]->name;
+  EXPECT_GT(pr[0]->grad.cwiseAbs().maxCoeff(), 0.f);
 }
 
 TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
