@@ -658,6 +658,10 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
   const double cell = 1.0 / (double(dc.map_side) * dc.map_side);
   e.ap_within_cell = models::AveragePrecision(dets, gts, dc.classes, iou, {0, cell});
   e.ap_larger = models::AveragePrecision(dets, gts, dc.classes, iou, {cell, std::numeric_limits<double>::infinity()});
+  double stable_sum = 0;
+  for (int c = 0; c < K; ++c)
+    if (e.ap.positives[size_t(c)] >= kStableApBoxes) stable_sum += e.ap.ap[size_t(c)], ++e.stable_classes;
+  e.map_stable = e.stable_classes ? stable_sum / e.stable_classes : 0.0;
   e.ap_unseen_ignored = models::AveragePrecision(dets, gts_unseen, dc.classes, iou);
   e.ap_others_ignored = models::AveragePrecision(dets, gts_others, dc.classes, iou);
   e.precision = tp + fp ? double(tp) / double(tp + fp) : 0.0;
@@ -725,6 +729,9 @@ std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e) {
                 "unseen object)\n",
                 e.ap_unseen_ignored.mean, e.ap_others_ignored.mean, e.images_with_unseen);
   md += line;
+  std::snprintf(line, sizeof(line), "over the %d classes with at least %d boxes: %.4f\n", e.stable_classes,
+                kStableApBoxes, e.map_stable);
+  md += line;
   std::snprintf(line, sizeof(line), "one detection per query (DETR's PostProcess): mAP@%g %.4f\n", e.iou,
                 e.ap_one_per_query.mean);
   md += line;
@@ -751,6 +758,9 @@ std::string DetectorEvaluationJson(const DetectorEvaluation& e) {
          {"map_unseen_ignored", e.ap_unseen_ignored.mean},
          {"map_unseen_unknown_ignored", e.ap_others_ignored.mean},
          {"images_with_unseen", e.images_with_unseen},
+         {"map_stable", e.map_stable},
+         {"stable_classes", e.stable_classes},
+         {"stable_min_boxes", kStableApBoxes},
          {"per_class", per},
          {"backbone_presence_map", e.presence_map},
          {"present_precision", e.precision},

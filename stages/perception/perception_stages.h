@@ -174,6 +174,7 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
 StatusOr<models::Detector<float>> LoadDetector(const std::string& dir);
 
 constexpr int kDetectionsPerImage = 100;
+inline constexpr int kStableApBoxes = 50;
 struct DetectorEvaluation {
   std::string split;
   int images = 0;
@@ -192,6 +193,12 @@ struct DetectorEvaluation {
   // fired on the other classes' objects rather than missed or misplaced.
   models::ApResult ap_unseen_ignored, ap_others_ignored;
   int images_with_unseen = 0;
+  // The mean AP over the classes with at least kStableApBoxes boxes in the
+  // split, and how many there are: a class with a handful of boxes swings
+  // the mean by itself between runs (default val: AlarmClock 6 boxes,
+  // 0.271 in one run and 0.008 in the next on the same maps).
+  double map_stable = 0;
+  int stable_classes = 0;
   std::vector<std::string> names;    // the known classes
   double precision = 0, recall = 0;  // of the object buffers' present flags (best query per class)
   // The same at thresholds 0.1, 0.2, ..., 0.9 (what present_threshold trades).

@@ -205,6 +205,15 @@ TEST_F(DetectorTest, FocalDetectorTrainsLoadsEvaluatesAndBuffers) {
   EXPECT_GE(e.value().ap_others_ignored.mean, e.value().ap_unseen_ignored.mean - 1e-12);
   EXPECT_EQ(j["images_with_unseen"].get<int>(), e.value().images_with_unseen);
   EXPECT_TRUE(j.contains("map_unseen_unknown_ignored"));
+  // The mean over the classes with at least kStableApBoxes boxes, by hand.
+  double sum = 0;
+  int n = 0;
+  for (size_t c = 0; c < e.value().ap.ap.size(); ++c)
+    if (e.value().ap.positives[c] >= kStableApBoxes) sum += e.value().ap.ap[c], ++n;
+  EXPECT_GT(n, 0);  // tiny val has classes with 50 boxes or more
+  EXPECT_EQ(e.value().stable_classes, n);
+  EXPECT_NEAR(e.value().map_stable, n ? sum / n : 0.0, 1e-12);
+  EXPECT_EQ(j["stable_classes"].get<int>(), n);
   for (const auto& spec : data::ListScenes(cfg)) ASSERT_TRUE(RunBuffersStage(dir, cfg, spec, force, &skipped).ok());
   auto f = pipeline::H5File::Open(DetectorPath(dir), true);
   ASSERT_TRUE(f.value().SetAttr("/", "focal", int64_t{2}).ok());
