@@ -34,9 +34,10 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
   DetectorSettings s;
   auto& n = s.net;
   if (cfg.profile == "paper") {
-    // DETR's own: lr 1e-4, clip 0.1, the drop at 2/3 of the schedule.
+    // DETR's own: lr 1e-4, clip 0.1, AdamW's weight decay 1e-4, the drop at 2/3 of the schedule.
     n.d = 256, n.heads = 8, n.ffn = 2048, n.enc_layers = 6, n.dec_layers = 6, n.queries = 100, n.dn_groups = 5;
     s.steps = 60000, s.batch = 32, s.min_pixels = 100, s.lr = 1e-4, s.clip = 0.1, s.lr_drop = 2.0 / 3;
+    s.weight_decay = 1e-4;
   } else if (cfg.profile == "default") {
     // d 128: 12 training steps/s here against 3.2 for d 256 (6x6 maps),
     // image by image; batched 14.2 (18,000 steps in 21 min). The focal
@@ -50,11 +51,14 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // own kernels (Gemm): 26.7 min with the backbone, and 0.353 in that one
     // run, whose backbone came out weaker (presence AP 0.690 against 0.700);
     // lr 1e-3 (0.299) and batch 8 × 32,000 steps (0.346) lost to 5e-4 and
-    // batch 16 (2026-12-18).
+    // batch 16 (2026-12-18). Decoupled weight decay 0.05: the val mean AP
+    // over the 14 classes with ≥ 50 boxes 0.416 → 0.447 and 0.437 → 0.450
+    // on two backbones' maps (all 18: 0.353 → 0.379, 0.351 → 0.366);
+    // channel dropout 0.1 on the input maps did not help (0.411; 2026-12-18).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
     n.dn_groups = 3, n.focal = true, n.fine_layers = 2;
     s.steps = 24000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
-    s.present_threshold = 0.3;
+    s.present_threshold = 0.3, s.weight_decay = 0.05;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;

@@ -44,8 +44,11 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
     // (the detector's boxes need it); the fine cell head teaches layer3,
     // the detector's finer map, the same at 12×12: val mAP 0.302 → 0.370
     // (presence AP 0.676 → 0.700, cell AP 0.479 → 0.513; 2026-12-17).
+    // Decoupled weight decay 0.05: the val mean AP over the 14 classes with
+    // ≥ 50 boxes 0.416 → 0.437 with the same detector (presence AP 0.690 →
+    // 0.706); photometric jitter 0.2 lost (0.412; 2026-12-18, one run each).
     s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 9600, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true,
-    s.flip = true, s.fine_cell_head = true;
+    s.flip = true, s.fine_cell_head = true, s.weight_decay = 0.05;
   else  // 60 steps: too few to anneal, and with the cell head the tiny detector found nothing
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;
   return s;
