@@ -268,6 +268,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     low = std::make_unique<models::Backbone>(
         models::BackboneConfig{bs.low_input, bs.width, K, bs.stem_pool, bs.cell_head, bs.fine_cell_head}, &unused);
     low_params = models::CollectParams<float>(low.get());
+    ZSNAV_CHECK_EQ(low_params.size(), params.size()) << "backbone: the low-resolution network's parameters";
     for (size_t i = 0; i < params.size(); ++i) low_params[i]->fast = &params[i]->value;
   }
   models::Mat<float> x, y(bs.batch, K), yc, yf;

@@ -49,10 +49,11 @@ struct BackboneSettings {
   double jitter = 0;
   double weight_decay = 0;  // Adam's decoupled weight decay (AdamOptions::weight_decay)
   // Progressive resizing (as FFCV's ResNet recipes): the first low_fraction
-  // of the steps train on frames resized to low_input² (cheaper steps, the
-  // same weights: the convolutions do not depend on the input's size), the
-  // rest at `input`, whose BatchNorm statistics start from the low phase's.
-  // 0: none.
+  // of the steps train on frames resized to low_input² (fewer multiply-adds,
+  // the same weights: the convolutions do not depend on the input's size),
+  // the rest at `input`, whose BatchNorm statistics start from the low
+  // phase's. 0: none. At default a 64² step ran at ≈ 12 steps/s against
+  // 10.5 at 96² (not profiled), so it buys few steps there.
   int low_input = 0;
   double low_fraction = 0;
 };
