@@ -301,14 +301,11 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
         if (mirror) MirrorImage(mask.data(), cfg.image_height, cfg.image_width, 1);
       }
       for (int c = 0; c < K; ++c) y(b, c) = s.labels[size_t(c)];
-      if (!crop && bs.jitter > 0) {
+      if (!crop) {
         ZSNAV_RETURN_IF_ERROR(
             ReadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, mirror, rgb.data()));
-        JitterFrame(rgb.data(), cfg.image_height, cfg.image_width, bs.jitter, &rng);
+        if (bs.jitter > 0) JitterFrame(rgb.data(), cfg.image_height, cfg.image_width, bs.jitter, &rng);
         ZSNAV_RETURN_IF_ERROR(ResizeFrame(rgb.data(), cfg.image_height, cfg.image_width, side, x.row(b).data()));
-      } else if (!crop) {
-        ZSNAV_RETURN_IF_ERROR(LoadFrame(frames[size_t(s.scene)], s.state, cfg.image_height, cfg.image_width, side,
-                                        x.row(b).data(), mirror));
       } else {
         const int H = cfg.image_height, W = cfg.image_width;
         const int c = std::max(1, int(std::lround((bs.crop_min + (1 - bs.crop_min) * rng.Uniform()) * std::min(H, W))));
