@@ -34,7 +34,14 @@ pipeline::StatusOr<WorldConfig> WorldConfig::ForProfile(const std::string& famil
     c.image_width = c.image_height = 96;
     c.min_visible_pixels = 6;
     c.episodes_per_room_type = 40;
-    c.perception_scenes = robo ? 32 : 16, c.perception_views = 300;
+    // Twice the perception-only scenes of before (thor 16 per room type):
+    // the detector's val mAP@0.5 0.366 → 0.437 (0.450 → 0.510 over the 14
+    // classes with ≥ 50 boxes), backbone and detector on the doubled set;
+    // the detector alone on it, over the old backbone, 0.405. 64 per room
+    // type gave 0.445 (0.514), within one setting's spread, for twice the
+    // frames (2026-12-18, one run each). robothor's doubled by analogy,
+    // not measured.
+    c.perception_scenes = robo ? 64 : 32, c.perception_views = 300;
   } else if (profile == "paper") {
     c.train_scenes = robo ? 60 : 20, c.val_scenes = 5, c.test_scenes = robo ? 10 : 5;
     c.room_min = 3.5, c.room_max = 6.5;
