@@ -17,10 +17,21 @@ Status InitWorld(const std::string& dir, const WorldConfig& cfg, bool force) {
   if (pipeline::FileExists(p.config()) && !force) {
     auto old = LoadWorld(dir);
     if (old.ok() && old.value().Canonical() == cfg.Canonical()) return Status::Ok();
-    return Status::InvalidArgument(
-        p.config() + ": this world was made with other settings (" +
-        (old.ok() ? old.value().Canonical() : old.status().message()) +
-        "). Hint: pass --force to rebuild it with the new settings, or choose another --out.");
+    // Name each field that differs (a profile's defaults change between
+    // versions: an old world keeps the settings it was made with).
+    std::string diff;
+    if (old.ok()) {
+      const Json was = old.value().ToJson(), now = cfg.ToJson();
+      for (const auto& [key, value] : now.items())
+        if (!was.contains(key) || was[key] != value)
+          diff += std::string(diff.empty() ? "" : "; ") + key + ": " + (was.contains(key) ? was[key].dump() : "unset") +
+                  " in the world, " + value.dump() + " now";
+    } else {
+      diff = old.status().message();
+    }
+    return Status::InvalidArgument(p.config() + ": this world was made with other settings (" + diff +
+                                   "). Hint: pass --force to rebuild it with the new settings (stages whose "
+                                   "inputs did not change stay up to date), or choose another --out.");
   }
   return pipeline::WriteFileAtomic(p.config(), text);
 }

@@ -298,6 +298,8 @@ TEST_F(WorldTest, WorldJsonIsCheckedStrictly) {
   Status s = InitWorld(dir, other, false);
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.message().find("--force"), std::string::npos);
+  EXPECT_NE(s.message().find("(seed: " + std::to_string(cfg.seed) + " in the world, 77 now)"), std::string::npos)
+      << s.message();
   ASSERT_TRUE(InitWorld(dir, other, true).ok());
   { std::ofstream(dir + "/world.json") << R"({"family": "thor", "profile": "tiny", "seeds": 3})"; }
   auto c = LoadWorld(dir);
