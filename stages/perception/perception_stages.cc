@@ -111,10 +111,10 @@ Status ReadFrame(const H5File& f, int state, int H, int W, bool mirror, uint8_t*
   return Status::Ok();
 }
 
-// The same frame resized to the backbone's input, as a normalised row.
-Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row, bool mirror = false) {
+// The same frame, unmirrored, resized to the backbone's input, as a normalised row.
+Status LoadFrame(const H5File& f, int state, int H, int W, int side, float* row) {
   std::vector<uint8_t> rgb(size_t(H) * W * 3);
-  ZSNAV_RETURN_IF_ERROR(ReadFrame(f, state, H, W, mirror, rgb.data()));
+  ZSNAV_RETURN_IF_ERROR(ReadFrame(f, state, H, W, false, rgb.data()));
   return ResizeFrame(rgb.data(), H, W, side, row);
 }
 

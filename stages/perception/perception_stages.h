@@ -175,7 +175,7 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
 StatusOr<models::Detector<float>> LoadDetector(const std::string& dir);
 
 constexpr int kDetectionsPerImage = 100;
-inline constexpr int kStableApBoxes = 50;
+constexpr int kStableApBoxes = 50;
 struct DetectorEvaluation {
   std::string split;
   int images = 0;
