@@ -133,13 +133,14 @@ class ResNet18 {
   }
   int out_channels() const { return out_c_; }
   int out_hw() const { return out_hw_; }
-  // layer3's output (the map before the last stride): twice the side, half the channels.
-  int layer3_channels() const { return blocks_[5].out_channels(); }
-  int layer3_hw() const { return blocks_[5].out_hw(); }
+  // Layer l's output (l in 1..4; layer3's is the map before the last
+  // stride: twice the side, half the channels).
+  int layer_channels(int l) const { return blocks_[LastBlock(l)].out_channels(); }
+  int layer_hw(int l) const { return blocks_[LastBlock(l)].out_hw(); }
   bool stem_pool() const { return stem_pool_; }
 
-  // With `layer3`, also layer3's output (a copy, in training too).
-  void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training, Mat<S>* layer3 = nullptr) {
+  // With `tap`, also layer `tap_layer`'s output (a copy, in training too).
+  void Forward(const Mat<S>& x, Mat<S>* y, Cache* k, bool training, Mat<S>* tap = nullptr, int tap_layer = 3) {
     Mat<S> t, a, r, p;
     conv1_.Forward(x, &t, k ? &k->c1 : nullptr);
     bn1_.Forward(t, &a, k ? &k->b1 : nullptr, training);
@@ -153,16 +154,16 @@ class ResNet18 {
       Mat<S> o;
       blocks_[i].Forward(p, &o, k ? &k->blocks[i] : nullptr, training);
       p = std::move(o);
-      if (layer3 && i == 5) *layer3 = p;
+      if (tap && i == LastBlock(tap_layer)) *tap = p;
     }
     *y = std::move(p);
   }
-  // With `dlayer3`, the loss also depends on layer3's output (Forward's
-  // `layer3`) with that gradient.
-  void Backward(const Mat<S>& dy, const Cache& k, Mat<S>* dx, const Mat<S>* dlayer3 = nullptr) {
+  // With `dtap`, the loss also depends on layer `tap_layer`'s output
+  // (Forward's `tap`) with that gradient.
+  void Backward(const Mat<S>& dy, const Cache& k, Mat<S>* dx, const Mat<S>* dtap = nullptr, int tap_layer = 3) {
     Mat<S> g = dy;
     for (size_t i = blocks_.size(); i-- > 0;) {
-      if (dlayer3 && i == 5) g += *dlayer3;
+      if (dtap && i == LastBlock(tap_layer)) g += *dtap;
       Mat<S> d;
       blocks_[i].Backward(g, k.blocks[i], &d);
       g = std::move(d);
@@ -184,6 +185,10 @@ class ResNet18 {
   void ImportBuffers(const std::map<std::string, Mat<S>>& in) {
     bn1_.ImportBuffers("bn1", in);
     for (size_t i = 0; i < blocks_.size(); ++i) blocks_[i].ImportBuffers(BlockName(i), in);
+  }
+  static size_t LastBlock(int layer) {
+    ZSNAV_CHECK(layer >= 1 && layer <= 4) << "ResNet18: layer " << layer << ", expected 1..4";
+    return size_t(2 * layer - 1);
   }
   static std::string BlockName(size_t i) { return "layer" + std::to_string(i / 2 + 1) + "." + std::to_string(i % 2); }
   void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {

@@ -23,10 +23,14 @@ struct BackboneConfig {
   int classes = 20;       // known classes of the pretraining head
   bool stem_pool = true;  // false: no max-pool after the stem (ResNet18's comment)
   bool cell_head = false;  // pretraining also predicts the classes of each map cell
-  // ... and of each cell of layer3's finer map (the detector's finer map):
-  // a small object covers a fraction of one coarse cell, and layer3 learns
+  // ... and of each cell of the finer map (fine_layer's; the detector's):
+  // a small object covers a fraction of one coarse cell, and that layer learns
   // where it is only from a loss at its own resolution.
   bool fine_cell_head = false;
+  // The fine map's layer: 3 (layer3, twice the map's side) or 2 (layer2,
+  // four times), what Features() writes beside the map and the fine cell
+  // head reads.
+  int fine_layer = 3;
 };
 
 // The loss of one pretraining step, by head.
@@ -47,14 +51,13 @@ class BackboneT {
       cells_ =
           Conv2d<S>(ConvShape{trunk_.out_channels(), trunk_.out_hw(), trunk_.out_hw(), c.classes, 1, 1, 1, 0}, rng);
     if (c.fine_cell_head)  // drawn after every other weight: without it the network is as before
-      fine_cells_ = Conv2d<S>(
-          ConvShape{trunk_.layer3_channels(), trunk_.layer3_hw(), trunk_.layer3_hw(), c.classes, 1, 1, 1, 0}, rng);
+      fine_cells_ = Conv2d<S>(ConvShape{fine_channels(), fine_side(), fine_side(), c.classes, 1, 1, 1, 0}, rng);
   }
   const BackboneConfig& config() const { return cfg_; }
   int channels() const { return trunk_.out_channels(); }
   int map_side() const { return trunk_.out_hw(); }
-  int fine_channels() const { return trunk_.layer3_channels(); }  // the fine map: layer3's output
-  int fine_side() const { return trunk_.layer3_hw(); }
+  int fine_channels() const { return trunk_.layer_channels(cfg_.fine_layer); }  // the fine map (fine_layer's output)
+  int fine_side() const { return trunk_.layer_hw(cfg_.fine_layer); }
 
   // uint8 (side, side, 3) -> one normalised channel-major row.
   static void Preprocess(const uint8_t* rgb, int side, float* row) {
@@ -65,17 +68,17 @@ class BackboneT {
   }
 
   // Feature maps (N, C*h*w) in inference mode (running BN statistics).
-  // With `fine`, also layer3's maps (N, fine_channels·fine_side²), the
-  // finer map the detector's last decoder layers may read.
+  // With `fine`, also the fine layer's maps (N, fine_channels·fine_side²),
+  // the finer map the detector's last decoder layers may read.
   void Features(const Mat<S>& x, Mat<S>* maps, Mat<S>* fine = nullptr) {
-    trunk_.Forward(x, maps, nullptr, false, fine);
+    trunk_.Forward(x, maps, nullptr, false, fine, cfg_.fine_layer);
   }
 
   // One pretraining step's loss and gradients (accumulated) for a batch with
   // multi-label targets (N, classes) in {0, 1} and, with the cell head,
   // cell targets (N, classes·h·w) in {0, 1}, class-major as the maps are
   // channel-major (row n, column k·h·w + y·w + x); with the fine cell head,
-  // the same at layer3's side (N, classes·fine_side²).
+  // the same at the fine map's side (N, classes·fine_side²).
   BackboneLoss<S> TrainLoss(const Mat<S>& x, const Mat<S>& targets, const Mat<S>* cell_targets = nullptr,
                             const Mat<S>* fine_cell_targets = nullptr) {
     ZSNAV_CHECK(cfg_.cell_head == (cell_targets != nullptr))
@@ -86,7 +89,7 @@ class BackboneT {
     typename ResNet18<S>::Cache tc;
     typename Linear<S>::Cache hc;
     Mat<S> maps, pooled, logits, dlogits, dpooled, dmaps, fine, dfine;
-    trunk_.Forward(x, &maps, &tc, true, cfg_.fine_cell_head ? &fine : nullptr);
+    trunk_.Forward(x, &maps, &tc, true, cfg_.fine_cell_head ? &fine : nullptr, cfg_.fine_layer);
     gap_.Forward(maps, &pooled);
     head_.Forward(pooled, &logits, &hc);
     BackboneLoss<S> loss;
@@ -114,7 +117,8 @@ class BackboneT {
       loss.fine_cells = BceWithLogits(flogits, *fine_cell_targets, &dflogits);
       fine_cells_.Backward(dflogits, fc, &dfine);
     }
-    trunk_.Backward(dmaps, tc, nullptr, cfg_.fine_cell_head ? &dfine : nullptr);  // the frames need no gradient
+    trunk_.Backward(dmaps, tc, nullptr, cfg_.fine_cell_head ? &dfine : nullptr,
+                    cfg_.fine_layer);  // the frames need no gradient
     return loss;
   }
   // Head logits (N, classes) from feature maps (N, C·h·w) as Features()
@@ -145,7 +149,7 @@ class BackboneT {
   GlobalAvgPool<S> gap_;
   Linear<S> head_;
   Conv2d<S> cells_;       // the cell head (cfg_.cell_head)
-  Conv2d<S> fine_cells_;  // on layer3 (cfg_.fine_cell_head)
+  Conv2d<S> fine_cells_;  // on the fine map (cfg_.fine_cell_head)
 };
 
 using Backbone = BackboneT<float>;

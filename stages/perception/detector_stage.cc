@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <numeric>
 #include <thread>
 
 #include "data/catalog/catalog.h"
@@ -17,6 +18,7 @@
 #include "models/nn/optim.h"
 #include "pipeline/artifact.h"
 #include "pipeline/json_config.h"
+#include "pipeline/log.h"
 #include "pipeline/rng.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/world/render_context.h"
@@ -133,6 +135,7 @@ std::string DetectorConfigJson(const DetectorSettings& s) {
   if (n.refine) j["refine"] = {{"detach", n.refine_detach}};  // and for box refinement
   if (s.input_dropout > 0) j["input_dropout"] = s.input_dropout;  // and the rest
   if (s.weight_decay > 0) j["weight_decay"] = s.weight_decay;
+  if (s.repeat_threshold > 0) j["repeat_threshold"] = s.repeat_threshold;
   return j.dump();
 }
 
@@ -195,6 +198,24 @@ data::AgentPose PoseOf(const data::FrameStats& st, int s) {
 }
 
 }  // namespace
+
+std::vector<double> RepeatFactors(const std::vector<DetectorSample>& samples, int classes, double threshold) {
+  std::vector<double> r(samples.size(), 1.0);
+  if (threshold <= 0 || samples.empty()) return r;
+  std::vector<double> f(size_t(classes), 0.0);  // images with a target of each class
+  std::vector<char> seen(static_cast<size_t>(classes));
+  for (const auto& s : samples) {
+    std::fill(seen.begin(), seen.end(), 0);
+    for (const auto& t : s.targets) seen[size_t(t.cls)] = 1;
+    for (int c = 0; c < classes; ++c) f[size_t(c)] += seen[size_t(c)];
+  }
+  for (auto& v : f) v /= double(samples.size());
+  for (int c = 0; c < classes; ++c)
+    ZSNAV_LOG_DEBUG("detector") << "class " << c << ": in " << f[size_t(c)] << " of the training images";
+  for (size_t i = 0; i < samples.size(); ++i)
+    for (const auto& t : samples[i].targets) r[i] = std::max(r[i], std::sqrt(threshold / f[size_t(t.cls)]));
+  return r;
+}
 
 void DropChannels(float* row, int channels, int plane, double p, pipeline::Rng* rng) {
   const float keep = float(1 / (1 - p));
@@ -323,6 +344,23 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   ao.weight_decay = ds.weight_decay;
   models::Adam<float> adam(params, ao);
   const models::SetLossWeights lw = ds.net.focal ? models::SetLossWeights::Focal() : models::SetLossWeights();
+  // Repeat factor sampling draws by the cumulative factors; without it the
+  // draws are uniform (rng.Below), as before it existed.
+  std::vector<double> cum;
+  if (ds.repeat_threshold > 0) {
+    const auto r = RepeatFactors(samples.value(), ds.net.classes, ds.repeat_threshold);
+    cum.resize(r.size());
+    std::partial_sum(r.begin(), r.end(), cum.begin());
+    ZSNAV_LOG_INFO("detector") << "repeat factor sampling (threshold " << ds.repeat_threshold << "): " << r.size()
+                               << " images, weight " << cum.back() << " (mean factor " << cum.back() / double(r.size())
+                               << ", largest " << *std::max_element(r.begin(), r.end()) << ")";
+  }
+  auto draw = [&](pipeline::Rng* rng) -> const DetectorSample& {
+    const auto& all = samples.value();
+    if (cum.empty()) return all[rng->Below(all.size())];
+    const size_t i = size_t(std::upper_bound(cum.begin(), cum.end(), rng->Uniform() * cum.back()) - cum.begin());
+    return all[std::min(i, all.size() - 1)];
+  };
   // A step's batch: its images' maps, samples and loss normalisers. The
   // next step's is read on a side thread while this one trains (in perf the
   // reads were ≈ 5% of the stage's samples, on one thread while the other
@@ -339,7 +377,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
     bt->samples.assign(size_t(ds.batch), nullptr);
     bt->ce_norm = 0, bt->nb = 0;
     for (int b = 0; b < ds.batch; ++b) {
-      const auto& s = samples.value()[rng.Below(samples.value().size())];
+      const auto& s = draw(&rng);
       bt->samples[size_t(b)] = &s;
       bt->status = ReadDetectorInput(feats[size_t(s.scene)], s.state, ds.net, bt->x.row(b).data());
       if (!bt->status.ok()) return;

@@ -70,6 +70,7 @@ std::string BackboneConfigJson(const BackboneSettings& s, int classes) {
          {"normalise", "(v/255-0.5)/0.25"}};
   if (s.flip) j["flip"] = true;  // only flipping runs carry the key: other runs keep their fingerprints
   if (s.fine_cell_head) j["fine_cell_head"] = true;  // the same
+  if (s.fine_layer != 3) j["fine_layer"] = s.fine_layer;
   if (s.crop_min < 1) j["crop_min"] = s.crop_min;
   if (s.jitter > 0) j["jitter"] = s.jitter;
   if (s.weight_decay > 0) j["weight_decay"] = s.weight_decay;
@@ -249,7 +250,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     frames.push_back(std::move(f.value()));
   }
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "backbone/init", 0));
-  models::Backbone net({bs.input, bs.width, K, bs.stem_pool, bs.cell_head, bs.fine_cell_head}, &init);
+  models::Backbone net({bs.input, bs.width, K, bs.stem_pool, bs.cell_head, bs.fine_cell_head, bs.fine_layer}, &init);
   auto params = models::CollectParams<float>(&net);
   models::AdamOptions ao;
   ao.lr = bs.lr;
@@ -266,7 +267,8 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   if (progressive) {
     pipeline::Rng unused(pipeline::SplitSeed(cfg.seed, "backbone/low_init", 0));  // its own weights are never read
     low = std::make_unique<models::Backbone>(
-        models::BackboneConfig{bs.low_input, bs.width, K, bs.stem_pool, bs.cell_head, bs.fine_cell_head}, &unused);
+        models::BackboneConfig{bs.low_input, bs.width, K, bs.stem_pool, bs.cell_head, bs.fine_cell_head, bs.fine_layer},
+        &unused);
     low_params = models::CollectParams<float>(low.get());
     ZSNAV_CHECK_EQ(low_params.size(), params.size()) << "backbone: the low-resolution network's parameters";
     for (size_t i = 0; i < params.size(); ++i) low_params[i]->fast = &params[i]->value;
@@ -347,6 +349,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
     ZSNAV_RETURN_IF_ERROR(aw.file().Write("/fine_cell_loss", fine_cell_losses));
     ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "fine_cell_head", int64_t{1}));
   }
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "fine_layer", int64_t{bs.fine_layer}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "input", int64_t{bs.input}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "width", int64_t{bs.width}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "stem_pool", int64_t{bs.stem_pool}));
@@ -381,10 +384,19 @@ StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir)
   ZSNAV_RETURN_IF_ERROR(flag("stem_pool", true, &stem_pool));
   ZSNAV_RETURN_IF_ERROR(flag("cell_head", false, &cell_head));
   ZSNAV_RETURN_IF_ERROR(flag("fine_cell_head", false, &fine_cell_head));
+  int fine_layer = 3;  // files written before the attribute: layer3
+  if (bf.value().HasAttr("/", "fine_layer")) {
+    auto v = bf.value().GetAttrInt("/", "fine_layer");
+    if (!v.ok()) return v.status();
+    if (v.value() != 2 && v.value() != 3)
+      return Status::DataError(BackbonePath(dir) + ": attribute fine_layer: expected 2 or 3, got " +
+                               std::to_string(v.value()));
+    fine_layer = int(v.value());
+  }
   pipeline::Rng init(0);
   auto net = std::make_unique<models::Backbone>(
       models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool, cell_head,
-                             fine_cell_head},
+                             fine_cell_head, fine_layer},
       &init);
   models::CheckpointExtras ex;
   net->ExportBuffers(&ex.buffers);  // names and shapes to read back
@@ -442,7 +454,8 @@ Status RunFeaturesStage(const std::string& dir, const data::WorldConfig& cfg, co
     pipeline::DatasetOptions of = o;
     of.chunk = {1, hsize_t(FC) * fs * fs};
     ZSNAV_RETURN_IF_ERROR(aw.file().Create<float>("/fine", Dims{hsize_t(S), hsize_t(FC) * fs * fs}, of));
-    ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/fine", "layout", std::string("(S, C*h*w) channel-major, layer3")));
+    ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr(
+        "/fine", "layout", "(S, C*h*w) channel-major, layer" + std::to_string(net.config().fine_layer)));
     ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "fine_channels", int64_t{FC}));
     ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "fine_side", int64_t{fs}));
   }

@@ -32,7 +32,11 @@ struct BackboneSettings {
   int input = 64, width = 8, steps = 60, batch = 8;
   bool stem_pool = true;  // false: the trunk has no max-pool (stride 16)
   bool cell_head = false;  // also learn which known classes cover each map cell (CellTargets)
-  bool fine_cell_head = false;  // ... and each cell of layer3's finer map
+  bool fine_cell_head = false;  // ... and each cell of the finer map
+  // The finer map's layer (BackboneConfig::fine_layer): 3, layer3 (12×12 at
+  // default), or 2, layer2 (24×24), what the features stage stores beside
+  // the map for the detector.
+  int fine_layer = 3;
   int threads = 2;        // the convolutions split each batch's frames between them
   double lr = 1e-3;       // Adam
   double lr_drop = 1.0;   // lr ÷10 from this fraction of the steps on (1: never)
@@ -138,6 +142,12 @@ struct DetectorSettings {
   // others scaled by 1 / (1 − p) (DropChannels). 0: none.
   double input_dropout = 0;
   double weight_decay = 0;  // Adam's decoupled weight decay (AdamOptions::weight_decay)
+  // Repeat factor sampling (LVIS, Gupta et al. 2019): a training image is
+  // drawn with weight max(1, max over the classes c of its targets of
+  // sqrt(repeat_threshold / f_c)), f_c the fraction of training images
+  // with a target of c (RepeatFactors), so images of rare classes come
+  // round more often. 0: uniform draws.
+  double repeat_threshold = 0;
 };
 // Zeroes each of the `channels` planes of `plane` values in `row` with
 // probability p (draws from `rng`, in channel order) and scales the others by 1 / (1 − p).
@@ -155,6 +165,9 @@ struct DetectorSample {
   // instances in the frame (any size; neither is ever a target).
   std::vector<models::Box> unseen_boxes, unknown_boxes;
 };
+// Each sample's repeat factor (DetectorSettings::repeat_threshold) over
+// `classes` known classes; all 1 for a threshold of 0.
+std::vector<double> RepeatFactors(const std::vector<DetectorSample>& samples, int classes, double threshold);
 // The states of every scene of `split` with their known-class boxes, and
 // with `with_perception` (split 0) those of the perception-only scenes after
 // them. Unknown and unseen instances carry no label (background).

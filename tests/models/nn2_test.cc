@@ -199,31 +199,38 @@ TEST(GradCheck, TemporalConv1dOfSavnsLearnedLoss) {
 }
 
 TEST(GradCheck, BackbonePretrainingLoss) {
-  // Presence head alone, with the cell head (a 1×1 conv on the map), and
-  // with the fine cell head too (a 1×1 conv on layer3's output, whose
-  // gradient joins the trunk's there).
-  for (int heads = 0; heads < 3; ++heads) {
-    const bool cell_head = heads >= 1, fine_head = heads == 2;
-    SCOPED_TRACE(heads == 0 ? "presence head only" : heads == 1 ? "with the cell head" : "with both cell heads");
+  // Presence head alone, with the cell head (a 1×1 conv on the map), with
+  // the fine cell head too (a 1×1 conv on layer3's output, whose gradient
+  // joins the trunk's there), and with the fine map on layer2 instead.
+  for (int heads = 0; heads < 4; ++heads) {
+    const bool cell_head = heads >= 1, fine_head = heads >= 2;
+    const int fine_layer = heads == 3 ? 2 : 3;
+    SCOPED_TRACE(heads == 0   ? "presence head only"
+                 : heads == 1 ? "with the cell head"
+                 : heads == 2 ? "with both cell heads"
+                              : "with both cell heads, the fine one on layer2");
     pipeline::Rng rng(31);
-    // A 2-wide member at 64x64: 16 x 2x2 out, layer3 8 x 4x4, 3 classes.
-    BackboneT<double> net({64, 2, 3, true, cell_head, fine_head}, &rng);
-    ASSERT_EQ(net.fine_side(), 4);
-    M x = RandomMat(3, 3 * 64 * 64, 32), y = M::Zero(3, 3), yc = M::Zero(3, 3 * 2 * 2), yf = M::Zero(3, 3 * 4 * 4);
+    // A 2-wide member at 64x64: 16 x 2x2 out, layer3 8 x 4x4, layer2 4 x 8x8, 3 classes.
+    BackboneT<double> net({64, 2, 3, true, cell_head, fine_head, fine_layer}, &rng);
+    const int fs = fine_layer == 2 ? 8 : 4;
+    ASSERT_EQ(net.fine_side(), fs);
+    ASSERT_EQ(net.fine_channels(), fine_layer == 2 ? 4 : 8);
+    M x = RandomMat(3, 3 * 64 * 64, 32), y = M::Zero(3, 3), yc = M::Zero(3, 3 * 2 * 2), yf = M::Zero(3, 3 * fs * fs);
     y(0, 1) = y(1, 0) = y(1, 2) = 1;
     yc(0, 1 * 4 + 3) = yc(1, 0 * 4 + 0) = yc(1, 0 * 4 + 1) = yc(1, 2 * 4 + 2) = 1;
-    yf(0, 1 * 16 + 15) = yf(1, 0 * 16 + 0) = yf(1, 0 * 16 + 5) = yf(1, 2 * 16 + 10) = 1;
+    yf(0, 1 * fs * fs + 15) = yf(1, 0 * fs * fs + 0) = yf(1, 0 * fs * fs + 5) = yf(1, 2 * fs * fs + 10) = 1;
     const M* cells = cell_head ? &yc : nullptr;
     const M* fine = fine_head ? &yf : nullptr;
-    // The heads, and the trunk's first and last tensors, and layer3's last
+    // The heads, and the trunk's first and last tensors, and layer3's and layer2's last
     // (the gradient flows back through the whole trunk; every trunk module
     // has its own check).
     std::vector<GradCheckEntry> entries;
     for (auto* p : CollectParams<double>(&net))
       if (p->name.find("head") != std::string::npos || p->name == "conv1.weight" || p->name == "bn1.weight" ||
-          p->name == "layer4.1.conv2.weight" || p->name == "layer4.1.bn2.bias" || p->name == "layer3.1.conv2.weight")
+          p->name == "layer4.1.conv2.weight" || p->name == "layer4.1.bn2.bias" || p->name == "layer3.1.conv2.weight" ||
+          p->name == "layer2.1.conv2.weight")
         entries.push_back({p->name, &p->value, &p->grad});
-    ASSERT_EQ(entries.size(), size_t(7 + 2 * heads));
+    ASSERT_EQ(entries.size(), size_t(8 + 2 * std::min(heads, 2)));
     testing::GradCheckOptions o;
     o.max_elements = 30;
     o.eps = 1e-5;

@@ -68,6 +68,28 @@ TEST(DropChannels, ZeroesWholePlanesAndScalesTheRest) {
   EXPECT_LT(zeroed, 32);
 }
 
+// Repeat factor sampling: f_c is the fraction of images with a target of
+// c (counted once per image), an image's factor the largest
+// sqrt(t / f_c) over its classes and never below 1; no threshold, no change.
+TEST(RepeatFactors, AreLvisFactorsOfEachImagesRarestClass) {
+  auto sample = [](std::vector<int> classes) {
+    DetectorSample s;
+    for (int c : classes) s.targets.push_back({c, {0.5, 0.5, 0.1, 0.1}});
+    return s;
+  };
+  // Class 0 in 3 of 4 images (twice in one), class 1 in 1 of 4, class 2 in none.
+  const std::vector<DetectorSample> samples = {sample({0, 0}), sample({0}), sample({0, 1}), sample({})};
+  const auto r = RepeatFactors(samples, 3, 0.5);
+  ASSERT_EQ(r.size(), 4u);
+  EXPECT_DOUBLE_EQ(r[0], 1.0);  // sqrt(0.5 / 0.75) < 1
+  EXPECT_DOUBLE_EQ(r[1], 1.0);
+  EXPECT_DOUBLE_EQ(r[2], std::sqrt(0.5 / 0.25));  // class 1's, the larger
+  EXPECT_DOUBLE_EQ(r[3], 1.0);                    // no target
+  for (double v : RepeatFactors(samples, 3, 0)) EXPECT_EQ(v, 1.0);
+  const auto high = RepeatFactors(samples, 3, 3.0);
+  EXPECT_DOUBLE_EQ(high[0], 2.0);  // sqrt(3 / 0.75)
+}
+
 TEST_F(DetectorTest, TrainingSetIsStrictlyZeroShot) {
   std::string dir = testing::TinyWorld("thor");
   auto cfg = LoadWorld(dir).value();
