@@ -57,10 +57,15 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // over the 14 classes with ≥ 50 boxes 0.416 → 0.447 and 0.437 → 0.450
     // on two backbones' maps (all 18: 0.353 → 0.379, 0.351 → 0.366);
     // channel dropout 0.1 on the input maps did not help (0.411; 2026-12-18).
+    // Repeat factor sampling at threshold 0.1 (the rarest class, BasketBall,
+    // is in 0.05% of the training images, so its images come round 14.7×
+    // as often): val mAP@0.5 0.437 → 0.519, 0.510 → 0.570 over the 14
+    // classes with ≥ 50 boxes, on the same maps; 0.03 gave 0.490 / 0.528,
+    // 0.3 0.510 / 0.564, and 25 queries with it 0.521 / 0.576 (2026-12-18).
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
     n.dn_groups = 3, n.focal = true, n.fine_layers = 2;
     s.steps = 24000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
-    s.present_threshold = 0.3, s.weight_decay = 0.05;
+    s.present_threshold = 0.3, s.weight_decay = 0.05, s.repeat_threshold = 0.1;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
     s.steps = 800, s.batch = 8, s.min_pixels = 8, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
