@@ -224,6 +224,9 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
 Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, const BackboneSettings& bs,
                         const StageOptions& opt, bool* skipped) {
   ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "backbone"));
+  if (bs.fine_layer != 2 && bs.fine_layer != 3)
+    return Status::InvalidArgument("backbone settings: fine_layer: expected 2 or 3, got " +
+                                   std::to_string(bs.fine_layer));
   const data::Catalog& cat = data::Catalog::Embedded();
   const int K = static_cast<int>(cat.Targets(cfg.family, data::TargetKind::kKnown).size());
   WorldPaths w{dir};

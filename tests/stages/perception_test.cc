@@ -351,6 +351,32 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
             << b.status().message();
       }
     }
+    // The same for the fine map's layer: 3 as written, 2 moves the fine
+    // map to layer2 (twice the side), anything else is refused.
+    EXPECT_EQ(pooled.value()->config().fine_layer, 3);
+    for (int64_t v : {int64_t{2}, int64_t{4}}) {
+      auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
+      ASSERT_TRUE(f.ok());
+      ASSERT_TRUE(f.value().SetAttr("/", "stem_pool", int64_t{1}).ok());  // as written (the loop above left 3)
+      ASSERT_TRUE(f.value().SetAttr("/", "fine_layer", v).ok());
+      ASSERT_TRUE(f.value().Close().ok());
+      auto b = LoadBackbone(bdir);
+      if (v == 2) {
+        ASSERT_TRUE(b.ok()) << b.status().ToString();
+        EXPECT_EQ(b.value()->config().fine_layer, 2);
+        EXPECT_EQ(b.value()->fine_side(), 2 * pooled.value()->fine_side());
+      } else {
+        ASSERT_FALSE(b.ok());
+        EXPECT_NE(b.status().message().find("backbone.h5: attribute fine_layer: expected 2 or 3, got 4"),
+                  std::string::npos)
+            << b.status().message();
+      }
+    }
+    BackboneSettings bad = BackboneFor(cfg);
+    bad.fine_layer = 4;
+    Status s = RunBackboneStage(bdir, cfg, bad, {}, &skipped);
+    ASSERT_FALSE(s.ok());
+    EXPECT_NE(s.message().find("fine_layer: expected 2 or 3, got 4"), std::string::npos) << s.message();
   }
   // The export carries the feature maps (a smaller member: zsnav's name),
   // one (1, C, h, w) per state key, and export -> import -> export keeps them.
