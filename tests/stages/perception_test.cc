@@ -334,44 +334,33 @@ TEST_F(PerceptionTest, BackboneLearnsAndFeaturesAreDeterministic) {
     ASSERT_TRUE(pooled.ok()) << pooled.status().ToString();
     EXPECT_TRUE(pooled.value()->config().stem_pool);
     EXPECT_FALSE(pooled.value()->config().cell_head);
-    for (int64_t v : {int64_t{0}, int64_t{3}}) {
+    // The backbone of the copy with attributes set as given, loaded.
+    auto load_with = [&](std::vector<std::pair<const char*, int64_t>> attrs) {
       auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
-      ASSERT_TRUE(f.ok());
-      ASSERT_TRUE(f.value().SetAttr("/", "stem_pool", v).ok());
-      ASSERT_TRUE(f.value().Close().ok());
-      auto b = LoadBackbone(bdir);
-      if (v == 0) {
-        ASSERT_TRUE(b.ok()) << b.status().ToString();
-        EXPECT_FALSE(b.value()->config().stem_pool);
-        EXPECT_EQ(b.value()->map_side(), 2 * pooled.value()->map_side());
-      } else {
-        ASSERT_FALSE(b.ok());
-        EXPECT_NE(b.status().message().find("backbone.h5: attribute stem_pool: expected 0 or 1, got 3"),
-                  std::string::npos)
-            << b.status().message();
-      }
-    }
+      EXPECT_TRUE(f.ok());
+      for (const auto& [name, v] : attrs) EXPECT_TRUE(f.value().SetAttr("/", name, v).ok()) << name;
+      EXPECT_TRUE(f.value().Close().ok());
+      return LoadBackbone(bdir);
+    };
+    auto unpooled = load_with({{"stem_pool", 0}});
+    ASSERT_TRUE(unpooled.ok()) << unpooled.status().ToString();
+    EXPECT_FALSE(unpooled.value()->config().stem_pool);
+    EXPECT_EQ(unpooled.value()->map_side(), 2 * pooled.value()->map_side());
+    auto b = load_with({{"stem_pool", 3}});
+    ASSERT_FALSE(b.ok());
+    EXPECT_NE(b.status().message().find("backbone.h5: attribute stem_pool: expected 0 or 1, got 3"), std::string::npos)
+        << b.status().message();
     // The same for the fine map's layer: 3 as written, 2 moves the fine
     // map to layer2 (twice the side), anything else is refused.
     EXPECT_EQ(pooled.value()->config().fine_layer, 3);
-    for (int64_t v : {int64_t{2}, int64_t{4}}) {
-      auto f = pipeline::H5File::Open(BackbonePath(bdir), true);
-      ASSERT_TRUE(f.ok());
-      ASSERT_TRUE(f.value().SetAttr("/", "stem_pool", int64_t{1}).ok());  // as written (the loop above left 3)
-      ASSERT_TRUE(f.value().SetAttr("/", "fine_layer", v).ok());
-      ASSERT_TRUE(f.value().Close().ok());
-      auto b = LoadBackbone(bdir);
-      if (v == 2) {
-        ASSERT_TRUE(b.ok()) << b.status().ToString();
-        EXPECT_EQ(b.value()->config().fine_layer, 2);
-        EXPECT_EQ(b.value()->fine_side(), 2 * pooled.value()->fine_side());
-      } else {
-        ASSERT_FALSE(b.ok());
-        EXPECT_NE(b.status().message().find("backbone.h5: attribute fine_layer: expected 2 or 3, got 4"),
-                  std::string::npos)
-            << b.status().message();
-      }
-    }
+    auto layer2 = load_with({{"stem_pool", 1}, {"fine_layer", 2}});
+    ASSERT_TRUE(layer2.ok()) << layer2.status().ToString();
+    EXPECT_EQ(layer2.value()->config().fine_layer, 2);
+    EXPECT_EQ(layer2.value()->fine_side(), 2 * pooled.value()->fine_side());
+    b = load_with({{"fine_layer", 4}});
+    ASSERT_FALSE(b.ok());
+    EXPECT_NE(b.status().message().find("backbone.h5: attribute fine_layer: expected 2 or 3, got 4"), std::string::npos)
+        << b.status().message();
     BackboneSettings bad = BackboneFor(cfg);
     bad.fine_layer = 4;
     Status s = RunBackboneStage(bdir, cfg, bad, {}, &skipped);
