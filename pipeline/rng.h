@@ -5,10 +5,14 @@
 // every standard library.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <numeric>
 #include <string_view>
+#include <vector>
 
+#include "pipeline/check.h"
 #include "pipeline/hash.h"
 
 namespace zsnav::pipeline {
@@ -64,6 +68,27 @@ class Rng {
  private:
   static uint64_t Rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
   uint64_t s_[4];
+};
+
+// Draws index i with probability w[i] / Σ w (weights ≥ 0, Σ w > 0): one
+// Uniform per draw, a binary search on the cumulative weights. A weight of
+// 0 is never drawn.
+class WeightedIndex {
+ public:
+  explicit WeightedIndex(const std::vector<double>& w) : cum_(w.size()) {
+    ZSNAV_CHECK(!w.empty()) << "WeightedIndex: no weights";
+    for (double v : w) ZSNAV_CHECK(v >= 0 && std::isfinite(v)) << "WeightedIndex: weight " << v;
+    std::partial_sum(w.begin(), w.end(), cum_.begin());
+    ZSNAV_CHECK(cum_.back() > 0) << "WeightedIndex: the weights sum to 0";
+  }
+  size_t operator()(Rng* rng) const {
+    const auto it = std::upper_bound(cum_.begin(), cum_.end(), rng->Uniform() * cum_.back());
+    return std::min(size_t(it - cum_.begin()), cum_.size() - 1);
+  }
+  double total() const { return cum_.back(); }
+
+ private:
+  std::vector<double> cum_;
 };
 
 }  // namespace zsnav::pipeline

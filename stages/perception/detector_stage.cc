@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <thread>
 
 #include "data/catalog/catalog.h"
@@ -349,22 +350,20 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   ao.weight_decay = ds.weight_decay;
   models::Adam<float> adam(params, ao);
   const models::SetLossWeights lw = ds.net.focal ? models::SetLossWeights::Focal() : models::SetLossWeights();
-  // Repeat factor sampling draws by the cumulative factors; without it the
-  // draws are uniform (rng.Below), as before it existed.
-  std::vector<double> cum;
+  // Repeat factor sampling draws each image with weight its factor; without
+  // it the draws are uniform (rng.Below), as before it existed.
+  std::optional<pipeline::WeightedIndex> weighted;
   if (ds.repeat_threshold > 0) {
     const auto r = RepeatFactors(samples.value(), ds.net.classes, ds.repeat_threshold);
-    cum.resize(r.size());
-    std::partial_sum(r.begin(), r.end(), cum.begin());
+    weighted.emplace(r);
     ZSNAV_LOG_INFO("detector") << "repeat factor sampling (threshold " << ds.repeat_threshold << "): " << r.size()
-                               << " images, weight " << cum.back() << " (mean factor " << cum.back() / double(r.size())
-                               << ", largest " << *std::max_element(r.begin(), r.end()) << ")";
+                               << " images, weight " << weighted->total() << " (mean factor "
+                               << weighted->total() / double(r.size()) << ", largest "
+                               << *std::max_element(r.begin(), r.end()) << ")";
   }
   auto draw = [&](pipeline::Rng* rng) -> const DetectorSample& {
     const auto& all = samples.value();
-    if (cum.empty()) return all[rng->Below(all.size())];
-    const size_t i = size_t(std::upper_bound(cum.begin(), cum.end(), rng->Uniform() * cum.back()) - cum.begin());
-    return all[std::min(i, all.size() - 1)];
+    return all[weighted ? (*weighted)(rng) : rng->Below(all.size())];
   };
   // A step's batch: its images' maps, samples and loss normalisers. The
   // next step's is read on a side thread while this one trains (in perf the

@@ -2,8 +2,10 @@
 // atomic artifacts with provenance, up-to-date checks, bad files.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <vector>
 
 #include "pipeline/artifact.h"
 #include "pipeline/h5.h"
@@ -56,6 +58,38 @@ TEST(Rng, SameSeedSameDrawsAndSplitStreamsDiffer) {
     EXPECT_LT(u, 1.0);
     EXPECT_LT(r.Below(7), 7u);
   }
+}
+
+// The weighted draw follows its weights: over 200,000 draws each index's
+// frequency is within 5 standard errors of w_i / Σ w, a zero weight is never
+// drawn, the same seed gives the same indices, and equal weights draw
+// exactly what rng.Below draws from the same stream.
+TEST(WeightedIndex, DrawsInProportionToTheWeights) {
+  const std::vector<double> w = {0, 1, 3, 0, 6, 0.5};
+  const WeightedIndex pick(w);
+  EXPECT_DOUBLE_EQ(pick.total(), 10.5);
+  Rng r(SplitSeed(1, "weighted", 0)), again(SplitSeed(1, "weighted", 0));
+  std::vector<int> n(w.size());
+  const int draws = 200000;
+  for (int i = 0; i < draws; ++i) {
+    const size_t k = pick(&r);
+    ASSERT_LT(k, w.size());
+    ASSERT_EQ(k, pick(&again));
+    ++n[k];
+  }
+  for (size_t k = 0; k < w.size(); ++k) {
+    const double p = w[k] / 10.5;
+    if (p == 0) {
+      EXPECT_EQ(n[k], 0) << k;
+      continue;
+    }
+    EXPECT_NEAR(double(n[k]) / draws, p, 5 * std::sqrt(p * (1 - p) / draws)) << k;
+  }
+  const WeightedIndex even(std::vector<double>(7, 1.0));
+  Rng u(SplitSeed(1, "weighted", 1)), b(SplitSeed(1, "weighted", 1));
+  for (int i = 0; i < 10000; ++i) ASSERT_EQ(even(&u), b.Below(7)) << i;
+  EXPECT_DEATH(WeightedIndex({1, -1}), "weight -1");
+  EXPECT_DEATH(WeightedIndex({0, 0}), "sum to 0");
 }
 
 TEST(Hash, Fnv1aKnownValue) {
