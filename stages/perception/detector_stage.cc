@@ -63,9 +63,12 @@ DetectorSettings DetectorFor(const data::WorldConfig& cfg) {
     // as often): val mAP@0.5 0.437 → 0.519, 0.510 → 0.570 over the 14
     // classes with ≥ 50 boxes, on the same maps; 0.03 gave 0.490 / 0.528,
     // 0.3 0.510 / 0.564, and 25 queries with it 0.521 / 0.576 (2026-12-18).
+    // With the sampling, 32,000 steps against 24,000: 0.519 → 0.544 and,
+    // with the detector's draws of another seed, 0.497 → 0.507 (over the
+    // 14: 0.570 → 0.585, 0.547 → 0.556; 2026-12-18), for ≈ 3 min more.
     n.d = 128, n.heads = 8, n.ffn = 256, n.enc_layers = 2, n.dec_layers = 3, n.queries = 16;
     n.dn_groups = 3, n.focal = true, n.fine_layers = 2;
-    s.steps = 24000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
+    s.steps = 32000, s.batch = 16, s.min_pixels = 100, s.lr = 5e-4, s.clip = 1.0, s.lr_drop = 0.75;
     s.present_threshold = 0.3, s.weight_decay = 0.05, s.repeat_threshold = 0.1;
   } else {
     n.d = 64, n.heads = 4, n.ffn = 128, n.enc_layers = 1, n.dec_layers = 2, n.queries = 12, n.dn_groups = 2;
