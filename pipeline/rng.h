@@ -80,15 +80,19 @@ class WeightedIndex {
     for (double v : w) ZSNAV_CHECK(v >= 0 && std::isfinite(v)) << "WeightedIndex: weight " << v;
     std::partial_sum(w.begin(), w.end(), cum_.begin());
     ZSNAV_CHECK(cum_.back() > 0) << "WeightedIndex: the weights sum to 0";
+    while (w[last_] == 0) --last_;
   }
+  // u · Σ w can round up to Σ w itself; that draw goes to the last index
+  // of positive weight.
   size_t operator()(Rng* rng) const {
     const auto it = std::upper_bound(cum_.begin(), cum_.end(), rng->Uniform() * cum_.back());
-    return std::min(size_t(it - cum_.begin()), cum_.size() - 1);
+    return std::min(size_t(it - cum_.begin()), last_);
   }
   double total() const { return cum_.back(); }
 
  private:
   std::vector<double> cum_;
+  size_t last_ = cum_.size() - 1;
 };
 
 }  // namespace zsnav::pipeline

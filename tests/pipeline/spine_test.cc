@@ -65,7 +65,7 @@ TEST(Rng, SameSeedSameDrawsAndSplitStreamsDiffer) {
 // drawn, the same seed gives the same indices, and equal weights draw
 // exactly what rng.Below draws from the same stream.
 TEST(WeightedIndex, DrawsInProportionToTheWeights) {
-  const std::vector<double> w = {0, 1, 3, 0, 6, 0.5};
+  const std::vector<double> w = {0, 1, 3, 0, 6, 0.5, 0};
   const WeightedIndex pick(w);
   EXPECT_DOUBLE_EQ(pick.total(), 10.5);
   Rng r(SplitSeed(1, "weighted", 0)), again(SplitSeed(1, "weighted", 0));
