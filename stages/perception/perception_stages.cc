@@ -370,36 +370,29 @@ StatusOr<std::unique_ptr<models::Backbone>> LoadBackbone(const std::string& dir)
   auto classes = bf.value().GetAttrInt("/", "classes");
   for (const Status* s : {&input.status(), &width.status(), &classes.status()})
     if (!s->ok()) return *s;
-  // Files written before these attributes existed all had the max-pool
-  // and no cell head.
-  auto flag = [&](const char* name, bool absent, bool* out) -> Status {
+  // An attribute of two allowed values, lo or lo + 1. Files written before
+  // these attributes existed all had the max-pool, no cell head and the
+  // fine map on layer3.
+  auto pick = [&](const char* name, int lo, int absent, int* out) -> Status {
     *out = absent;
     if (!bf.value().HasAttr("/", name)) return Status::Ok();
     auto v = bf.value().GetAttrInt("/", name);
     if (!v.ok()) return v.status();
-    if (v.value() != 0 && v.value() != 1)
-      return Status::DataError(BackbonePath(dir) + ": attribute " + name + ": expected 0 or 1, got " +
-                               std::to_string(v.value()));
-    *out = v.value() == 1;
+    if (v.value() != lo && v.value() != lo + 1)
+      return Status::DataError(BackbonePath(dir) + ": attribute " + name + ": expected " + std::to_string(lo) + " or " +
+                               std::to_string(lo + 1) + ", got " + std::to_string(v.value()));
+    *out = int(v.value());
     return Status::Ok();
   };
-  bool stem_pool = true, cell_head = false, fine_cell_head = false;
-  ZSNAV_RETURN_IF_ERROR(flag("stem_pool", true, &stem_pool));
-  ZSNAV_RETURN_IF_ERROR(flag("cell_head", false, &cell_head));
-  ZSNAV_RETURN_IF_ERROR(flag("fine_cell_head", false, &fine_cell_head));
-  int fine_layer = 3;  // files written before the attribute: layer3
-  if (bf.value().HasAttr("/", "fine_layer")) {
-    auto v = bf.value().GetAttrInt("/", "fine_layer");
-    if (!v.ok()) return v.status();
-    if (v.value() != 2 && v.value() != 3)
-      return Status::DataError(BackbonePath(dir) + ": attribute fine_layer: expected 2 or 3, got " +
-                               std::to_string(v.value()));
-    fine_layer = int(v.value());
-  }
+  int stem_pool = 1, cell_head = 0, fine_cell_head = 0, fine_layer = 3;
+  ZSNAV_RETURN_IF_ERROR(pick("stem_pool", 0, 1, &stem_pool));
+  ZSNAV_RETURN_IF_ERROR(pick("cell_head", 0, 0, &cell_head));
+  ZSNAV_RETURN_IF_ERROR(pick("fine_cell_head", 0, 0, &fine_cell_head));
+  ZSNAV_RETURN_IF_ERROR(pick("fine_layer", 2, 3, &fine_layer));
   pipeline::Rng init(0);
   auto net = std::make_unique<models::Backbone>(
-      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool, cell_head,
-                             fine_cell_head, fine_layer},
+      models::BackboneConfig{int(input.value()), int(width.value()), int(classes.value()), stem_pool == 1,
+                             cell_head == 1, fine_cell_head == 1, fine_layer},
       &init);
   models::CheckpointExtras ex;
   net->ExportBuffers(&ex.buffers);  // names and shapes to read back
