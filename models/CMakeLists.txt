@@ -1,7 +1,9 @@
 add_library(zsnav_models STATIC
+  baselines/baseline_nav.cc
   baselines/baseline_net.cc
   baselines/simple_agents.cc
   checkpoint.cc
+  nav/registry.cc
   nn/bf16_gemm.cc
   nn/blas.cc
   nn/detection.cc

@@ -112,12 +112,15 @@ StatusOr<H5File> H5File::Open(const std::string& path, bool writable) {
 }
 
 Status H5File::CreateGroup(const std::string& name) {
-  Hid lcpl{H5Pcreate(H5P_LINK_CREATE), H5Pclose};
-  H5Pset_create_intermediate_group(lcpl.id, 1);
+  // Missing parents first, each with these properties: the library's own
+  // intermediate groups would record creation times (bytes that differ
+  // between otherwise identical runs).
+  for (size_t pos = name.find('/', 1); pos != std::string::npos; pos = name.find('/', pos + 1))
+    if (!Exists(name.substr(0, pos))) ZSNAV_RETURN_IF_ERROR(CreateGroup(name.substr(0, pos)));
   Hid gcpl{H5Pcreate(H5P_GROUP_CREATE), H5Pclose};
   H5Pset_obj_track_times(gcpl.id, false);
   H5Pset_link_creation_order(gcpl.id, H5P_CRT_ORDER_TRACKED | H5P_CRT_ORDER_INDEXED);
-  Hid g{H5Gcreate2(id_, name.c_str(), lcpl.id, gcpl.id, H5P_DEFAULT), H5Gclose};
+  Hid g{H5Gcreate2(id_, name.c_str(), H5P_DEFAULT, gcpl.id, H5P_DEFAULT), H5Gclose};
   if (g.id < 0) return Status::IoError(Where(name) + ": cannot create group");
   return Status::Ok();
 }

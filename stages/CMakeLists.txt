@@ -5,8 +5,12 @@ add_library(zsnav_stages STATIC
   bench/bench_train.cc
   eval/evaluate.cc
   nav/agent.cc
+  nav/curves.cc
   nav/nav_world.cc
+  nav/rollout.cc
+  nav/run_files.cc
   nav/train.cc
+  nav/train_settings.cc
   formats/ai2thor_export.cc
   formats/ai2thor_import.cc
   perception/detector_stage.cc

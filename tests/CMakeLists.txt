@@ -5,6 +5,7 @@ set(ZSNAV_TEST_TMP ${CMAKE_BINARY_DIR}/test_tmp)
 configure_file(support/test_paths.h.in ${CMAKE_CURRENT_BINARY_DIR}/test_paths.h @ONLY)
 
 add_library(zsnav_test_support STATIC
+  support/linear_nav.cc
   support/tiny_world.cc
 )
 target_include_directories(zsnav_test_support PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR})
@@ -40,6 +41,8 @@ zsnav_add_test(stages/ai2thor e2e)
 zsnav_add_test(stages/perception e2e)
 zsnav_add_test(stages/detector e2e)
 zsnav_add_test(stages/train e2e)
+zsnav_add_test(stages/agent_interface e2e)
+zsnav_add_test(stages/train_settings unit)
 add_dependencies(stages_detector_test zsnav)
 add_dependencies(stages_train_test zsnav)
 add_dependencies(stages_perception_test zsnav)

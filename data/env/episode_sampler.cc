@@ -8,8 +8,8 @@
 namespace zsnav::data {
 
 TrainingEpisodeSampler::TrainingEpisodeSampler(const std::vector<NavData>* scenes, std::vector<int> kinds,
-                                               int max_steps, uint64_t seed)
-    : scenes_(scenes), max_steps_(max_steps), rng_(seed) {
+                                               int max_steps, uint64_t seed, int min_lstar)
+    : scenes_(scenes), max_steps_(max_steps), min_dist_(std::max(0, min_lstar - 1)), rng_(seed) {
   std::map<int, std::vector<Option>> by_type;
   for (size_t s = 0; s < scenes->size(); ++s) {
     const NavData& d = (*scenes)[s];
@@ -17,7 +17,7 @@ TrainingEpisodeSampler::TrainingEpisodeSampler(const std::vector<NavData>* scene
       if (std::find(kinds.begin(), kinds.end(), d.targets[size_t(2 * t + 1)]) == kinds.end()) continue;
       const int32_t* dist = &d.dist[size_t(t) * size_t(d.num_states())];
       bool reachable = false;
-      for (int i = 0; i < d.num_states() && !reachable; ++i) reachable = dist[i] >= 0 && d.Horizon(i) == 0;
+      for (int i = 0; i < d.num_states() && !reachable; ++i) reachable = dist[i] >= min_dist_ && d.Horizon(i) == 0;
       if (reachable) by_type[d.room_type].push_back({static_cast<int>(s), t});
     }
   }
@@ -44,11 +44,11 @@ Episode TrainingEpisodeSampler::Next() {
   const NavData& d = (*scenes_)[size_t(o.scene)];
   const int32_t* dist = &d.dist[size_t(o.row) * size_t(d.num_states())];
   // A uniformly drawn horizon-0 state from which the target is reachable
-  // (rejection: such states are most of the graph).
+  // in L* >= min_lstar (rejection: such states are most of the graph).
   int start = 0;
   do {
     start = static_cast<int>(rng_.Below(static_cast<uint64_t>(d.num_states())));
-  } while (dist[start] < 0 || d.Horizon(start) != 0);
+  } while (dist[start] < min_dist_ || d.Horizon(start) != 0);
   Episode ep;
   ep.scene = o.scene;
   ep.start = start;

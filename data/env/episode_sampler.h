@@ -18,7 +18,11 @@ class TrainingEpisodeSampler {
   // `scenes` (borrowed, must outlive the sampler): the training scenes.
   // `kinds`: allowed target kinds (TargetKind values). Robothor scenes
   // (room_type -1) form one group.
-  TrainingEpisodeSampler(const std::vector<NavData>* scenes, std::vector<int> kinds, int max_steps, uint64_t seed);
+  // `min_lstar`: starts whose L* (path nodes, Done counted) is at least
+  // this; 1 in training (a target in view at the start is allowed), 2 for
+  // evaluation on the training scenes (the val / test episodes' rule).
+  TrainingEpisodeSampler(const std::vector<NavData>* scenes, std::vector<int> kinds, int max_steps, uint64_t seed,
+                         int min_lstar = 1);
 
   // False when no scene has a reachable target of an allowed kind.
   bool ok() const { return !groups_.empty(); }
@@ -34,6 +38,7 @@ class TrainingEpisodeSampler {
   const std::vector<NavData>* scenes_;
   std::vector<std::vector<Option>> groups_;  // per room type: (scene, target row)
   int max_steps_;
+  int min_dist_;  // min_lstar − 1, at least 0 (reachable)
   size_t turn_ = 0;
   pipeline::Rng rng_;
 };

@@ -26,14 +26,13 @@
 #include <memory>
 #include <vector>
 
+#include "models/nav/nav_net.h"
 #include "models/nn/layers.h"
 #include "models/nn/lstm.h"
 #include "pipeline/json_config.h"
 #include "pipeline/status.h"
 
 namespace zsnav::models {
-
-constexpr int kNumActions = 6;
 
 struct BaselineConfig {
   int channels = 512, side = 7;        // the backbone map, C × side × side

@@ -5,7 +5,9 @@
 #include <filesystem>
 
 #include "data/catalog/catalog.h"
+#include "models/nav/registry.h"
 #include "stages/bench/bench.h"
+#include "stages/perception/perception_stages.h"
 #include "stages/bench/timing.h"
 #include "stages/nav/train.h"
 
@@ -64,19 +66,19 @@ Status WriteBenchScene(const std::string& tmp, int i, int S, int dim, const std:
 }  // namespace
 
 Status BenchTrain(const BenchTrainOptions& opt) {
-  if (opt.model != "baseline")
-    return Status::InvalidArgument("zsnav bench train: --model: expected baseline, got '" + opt.model + "'");
   if (opt.obs != "memory" && opt.obs != "stream")
     return Status::InvalidArgument("zsnav bench train: --obs: expected memory or stream, got '" + opt.obs + "'");
   if (opt.scenes < 1) return Status::InvalidArgument("zsnav bench train: --scenes: expected ≥ 1");
   auto c = data::WorldConfig::ForProfile("thor", opt.profile);
   if (!c.ok()) return c.status();
-  TrainSettings s = TrainFor(c.value());
+  auto ts = TrainSettings::ForProfile(opt.profile, opt.model);
+  if (!ts.ok()) return ts.status();
+  TrainSettings s = ts.value();
   if (opt.envs > 0) s.envs = opt.envs;
+  s.steps = opt.steps;
   // The perception sizes of the profile (backbone map, detector width).
-  int channels = 512, side = 7, det_dim = 256;
-  if (opt.profile == "default") channels = 128, side = 6, det_dim = 128;
-  if (opt.profile == "tiny") channels = 64, side = 2, det_dim = 64;
+  const PerceptionShape ps = PerceptionShapeFor(c.value());
+  const int channels = ps.channels, side = ps.side, det_dim = ps.det_dim;
   const int dim = channels * side * side;
   NavWorld w;
   w.dir = "(bench)";
@@ -121,7 +123,8 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   Status st;
   for (const std::string& g : gemms) {
     TrainOptions o;
-    o.steps = opt.steps, o.workers = opt.workers, o.quiet = true, o.seed = 1, o.gemm = g;
+    o.workers = opt.workers, o.quiet = true, o.seed = 1;
+    s.gemm = g;
     reports.emplace_back();
     st = TrainOn(w, s, o, &reports.back());
     if (!st.ok()) break;
@@ -129,9 +132,8 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   if (w.streamed) std::filesystem::remove_all(opt.tmp);
   ZSNAV_RETURN_IF_ERROR(st);
   const TrainReport& r = reports.back();
-  const auto& m = w.Fit(s.sizes);
-  std::printf("profile: %s  maps %dx%dx%d  classes %d  det_dim %d  lstm %d->%d\n", opt.profile.c_str(), channels, side,
-              side, w.classes, det_dim, m.lstm_input(), m.hidden);
+  std::printf("model: %s  profile: %s  maps %dx%dx%d  classes %d  det_dim %d  settings %s\n", opt.model.c_str(),
+              opt.profile.c_str(), channels, side, side, w.classes, det_dim, s.net.dump().c_str());
   std::printf("workers: %d  envs_per_worker: %d  rollout: %d  scenes: %d x %d states\n", opt.workers, s.envs, s.rollout,
               opt.scenes, S);
   std::printf("obs: %s  maps+detector features %.0f MB (%s)%s\n", opt.obs.c_str(), w.stream_bytes / 1e6,
@@ -151,17 +153,11 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   const double gemm = 2.0 * 512 * 512 * 512 / MedianSeconds([&] { cm.noalias() = a * bm; }, 9) / 1e9;
   std::printf("gemm_gflops: %.1f\n", gemm);
   std::printf("train_steps_per_s_per_gemm_gflops: %.1f\n", r.steps_per_s / gemm);
-  // The matrix products of one environment step: the forward, every
-  // weight gradient (one of each) and the input gradients that are needed
-  // (none into the frozen maps, the target indicator, the detections or
-  // the previous action). Elementwise work is not counted.
-  {
-    const double P = m.cells(), H = m.hidden;
-    const double first = P * m.channels * m.img_emb + m.target_dim() * m.tgt_emb + m.det_input() * m.det_emb +
-                         models::kNumActions * m.act_emb;
-    const double rest =
-        P * m.img_emb * m.mix + m.ctx_dim() * m.mix + (m.lstm_input() + H) * 4 * H + H * (models::kNumActions + 1);
-    const double flop = 2 * (first + rest) + 2 * (first + rest) + 2 * rest;
+  // The matrix products of one environment step (NavNet::TrainFlopsPerStep).
+  pipeline::Rng init(1);
+  auto net = models::FindNavNet(opt.model)->make(s.net, w.shape(), &init, "bench");
+  if (!net.ok()) return net.status();
+  if (const double flop = net.value()->TrainFlopsPerStep(); flop > 0) {
     const double achieved = flop * r.steps_per_s / 1e9;
     std::printf("gemm_mflop_per_env_step: %.1f\n", flop / 1e6);
     std::printf("train_gemm_gflops: %.1f\n", achieved);

@@ -6,10 +6,12 @@
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <optional>
 #include <string>
 
 #include "data/catalog/catalog.h"
 #include "data/world/world_config.h"
+#include "models/nav/registry.h"
 #include "pipeline/json_config.h"
 #include "pipeline/progress.h"
 #include "stages/bench/bench.h"
@@ -33,9 +35,9 @@ const char* kUsage =
     "            episodes|backbone|detector\n"
     "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
     "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
-    "  train     A3C training of a navigation agent (baseline) on a world's training scenes (resumable)\n"
+    "  train     A3C training of a navigation agent (--model) on a world's training scenes (resumable)\n"
     "  select    evaluate every saved checkpoint of a run on val and name the best\n"
-    "  evaluate  SR/SPL of an agent (random|oracle|baseline) on a world's val or test episodes\n"
+    "  evaluate  SR/SPL of an agent (random, oracle or a trained model) on a world's val or test episodes\n"
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
@@ -187,9 +189,10 @@ int CmdStage(int argc, char** argv) {
 int CmdEvaluate(int argc, char** argv) {
   po::options_description d("zsnav evaluate");
   stages::EvalOptions o;
+  const std::string agents = "random | oracle | " + models::NavNetNames();
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
-      "agent", po::value<std::string>(&o.agent)->default_value("random"), "random | oracle | baseline")(
-      "checkpoint", po::value<std::string>(&o.checkpoint), "--agent baseline: the checkpoint (zsnav train --out)")(
+      "agent", po::value<std::string>(&o.agent)->default_value("random"), agents.c_str())(
+      "checkpoint", po::value<std::string>(&o.checkpoint), "a learned agent's checkpoint (zsnav train --out)")(
       "split", po::value<std::string>(&o.split)->default_value("test"), "val | test | train (episodes drawn on the training scenes)")(
       "seeds", po::value<int>(&o.seeds)->default_value(3), "evaluation seeds (mean ± std over them)")(
       "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto | memory | stream (read per step from the HDF5 files)")(
@@ -204,28 +207,55 @@ int CmdEvaluate(int argc, char** argv) {
   return 0;
 }
 
+// Copies a flag the user gave into an optional override (unset otherwise).
+template <typename T>
+void Override(const po::variables_map& vm, const char* name, std::optional<T>* out) {
+  if (vm.count(name)) *out = vm[name].as<T>();
+}
+
 int CmdTrain(int argc, char** argv) {
   po::options_description d("zsnav train");
   stages::TrainOptions o;
+  const std::string models = models::NavNetNames();
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
-      "model", po::value<std::string>(&o.model)->default_value("baseline"), "baseline")(
-      "steps", po::value<int64_t>(&o.steps)->default_value(0), "environment steps of all workers (0: the profile's budget)")(
+      "model", po::value<std::string>(&o.model)->default_value("baseline"), models.c_str())(
+      "config", po::value<std::string>(&o.config), "JSON file of train-settings overrides (unknown keys are errors)")(
+      "print-config", "print the resolved train settings as JSON and exit")(
+      "steps", po::value<int64_t>(), "environment steps of all workers (default: the profile's budget)")(
       "seed", po::value<uint64_t>(&o.seed)->default_value(1), "root seed (initial weights, episodes, actions)")(
-      "out", po::value<std::string>(&o.out)->required(), "checkpoint path; resumes from it when it exists")(
+      "out", po::value<std::string>(&o.out), "checkpoint path; resumes from it when it exists")(
       "workers", po::value<int>(&o.workers)->default_value(2), "asynchronous workers (threads)")(
-      "envs", po::value<int>(&o.envs)->default_value(0), "environments per worker, stepped together (0: profile's)")(
-      "rollout", po::value<int>(&o.rollout)->default_value(0), "steps per update (0: profile's)")(
-      "lr", po::value<double>(&o.lr)->default_value(0), "shared Adam learning rate (0: profile's)")(
-      "targets", po::value<std::string>(&o.targets)->default_value("known"), "known | known+unknown (the UOT row)")(
+      "envs", po::value<int>(), "environments per worker, stepped together (default: the profile's)")(
+      "rollout", po::value<int>(), "steps per update (default: the profile's)")(
+      "lr", po::value<double>(), "shared Adam learning rate (default: the profile's)")(
+      "clip", po::value<double>(), "gradient-norm clip per update (default: the profile's)")(
+      "targets", po::value<std::string>(), "known | known+unknown (the UOT row; default: known)")(
       "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto (stream above 2 GiB) | memory | stream")(
-      "gemm", po::value<std::string>(&o.gemm)->default_value("fp32"), "LSTM W_ih products: fp32 | bf16 (AVX512_BF16 CPUs)")(
+      "gemm", po::value<std::string>(), "large products: fp32 | bf16 (the Baseline's LSTM, AVX512_BF16 CPUs; default fp32)")(
       "restart-stale", po::bool_switch(&o.restart_stale), "a --out trained on other perception: move it aside, train anew")(
-      "checkpoint-every", po::value<int64_t>(&o.checkpoint_every)->default_value(0), "steps (0: a tenth of the budget)")(
+      "checkpoint-every", po::value<int64_t>(), "steps between checkpoints (default: a tenth of the budget)")(
       "quiet", "no progress lines");
   po::variables_map vm;
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code)) return code;
   o.quiet = vm.count("quiet");
+  Override(vm, "steps", &o.steps);
+  Override(vm, "envs", &o.envs);
+  Override(vm, "rollout", &o.rollout);
+  Override(vm, "lr", &o.lr);
+  Override(vm, "clip", &o.clip);
+  Override(vm, "targets", &o.targets);
+  Override(vm, "gemm", &o.gemm);
+  Override(vm, "checkpoint-every", &o.checkpoint_every);
+  if (vm.count("print-config")) {
+    auto cfg = stages::LoadWorld(o.world);
+    if (!cfg.ok()) return Fail(cfg.status());
+    auto ts = stages::ResolveTrainSettings(cfg.value(), o);
+    if (!ts.ok()) return Fail(ts.status());
+    std::printf("%s\n", ts.value().ToJson().dump(2).c_str());
+    return 0;
+  }
+  if (o.out.empty()) return Fail(Status::InvalidArgument("zsnav train: --out CKPT is required"));
   stages::TrainReport r;
   Status s = stages::Train(o, &r);
   if (!s.ok()) return Fail(s);

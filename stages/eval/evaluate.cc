@@ -1,5 +1,6 @@
 #include "stages/eval/evaluate.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -9,8 +10,10 @@
 #include "data/env/offline_env.h"
 #include "pipeline/artifact.h"
 #include "pipeline/rng.h"
+#include "models/nav/registry.h"
 #include "stages/nav/agent.h"
 #include "stages/nav/nav_world.h"
+#include "stages/nav/train_settings.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
@@ -98,6 +101,8 @@ std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>
   return s;
 }
 
+bool IsLearnedAgent(const std::string& agent) { return models::FindNavNet(agent) != nullptr; }
+
 namespace {
 struct Loaded {
   std::vector<data::Episode> list;  // the split's episodes
@@ -107,9 +112,10 @@ struct Loaded {
 // The episodes of `split` and the scenes they use, perceived (features and
 // buffers loaded) when a learned agent will run. val and test are the
 // episode file's fixed lists; train draws max(episodes_per_room_type, 50)
-// episodes per room type on the training scenes (the training sampler's protocol,
-// known and unknown targets, the evaluation step limit) from a seed of the
-// world: the "SR on its training scenes" of a run.
+// episodes per room type on the training scenes (the training sampler's
+// draws, known and unknown targets, the evaluation step limit, starts with
+// L* >= 2 as in val and test) from a seed of the world: the "SR on its
+// training scenes" of a run.
 pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data::WorldConfig& cfg,
                                              const std::string& split, bool perceive, const std::string& obs) {
   auto store = ParseObsStore(obs);
@@ -120,7 +126,7 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data:
     if (!w.ok()) return w.status();
     l.world = w.take();
     data::TrainingEpisodeSampler sampler(&l.world.scenes, {0, 1}, cfg.max_steps_eval,
-                                         pipeline::SplitSeed(cfg.seed, "train-eval", 0));
+                                         pipeline::SplitSeed(cfg.seed, "train-eval", 0), /*min_lstar=*/2);
     if (!sampler.ok()) return pipeline::Status::DataError(dir + ": no reachable target in the training scenes");
     std::set<int> types;
     for (const auto& d : l.world.scenes) types.insert(d.room_type);
@@ -184,18 +190,21 @@ Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std:
 }
 
 pipeline::StatusOr<std::unique_ptr<models::Agent>> MakeAgent(const EvalOptions& opt, const NavWorld& w) {
-  if (opt.agent == "baseline") {
+  if (IsLearnedAgent(opt.agent)) {
     if (opt.checkpoint.empty())
-      return pipeline::Status::InvalidArgument("Evaluate(): --agent baseline needs --checkpoint CKPT");
+      return pipeline::Status::InvalidArgument("Evaluate(): --agent " + opt.agent + " needs --checkpoint CKPT");
     auto m = LoadModel(opt.checkpoint);
     if (!m.ok()) return m.status();
+    if (m.value().model != opt.agent)
+      return pipeline::Status::InvalidArgument("Evaluate(): --agent " + opt.agent + ": " + opt.checkpoint +
+                                               " holds a " + m.value().model + " network");
     ZSNAV_RETURN_IF_ERROR(CheckModelFitsWorld(m.value(), opt.checkpoint, w));
-    return std::unique_ptr<models::Agent>(new BaselineAgent(&w, m.value()));
+    return std::unique_ptr<models::Agent>(new NetAgent(&w, m.value()));
   }
   auto agent = models::MakeSimpleAgent(opt.agent);
   if (!agent)
-    return pipeline::Status::InvalidArgument("Evaluate(): --agent: expected random|oracle|baseline, got '" +
-                                             opt.agent + "'");
+    return pipeline::Status::InvalidArgument("Evaluate(): --agent: expected random | oracle | " +
+                                             models::NavNetNames() + ", got '" + opt.agent + "'");
   return agent;
 }
 
@@ -213,7 +222,7 @@ pipeline::StatusOr<std::vector<MetricRow>> EvaluateLoaded(const Loaded& l, const
 pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown) {
   auto cfg = LoadWorld(opt.world);
   if (!cfg.ok()) return cfg.status();
-  auto l = LoadForEvaluation(opt.world, cfg.value(), opt.split, opt.agent == "baseline", opt.obs);
+  auto l = LoadForEvaluation(opt.world, cfg.value(), opt.split, IsLearnedAgent(opt.agent), opt.obs);
   if (!l.ok()) return l.status();
   auto rows = EvaluateLoaded(l.value(), opt);
   if (!rows.ok()) return rows.status();
@@ -231,17 +240,31 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
   if (snaps.empty())
     return pipeline::Status::NotFound(ckpt + ": no snapshots in " + ckpt +
                                       ".snapshots/. Hint: zsnav train --out " + ckpt + " writes them.");
+  auto first = LoadModel(snaps.front());
+  if (!first.ok()) return first.status();
+  // Strict zero-shot: only val episodes of the kinds the run trained on
+  // rank its snapshots; unseen targets never choose a checkpoint.
+  const std::vector<int> kinds = KindsOf(first.value().targets);
   auto l = LoadForEvaluation(world, cfg.value(), "val", true, obs);
   if (!l.ok()) return l.status();
+  std::vector<data::Episode>& list = l.value().list;
+  list.erase(std::remove_if(list.begin(), list.end(),
+                            [&](const data::Episode& e) {
+                              return std::find(kinds.begin(), kinds.end(), e.kind) == kinds.end();
+                            }),
+             list.end());
+  if (list.empty())
+    return pipeline::Status::DataError(world + ": no val episodes of the kinds " + first.value().targets);
   Json j;
-  j["world"] = world, j["checkpoints"] = Json::array();
+  j["world"] = world, j["checkpoints"] = Json::array(), j["ranked_by_kinds"] = Json::array();
+  for (int k : kinds) j["ranked_by_kinds"].push_back(kKindNames[k]);
   std::string md = "| checkpoint | step | val SR (%) | val SPL (%) |\n|---|---|---|---|\n";
   double best_sr = -1, best_spl = -1;
   std::string best;
   char line[512];
   for (const auto& path : snaps) {
     EvalOptions o;
-    o.world = world, o.agent = "baseline", o.split = "val", o.seeds = 1, o.checkpoint = path;
+    o.world = world, o.agent = first.value().model, o.split = "val", o.seeds = 1, o.checkpoint = path;
     auto rows = EvaluateLoaded(l.value(), o);
     if (!rows.ok()) return rows.status();
     const MetricRow* all = nullptr;
@@ -259,14 +282,14 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
       best_sr = all->sr, best_spl = all->spl, best = path;
   }
   // A copy of the choice beside the run, for `evaluate --checkpoint CKPT.best.h5`.
-  const std::string best_copy = ckpt + ".best.h5", partial = best_copy + ".partial";
+  const std::string best_copy = BestPath(ckpt), partial = best_copy + ".partial";
   std::error_code ec;
   std::filesystem::copy_file(best, partial, std::filesystem::copy_options::overwrite_existing, ec);
   if (ec || std::rename(partial.c_str(), best_copy.c_str()) != 0)
     return pipeline::Status::IoError("cannot copy " + best + " to " + best_copy + ": " + ec.message());
   j["best"] = best, j["best_copy"] = best_copy, j["best_sr"] = best_sr, j["best_spl"] = best_spl;
-  std::snprintf(line, sizeof(line), "\nbest: %s (val SR %.2f, SPL %.2f), copied to %s\n", best.c_str(), best_sr,
-                best_spl, best_copy.c_str());
+  std::snprintf(line, sizeof(line), "\nbest: %s (val SR %.2f, SPL %.2f over %zu %s episodes), copied to %s\n",
+                best.c_str(), best_sr, best_spl, list.size(), first.value().targets.c_str(), best_copy.c_str());
   md += line;
   if (markdown) *markdown = md;
   return j;

@@ -39,9 +39,13 @@ std::vector<MetricRow> Aggregate(const std::vector<std::vector<EpisodeResult>>& 
 std::vector<EpisodeResult> RunEpisodes(const std::vector<data::NavData>& scenes,
                                        const std::vector<data::Episode>& episodes, models::Agent* agent, uint64_t seed);
 
+// Whether `agent` is a registered network (it needs --checkpoint), not
+// random or oracle.
+bool IsLearnedAgent(const std::string& agent);
+
 struct EvalOptions {
   std::string world, agent = "random", split = "test", out;
-  std::string checkpoint;  // --agent baseline: the trained model
+  std::string checkpoint;  // a learned agent's trained model
   int seeds = 3;
   std::string obs = "auto";  // observations of a learned agent: auto | memory | stream
 };
@@ -51,10 +55,12 @@ struct EvalOptions {
 pipeline::StatusOr<pipeline::Json> Evaluate(const EvalOptions& opt, std::string* markdown);
 
 // `zsnav select`: every snapshot of a training run (CKPT.snapshots/) on the
-// val episodes, greedy, one seed; the best by SR then SPL (the SAVN
-// protocol: choose on val, then evaluate that one on test once), copied to
-// CKPT.best.h5. Returns the JSON (checkpoints, best, best_copy); `markdown`
-// gets the table and the choice.
+// val episodes whose target kinds the run trained on (known; known and
+// unknown for a known+unknown run: unseen targets never rank), greedy, one
+// seed; the best by SR then SPL (the SAVN protocol: choose on val, then
+// evaluate that one on test once), copied to CKPT.best.h5. Returns the JSON
+// (checkpoints, ranked_by_kinds, best, best_copy); `markdown` gets the
+// table and the choice.
 pipeline::StatusOr<pipeline::Json> SelectCheckpoint(const std::string& world, const std::string& ckpt,
                                                     std::string* markdown, const std::string& obs = "auto");
 

@@ -6,25 +6,20 @@
 
 namespace zsnav::stages {
 
-using F = models::Mat<float>;
-
-BaselineAgent::BaselineAgent(const NavWorld* world, const LoadedModel& m) : world_(world), reader_(world) {
-  pipeline::Rng rng(0);
-  net_ = models::BaselineNet<float>(m.config, &rng);
-  auto params = models::CollectParams<float>(&net_);
-  for (size_t i = 0; i < params.size(); ++i) params[i]->value = m.params[i];
-  const auto& c = m.config;
-  maps_.resize(1, c.map_dim()), tgt_.resize(1, c.target_dim()), det_.resize(1, c.det_input());
+NetAgent::NetAgent(const NavWorld* world, const LoadedModel& m)
+    : world_(world), reader_(world), net_(m.net), state_(m.net->NewState(1)), r_(m.net->NewRollout()) {
+  const models::NavShape s = net_->shape();
+  maps_.resize(1, s.map_dim()), tgt_.resize(1, s.target_dim()), det_.resize(1, s.det_input());
   prev_.resize(1, models::kNumActions);
   Reset(0);
 }
 
-void BaselineAgent::Reset(uint64_t) {
-  h_ = F::Zero(1, net_.config().hidden), c_ = h_;
+void NetAgent::Reset(uint64_t) {
+  net_->BeginEpisode(0, state_.get());
   last_ = -1;
 }
 
-int BaselineAgent::Act(const models::AgentInput& in) {
+int NetAgent::Act(const models::AgentInput& in) {
   // models::Agent has no error channel: a file that fails mid-evaluation
   // (it was checked when the world loaded) ends the program with the reason.
   pipeline::Status st = reader_.FillMap(in.scene, in.state, maps_.data());
@@ -34,24 +29,12 @@ int BaselineAgent::Act(const models::AgentInput& in) {
   std::memcpy(tgt_.data(), t.data(), sizeof(float) * t.size());
   prev_.setZero();
   if (last_ >= 0) prev_(0, last_) = 1.0f;
-  net_.Begin(1, 1, &r_, &r_);
-  net_.Step({&maps_, &tgt_, &det_, &prev_}, &h_, &c_, &logits_, &values_, &r_);
+  net_->Begin(1, 1, r_.get(), r_.get());
+  net_->Step({&maps_, &tgt_, &det_, &prev_}, state_.get(), &logits_, &values_, r_.get());
   Eigen::Index a = 0;
   logits_.row(0).maxCoeff(&a);
   last_ = int(a);
   return last_;
-}
-
-pipeline::Status CheckModelFitsWorld(const LoadedModel& m, const std::string& ckpt, const NavWorld& w) {
-  const std::string mismatch = w.PerceptionMismatch(ckpt, m.backbone_fingerprint, m.detector_fingerprint);
-  if (!mismatch.empty())
-    return pipeline::Status::DataError(mismatch + ". Hint: retrain the agent after retraining perception.");
-  const models::BaselineConfig fit = w.Fit(m.config);
-  if (models::BaselineConfigToJson(fit) != models::BaselineConfigToJson(m.config))
-    return pipeline::Status::DataError(ckpt + ": model sizes " + models::BaselineConfigToJson(m.config).dump() +
-                                       " do not fit the world's maps and classes " +
-                                       models::BaselineConfigToJson(fit).dump());
-  return pipeline::Status::Ok();
 }
 
 }  // namespace zsnav::stages

@@ -1,36 +1,35 @@
-// A trained Baseline as an evaluation agent: its observation looked up in a
-// NavWorld from AgentInput (scene, state, target), one LSTM step per action,
-// and, as the paper says, "the agent selects an action with the highest
-// probability" (greedy: the same checkpoint gives the same episodes).
+// A trained network as an evaluation agent: its observation looked up in a
+// NavWorld from AgentInput (scene, state, target), one step of one slot per
+// action, and, as the paper says, "the agent selects an action with the
+// highest probability" (greedy: the same checkpoint gives the same
+// episodes). Works for every registered model.
 #pragma once
 
 #include <memory>
 
-#include "models/baselines/baseline_net.h"
 #include "models/baselines/simple_agents.h"
+#include "models/nav/nav_net.h"
 #include "stages/nav/nav_world.h"
-#include "stages/nav/train.h"
+#include "stages/nav/run_files.h"
 
 namespace zsnav::stages {
 
-class BaselineAgent : public models::Agent {
+class NetAgent : public models::Agent {
  public:
   // `world` is borrowed; its scenes must be the episode file's, in order.
-  BaselineAgent(const NavWorld* world, const LoadedModel& m);
+  // The model's network is shared read-only (several agents may hold it).
+  NetAgent(const NavWorld* world, const LoadedModel& m);
   void Reset(uint64_t seed) override;
   int Act(const models::AgentInput& in) override;
 
  private:
   const NavWorld* world_;
   NavReader reader_;
-  models::BaselineNet<float> net_;
-  models::BaselineNet<float>::Rollout r_;
-  models::Mat<float> maps_, tgt_, det_, prev_, h_, c_, logits_, values_;
+  std::shared_ptr<const models::NavNet> net_;
+  std::unique_ptr<models::NavState> state_;
+  std::unique_ptr<models::NavRollout> r_;
+  models::Mat<float> maps_, tgt_, det_, prev_, logits_, values_;
   int last_ = -1;
 };
-
-// Refuses a checkpoint trained on another backbone or detector than the
-// world's, or of other map/class sizes; the message names both.
-pipeline::Status CheckModelFitsWorld(const LoadedModel& m, const std::string& ckpt, const NavWorld& w);
 
 }  // namespace zsnav::stages

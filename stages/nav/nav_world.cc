@@ -93,9 +93,10 @@ std::string NavWorld::PerceptionMismatch(const std::string& file, const std::str
          " has backbone " + backbone_fingerprint + " / detector " + detector_fingerprint;
 }
 
-models::BaselineConfig NavWorld::Fit(models::BaselineConfig c) const {
-  c.channels = channels, c.side = side, c.classes = classes, c.attributes = attributes, c.det_dim = det_dim;
-  return c;
+models::NavShape NavWorld::shape() const {
+  models::NavShape s;
+  s.channels = channels, s.side = side, s.classes = classes, s.attributes = attributes, s.det_dim = det_dim;
+  return s;
 }
 
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
@@ -105,6 +106,7 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
   const data::Catalog& cat = data::Catalog::Embedded();
   NavWorld w;
   w.dir = dir;
+  w.max_steps_train = cfg.value().max_steps_train;
   w.names = names;
   w.known = cat.Targets(cfg.value().family, data::TargetKind::kKnown);
   w.classes = int(w.known.size());

@@ -21,7 +21,7 @@
 
 #include "data/store/nav_data.h"
 #include "data/store/object_buffers.h"
-#include "models/baselines/baseline_net.h"
+#include "models/nav/nav_net.h"
 #include "pipeline/status.h"
 
 namespace zsnav::stages {
@@ -55,8 +55,9 @@ struct NavWorld {
   int det_input() const { return classes * (det_dim + 5); }
   bool perceived(int scene) const { return objects[size_t(scene)].num_states() > 0; }
   const std::vector<float>& Target(int class_id) const { return target[size_t(class_id)]; }
-  // A Baseline of this world's sizes, the rest from `sizes`.
-  models::BaselineConfig Fit(models::BaselineConfig sizes) const;
+  int max_steps_train = 30;  // the world's WorldConfig::max_steps_train
+  // The observation sizes every network of this world is built for.
+  models::NavShape shape() const;
   // "" when a `file` trained on `backbone` / `detector` fits this world's
   // perception; else the mismatch, naming both.
   std::string PerceptionMismatch(const std::string& file, const std::string& backbone,

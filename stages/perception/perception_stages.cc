@@ -54,6 +54,14 @@ BackboneSettings BackboneFor(const data::WorldConfig& cfg) {
   return s;
 }
 
+PerceptionShape PerceptionShapeFor(const data::WorldConfig& cfg) {
+  const BackboneSettings bs = BackboneFor(cfg);
+  pipeline::Rng rng(0);
+  const models::Backbone net(
+      models::BackboneConfig{bs.input, bs.width, 1, bs.stem_pool, false, false, bs.fine_layer}, &rng);
+  return {net.channels(), net.map_side(), DetectorFor(cfg).net.d};
+}
+
 namespace {
 
 std::string BackboneConfigJson(const BackboneSettings& s, int classes) {

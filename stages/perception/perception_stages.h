@@ -237,6 +237,13 @@ StatusOr<DetectorEvaluation> EvaluateDetector(const std::string& dir, const data
 std::string DetectorEvaluationMarkdown(const DetectorEvaluation& e);
 std::string DetectorEvaluationJson(const DetectorEvaluation& e);
 
+// What the profile's perception gives navigation: the backbone map's
+// channels and side, and the detector's feature width.
+struct PerceptionShape {
+  int channels = 0, side = 0, det_dim = 0;
+};
+PerceptionShape PerceptionShapeFor(const data::WorldConfig& cfg);
+
 // Every perception stage, for every scene.
 Status RunPerception(const std::string& dir, const data::WorldConfig& cfg, bool force);
 

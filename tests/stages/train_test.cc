@@ -7,12 +7,14 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <csignal>
 #include <cstdlib>
 #include <cstring>
 #include <thread>
 
+#include "models/nn/bf16_gemm.h"
 #include "models/nn/losses.h"
 #include "pipeline/artifact.h"
 #include "stages/eval/evaluate.h"
@@ -72,10 +74,16 @@ class TrainTest : public ::testing::Test {
   std::string world_;
 };
 
+TrainSettings TinySettings(int64_t steps) {
+  TrainSettings s = TrainSettings::ForProfile("tiny", "baseline").value();
+  s.steps = steps;
+  return s;
+}
+
 std::vector<Mat<float>> Params(const std::string& ckpt) {
   auto m = LoadModel(ckpt);
   EXPECT_TRUE(m.ok()) << m.status().ToString();
-  return m.ok() ? m.value().params : std::vector<Mat<float>>{};
+  return m.ok() ? m.value().Params() : std::vector<Mat<float>>{};
 }
 
 TEST_F(TrainTest, HogwildWorkersLoseNoUpdate) {
@@ -187,7 +195,7 @@ TEST_F(TrainTest, GemmPrecisionIsARunSetting) {
   bad.gemm = "fp16";
   Status s = Train(bad, &r);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.ToString().find("--gemm"), std::string::npos) << s.ToString();
+  EXPECT_NE(s.ToString().find("gemm: expected fp32 | bf16"), std::string::npos) << s.ToString();
   EXPECT_NE(s.ToString().find("fp16"), std::string::npos) << s.ToString();
   ASSERT_TRUE(Train(Options(dir + "/default.h5", 640), &r).ok());
   EXPECT_EQ(r.gemm, "fp32");
@@ -240,7 +248,7 @@ TEST_F(TrainTest, BaselineOverfitsOneEpisode) {
   ASSERT_TRUE(s.ok()) << s.ToString();
   auto m = LoadModel(o.out);
   ASSERT_TRUE(m.ok());
-  BaselineAgent agent(&w.value(), m.value());
+  NetAgent agent(&w.value(), m.value());
   auto res = RunEpisodes(w.value().scenes, {ep}, &agent, 0);
   ASSERT_EQ(res.size(), 1u);
   EXPECT_TRUE(res[0].success) << "greedy length " << res[0].length << ", L* " << ep.lstar;
@@ -281,7 +289,7 @@ TEST_F(TrainTest, StreamedObservationsEqualInMemory) {
   EXPECT_TRUE(str.value().streamed);
   EXPECT_TRUE(str.value().maps[0].size() == 0 && str.value().objects[0].feature.empty());
   EXPECT_LT(str.value().memory_bytes, mem.value().memory_bytes);
-  const auto m = mem.value().Fit({}), n = str.value().Fit({});
+  const auto m = mem.value().shape(), n = str.value().shape();
   ASSERT_EQ(m.map_dim(), n.map_dim());
   NavReader rm(&mem.value()), rs(&str.value());
   std::vector<float> a(size_t(m.map_dim())), b(a.size()), da(size_t(m.det_input())), db(da.size());
@@ -323,10 +331,49 @@ TEST_F(TrainTest, StreamedObservationsEqualInMemory) {
   NavWorld gone = str.take();
   for (auto& p : gone.feature_paths) p = dir + "/moved_away.h5";
   TrainOptions o;
-  o.steps = 1000, o.workers = 1, o.quiet = true;
-  Status s = TrainOn(gone, TrainFor(LoadWorld(world_).value()), o, &r);
+  o.workers = 1, o.quiet = true;
+  Status s = TrainOn(gone, TinySettings(1000), o, &r);
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.ToString().find("moved_away.h5"), std::string::npos) << s.ToString();
+}
+
+// With one worker a run is a function of its seed: checkpoints fall at
+// multiples of their interval and every file has the same bytes.
+TEST_F(TrainTest, OneWorkerRunsGiveTheSameBytes) {
+  const std::string dir = testing::FreshDir("train_bytes");
+  for (const char* name : {"/a.h5", "/b.h5"}) {
+    TrainOptions o = Options(dir + name, 3200);
+    o.checkpoint_every = 800;
+    TrainReport r;
+    ASSERT_TRUE(Train(o, &r).ok());
+  }
+  EXPECT_EQ(testing::ReadBytes(dir + "/a.h5"), testing::ReadBytes(dir + "/b.h5"));
+  const auto a = ListSnapshots(dir + "/a.h5"), b = ListSnapshots(dir + "/b.h5");
+  ASSERT_EQ(a.size(), 4u);
+  ASSERT_EQ(b.size(), 4u);
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(LoadModel(a[i]).value().step, int64_t(800 * (i + 1)));
+    EXPECT_EQ(testing::ReadBytes(a[i]), testing::ReadBytes(b[i])) << a[i];
+  }
+}
+
+// The world's max_steps_train is the training episodes' limit.
+TEST_F(TrainTest, TrainingHonoursTheWorldsStepLimit) {
+  auto w = LoadNavSplit(world_, 0);
+  ASSERT_TRUE(w.ok());
+  EXPECT_EQ(w.value().max_steps_train, LoadWorld(world_).value().max_steps_train);
+  NavWorld world = w.take();
+  TrainOptions o;
+  o.workers = 1, o.quiet = true;
+  for (int limit : {7, 30}) {
+    SCOPED_TRACE("max_steps_train " + std::to_string(limit));
+    world.max_steps_train = limit;
+    TrainReport r;
+    ASSERT_TRUE(TrainOn(world, TinySettings(4000), o, &r).ok());
+    ASSERT_FALSE(r.lengths.empty());
+    const int longest = *std::max_element(r.lengths.begin(), r.lengths.end());
+    EXPECT_EQ(longest, limit);  // an untrained policy runs some episodes out
+  }
 }
 
 TEST_F(TrainTest, NonFiniteInputsStopWithStepAndModule) {
@@ -334,11 +381,10 @@ TEST_F(TrainTest, NonFiniteInputsStopWithStepAndModule) {
   ASSERT_TRUE(w.ok());
   NavWorld bad = w.take();
   bad.maps[0].setConstant(std::nanf(""));
-  auto cfg = LoadWorld(world_).value();
   TrainOptions o;
-  o.steps = 1000, o.workers = 1, o.quiet = true;
+  o.workers = 1, o.quiet = true;
   TrainReport r;
-  Status s = TrainOn(bad, TrainFor(cfg), o, &r);
+  Status s = TrainOn(bad, TinySettings(1000), o, &r);
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.ToString().find("step 0"), std::string::npos) << s.ToString();
   EXPECT_TRUE(s.ToString().find("A3C loss") != std::string::npos ||

@@ -1,0 +1,54 @@
+// The paper's Baseline (baseline_net.h) as a NavNet: its slots' state is
+// the LSTM's (h, c), zeroed at each episode's start; it adapts nothing
+// during an episode.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "models/baselines/baseline_net.h"
+#include "models/nav/nav_net.h"
+
+namespace zsnav::models {
+
+// Layer sizes at a profile: tiny a small LSTM (64); default LSTM 256;
+// paper SAVN's (64-channel embeddings, LSTM 512). JSON of the size fields.
+pipeline::Json BaselineSettingsFor(const std::string& profile);
+
+class BaselineNavNet final : public NavNet {
+ public:
+  explicit BaselineNavNet(BaselineNet<float> net) : net_(std::move(net)) {}
+
+  std::string name() const override { return "baseline"; }
+  pipeline::Json ConfigJson() const override { return BaselineConfigToJson(net_.config()); }
+  NavShape shape() const override;
+  std::unique_ptr<NavNet> Clone() const override { return std::make_unique<BaselineNavNet>(net_); }
+  void VisitParameters(ParameterVisitor<float>* v) override { net_.VisitParameters(v, ""); }
+  pipeline::Status SetGemm(const std::string& gemm) override;
+  std::string gemm() const override { return net_.lstm.bf16_gemm ? "bf16" : "fp32"; }
+  double TrainFlopsPerStep() const override;
+
+  std::unique_ptr<NavState> NewState(int B) const override;
+  void BeginEpisode(int slot, NavState* state) const override;
+
+  std::unique_ptr<NavRollout> NewRollout() const override;
+  void Begin(int B, int T, NavRollout* r, const NavRollout* same_weights) const override;
+  void Step(const NavObs& in, NavState* state, Mat<float>* logits, Mat<float>* values,
+            NavRollout* r) const override;
+  void Backward(const NavRollout& r, const Mat<float>& dlogits, const Mat<float>& dvalues,
+                const std::vector<std::vector<uint8_t>>& resets) override;
+
+  BaselineNet<float>& net() { return net_; }
+  const BaselineNet<float>& net() const { return net_; }
+
+ private:
+  BaselineNet<float> net_;
+};
+
+// The registry's entry points (registry.cc).
+pipeline::StatusOr<std::unique_ptr<NavNet>> MakeBaselineNavNet(const pipeline::Json& settings, const NavShape& shape,
+                                                              pipeline::Rng* init, const std::string& where);
+pipeline::StatusOr<std::unique_ptr<NavNet>> LoadBaselineNavNet(const pipeline::Json& model_config,
+                                                              const std::string& where);
+
+}  // namespace zsnav::models

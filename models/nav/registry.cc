@@ -1,0 +1,82 @@
+#include "models/nav/registry.h"
+
+#include <deque>
+#include <mutex>
+
+#include "models/baselines/baseline_nav.h"
+
+namespace zsnav::models {
+
+using pipeline::Json;
+
+Json NavShape::ToJson() const {
+  return {{"channels", channels}, {"side", side}, {"classes", classes}, {"attributes", attributes},
+          {"det_dim", det_dim}};
+}
+
+pipeline::Status NavNet::SetGemm(const std::string& gemm) {
+  if (gemm == "fp32") return pipeline::Status::Ok();
+  return pipeline::Status::InvalidArgument("--gemm: model " + name() + " supports fp32 only, got '" + gemm + "'");
+}
+
+std::vector<Param<float>*> NavParams(NavNet* net) {
+  std::vector<Param<float>*> out;
+  LambdaVisitor<float> v([&](Param<float>* p) { out.push_back(p); });
+  net->VisitParameters(&v);
+  return out;
+}
+
+namespace {
+
+std::deque<NavNetEntry>& Entries() {
+  // One line per agent.
+  static std::deque<NavNetEntry> entries = {
+      {"baseline", "the paper's Baseline: image, target, DETR and action embeddings into an LSTM (A3C)",
+       BaselineSettingsFor, MakeBaselineNavNet, LoadBaselineNavNet},
+  };
+  return entries;
+}
+
+std::mutex& EntriesMu() {
+  static std::mutex mu;
+  return mu;
+}
+
+}  // namespace
+
+const NavNetEntry* FindNavNet(const std::string& name) {
+  std::lock_guard<std::mutex> g(EntriesMu());
+  for (const auto& e : Entries())
+    if (e.name == name) return &e;
+  return nullptr;
+}
+
+std::string NavNetNames() {
+  std::lock_guard<std::mutex> g(EntriesMu());
+  std::string s;
+  for (const auto& e : Entries()) s += (s.empty() ? "" : " | ") + e.name;
+  return s;
+}
+
+void RegisterNavNet(NavNetEntry entry) {
+  std::lock_guard<std::mutex> g(EntriesMu());
+  for (auto& e : Entries())
+    if (e.name == entry.name) {
+      e = std::move(entry);
+      return;
+    }
+  Entries().push_back(std::move(entry));
+}
+
+Json MergeSettings(Json defaults, const Json& overrides) {
+  if (!overrides.is_object() || !defaults.is_object()) return overrides;
+  for (auto it = overrides.begin(); it != overrides.end(); ++it) {
+    if (defaults.contains(it.key()) && defaults[it.key()].is_object() && it.value().is_object())
+      defaults[it.key()] = MergeSettings(defaults[it.key()], it.value());
+    else
+      defaults[it.key()] = it.value();
+  }
+  return defaults;
+}
+
+}  // namespace zsnav::models

@@ -1,0 +1,93 @@
+#include "stages/nav/train_settings.h"
+
+#include <algorithm>
+
+#include "data/catalog/catalog.h"
+#include "models/nav/registry.h"
+
+namespace zsnav::stages {
+
+using pipeline::Json;
+using pipeline::Status;
+
+pipeline::StatusOr<TrainSettings> TrainSettings::ForProfile(const std::string& profile, const std::string& model) {
+  const models::NavNetEntry* e = models::FindNavNet(model);
+  if (!e) return Status::InvalidArgument("--model: expected " + models::NavNetNames() + ", got '" + model + "'");
+  TrainSettings s;
+  s.model = model;
+  s.net = e->defaults(profile);
+  if (profile == "tiny") {
+    s.steps = 300000, s.envs = 8, s.rollout = 10, s.lr = 3e-3;
+  } else if (profile == "default") {
+    s.steps = 2000000, s.envs = 8, s.rollout = 20, s.lr = 3e-4;
+  } else {  // paper, and worlds imported from AI2-THOR dumps
+    s.steps = 120000000, s.envs = 64, s.rollout = 20, s.lr = 1e-4;
+  }
+  return s;
+}
+
+Status TrainSettings::MergeJson(const Json& j, const std::string& where) {
+  if (!j.is_object()) return Status::InvalidArgument(where + ": expected a JSON object of train settings");
+  if (j.contains("model") && j["model"] != model)
+    return Status::InvalidArgument(where + ": model: the settings are " + model + "'s; choose the model with --model");
+  pipeline::JsonFields f(j, where);
+  f.Allow("model");
+  if (const Json* n = f.Sub("net")) {
+    if (!n->is_object()) return Status::InvalidArgument(where + ": net: expected an object, got " + n->dump());
+    net = models::MergeSettings(net, *n);
+  }
+  f.Get("steps", &steps);
+  f.Get("envs", &envs);
+  f.Get("rollout", &rollout);
+  f.Get("lr", &lr);
+  f.Get("clip", &clip);
+  f.Get("checkpoints", &checkpoints);
+  f.Get("log_points", &log_points);
+  f.Get("targets", &targets);
+  f.Get("gemm", &gemm);
+  ZSNAV_RETURN_IF_ERROR(f.Finish());
+  std::string err;
+  if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
+  return Status::Ok();
+}
+
+Json TrainSettings::ToJson() const {
+  return {{"model", model},       {"net", net},
+          {"steps", steps},       {"envs", envs},
+          {"rollout", rollout},   {"lr", lr},
+          {"clip", clip},         {"checkpoints", checkpoints},
+          {"log_points", log_points}, {"targets", targets},
+          {"gemm", gemm}};
+}
+
+bool TrainSettings::Validate(std::string* e) const {
+  auto fail = [&](const std::string& m) {
+    *e = m;
+    return false;
+  };
+  if (!models::FindNavNet(model)) return fail("model: expected " + models::NavNetNames() + ", got '" + model + "'");
+  if (!net.is_object()) return fail("net: expected an object of the model's settings, got " + net.dump());
+  if (steps < 1) return fail("steps: expected >= 1, got " + std::to_string(steps));
+  if (envs < 1 || envs > 4096) return fail("envs: expected 1..4096, got " + std::to_string(envs));
+  if (rollout < 1 || rollout > 10000) return fail("rollout: expected 1..10000, got " + std::to_string(rollout));
+  if (!(lr > 0 && lr < 1)) return fail("lr: expected in (0, 1), got " + std::to_string(lr));
+  if (!(clip > 0)) return fail("clip: expected > 0, got " + std::to_string(clip));
+  if (checkpoints < 1) return fail("checkpoints: expected >= 1, got " + std::to_string(checkpoints));
+  if (log_points < 1) return fail("log_points: expected >= 1, got " + std::to_string(log_points));
+  if (targets != "known" && targets != "known+unknown")
+    return fail("targets: expected known | known+unknown, got '" + targets + "'");
+  if (gemm != "fp32" && gemm != "bf16") return fail("gemm: expected fp32 | bf16, got '" + gemm + "'");
+  return true;
+}
+
+int64_t TrainSettings::checkpoint_every() const { return std::max<int64_t>(1, steps / checkpoints); }
+int64_t TrainSettings::log_every() const { return std::max<int64_t>(1, steps / log_points); }
+
+std::vector<int> TrainSettings::kinds() const { return KindsOf(targets); }
+
+std::vector<int> KindsOf(const std::string& targets) {
+  if (targets == "known+unknown") return {int(data::TargetKind::kKnown), int(data::TargetKind::kUnknown)};
+  return {int(data::TargetKind::kKnown)};
+}
+
+}  // namespace zsnav::stages

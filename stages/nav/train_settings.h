@@ -1,0 +1,57 @@
+// The trainer's settings: one typed struct, its defaults per profile built
+// in ForProfile (the only place a profile decides them), strict JSON in and
+// out (unknown keys are errors) and Validate(). `zsnav train --config
+// over.json` merges overrides; the CLI's flags override single fields.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "pipeline/json_config.h"
+#include "pipeline/status.h"
+
+namespace zsnav::stages {
+
+// Target kinds by TargetKind value: "known", "unknown", "unseen".
+constexpr const char* kKindNames[] = {"known", "unknown", "unseen"};
+// The kinds a `targets` setting names ("known" or "known+unknown").
+std::vector<int> KindsOf(const std::string& targets);
+
+struct TrainSettings {
+  std::string model = "baseline";  // a name in models/nav/registry.h
+  // The model's own settings (layer sizes), read by the model; the
+  // defaults come from its registry entry at the profile.
+  pipeline::Json net = pipeline::Json::object();
+  int64_t steps = 0;  // the budget, environment steps of all workers
+  int envs = 8;       // environments per worker, stepped together
+  int rollout = 20;   // steps per update
+  double lr = 1e-4;   // shared Adam (AMSGrad, eps 1e-3)
+  double clip = 100;  // global gradient-norm clip per update
+  int checkpoints = 10;  // checkpoints (and snapshots) over the budget
+  int log_points = 100;  // curve rows over the budget
+  // Target kinds of the training episodes: "known" (the paper's Baseline
+  // and its peers) or "known+unknown" (its UOT row, and LWMCM).
+  std::string targets = "known";
+  std::string gemm = "fp32";  // the large products' precision (NavNet::SetGemm)
+
+  // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps, lr 3e-4;
+  // paper (and imported worlds): 6M episodes ≈ 120M steps, 64
+  // environments per worker, SAVN's lr 1e-4. The model's sizes from its
+  // registry entry. Refuses an unknown model.
+  static pipeline::StatusOr<TrainSettings> ForProfile(const std::string& profile, const std::string& model);
+  // Overrides on top of *this; unknown keys are errors naming them.
+  // "model" cannot change here (the defaults depend on it).
+  pipeline::Status MergeJson(const pipeline::Json& j, const std::string& where);
+  pipeline::Json ToJson() const;
+  // The first field out of range: its name, value and the allowed range.
+  bool Validate(std::string* error) const;
+
+  // Steps between checkpoints and between curve rows.
+  int64_t checkpoint_every() const;
+  int64_t log_every() const;
+  // The kinds `targets` names (data::TargetKind values).
+  std::vector<int> kinds() const;
+};
+
+}  // namespace zsnav::stages
