@@ -7,12 +7,13 @@ add_library(zsnav_models STATIC
   nn/bf16_gemm.cc
   nn/blas.cc
   nn/detection.cc
+  perception/augment.cc
   perception/darknet_export.cc
-  perception/detector.cc
+  perception/detector_metrics.cc
   perception/torchvision_io.cc
 )
 target_include_directories(zsnav_models PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(zsnav_models PUBLIC zsnav_pipeline Eigen3::Eigen ${OPENBLAS_LIBRARY})
+target_link_libraries(zsnav_models PUBLIC zsnav_pipeline Eigen3::Eigen ${OPENBLAS_LIBRARY} PRIVATE zsnav_opencv)
 # nn/blas.cc sets OpenBLAS to the calling thread before main(); -u keeps it
 # in every program that links this archive.
 target_link_options(zsnav_models INTERFACE "LINKER:-u,zsnav_blas_threads")

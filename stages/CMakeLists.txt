@@ -13,7 +13,13 @@ add_library(zsnav_stages STATIC
   nav/train_settings.cc
   formats/ai2thor_export.cc
   formats/ai2thor_import.cc
+  perception/backbone_stage.cc
+  perception/buffers_stage.cc
+  perception/detector_eval.cc
   perception/detector_stage.cc
+  perception/features_stage.cc
+  perception/perception_common.cc
+  perception/perception_settings.cc
   perception/perception_stages.cc
   world/episodes_stage.cc
   world/graph_stage.cc

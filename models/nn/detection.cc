@@ -5,6 +5,14 @@
 
 namespace zsnav::models {
 
+double Iou(const Box& a, const Box& b) {
+  const double iw = std::max(0.0, std::min(a[2], b[2]) - std::max(a[0], b[0]));
+  const double ih = std::max(0.0, std::min(a[3], b[3]) - std::max(a[1], b[1]));
+  const double inter = iw * ih;
+  const double uni = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
+  return uni > 0 ? inter / uni : 0.0;
+}
+
 double Giou(const Box& a, const Box& b, Box* da) {
   const double aw = a[2] - a[0], ah = a[3] - a[1], bw = b[2] - b[0], bh = b[3] - b[1];
   const double area_a = aw * ah, area_b = bw * bh;

@@ -1,9 +1,10 @@
-// Set prediction for the DETR-style detector: generalised IoU with its
+// Set prediction for the DETR-style detector: IoU, generalised IoU with its
 // gradient, the Hungarian matching (minimum-cost assignment), and box
 // conversions. Boxes are (x1, y1, x2, y2) unless said (cx, cy, w, h).
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <limits>
 #include <vector>
 
@@ -12,6 +13,12 @@
 namespace zsnav::models {
 
 using Box = std::array<double, 4>;
+
+// A logit's probability (a focal head's class score).
+inline double Sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
+
+// Intersection over union of two boxes (0 when their union is empty).
+double Iou(const Box& a, const Box& b);
 
 inline Box CxcywhToXyxy(const Box& b) { return {b[0] - b[2] / 2, b[1] - b[3] / 2, b[0] + b[2] / 2, b[1] + b[3] / 2}; }
 

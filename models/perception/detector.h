@@ -46,6 +46,8 @@
 #include "models/nn/attention.h"
 #include "models/nn/detection.h"
 #include "models/nn/layers.h"
+#include "models/perception/detector_loss.h"
+#include "models/perception/detector_metrics.h"
 
 namespace zsnav::models {
 
@@ -80,171 +82,6 @@ struct DetectorConfig {
   // tests; detaching drops exactly that path).
   bool refine = false, refine_detach = true;
 };
-
-// A ground-truth box: known-class index and (cx, cy, w, h) in [0, 1].
-struct DetTarget {
-  int cls = 0;
-  Box cxcywh{0, 0, 0, 0};
-};
-
-struct SetLossWeights {
-  double ce = 1, l1 = 5, giou = 2, no_object = 0.1;
-  double cost_class = 1, cost_l1 = 5, cost_giou = 2;
-  bool focal = false;  // the logits are sigmoid scores per class (DetectorConfig::focal)
-  double alpha = 0.25, gamma = 2;
-  // Deformable DETR's weights for the focal loss: class 2, L1 5, GIoU 2, class cost 2.
-  static SetLossWeights Focal() {
-    SetLossWeights w;
-    w.focal = true, w.ce = 2, w.cost_class = 2;
-    return w;
-  }
-};
-
-// One image's set loss against one decoder layer's predictions.
-struct SetLossTerms {
-  double ce = 0, l1 = 0, giou = 0;  // already divided by the batch normalisers
-  std::vector<int> match;           // per target, the query it is matched to
-  double dn = 0;                    // TrainImage: the denoising loss of every layer
-};
-
-inline double Sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
-
-// The sigmoid focal loss of one logit against target t ∈ {0, 1} and its
-// derivative in the logit.
-inline double FocalTerm(double x, bool t, double alpha, double gamma, double* dx) {
-  const double p = Sigmoid(x);
-  // log p and log(1 − p) from the logit, exact far into the tails.
-  const double logp = x >= 0 ? -std::log1p(std::exp(-x)) : x - std::log1p(std::exp(x));
-  const double log1mp = logp - x;
-  if (t) {
-    const double m = std::pow(1 - p, gamma);
-    *dx = alpha * m * (gamma * p * logp - (1 - p));
-    return -alpha * m * logp;
-  }
-  const double m = std::pow(p, gamma);
-  *dx = (1 - alpha) * m * (p - gamma * (1 - p) * log1mp);
-  return -(1 - alpha) * m * log1mp;
-}
-
-template <typename S>
-Mat<double> SoftmaxRows(const Mat<S>& logits) {
-  Mat<double> prob(logits.rows(), logits.cols());
-  for (Eigen::Index q = 0; q < logits.rows(); ++q) {
-    double m = -1e300, z = 0;
-    for (Eigen::Index k = 0; k < logits.cols(); ++k) m = std::max(m, double(logits(q, k)));
-    for (Eigen::Index k = 0; k < logits.cols(); ++k) z += (prob(q, k) = std::exp(double(logits(q, k)) - m));
-    prob.row(q) /= z;
-  }
-  return prob;
-}
-
-// The loss of a fixed assignment: row q has class cls[q] (K1 − 1:
-// no-object, weighted w.no_object), and each (row, target) pair an L1 and
-// a GIoU term against that target's box. `prob` is the softmax of the logits.
-// With w.focal, `logits` are the raw scores (prob unused, cls[q] = K: no
-// class) and the class loss is the focal loss over every pair, divided by
-// num_boxes (ce_norm unused).
-template <typename S>
-void AssignedLoss(const Mat<double>& prob, const Mat<S>& logits, const Mat<S>& boxes,
-                  const std::vector<DetTarget>& targets, const std::vector<int>& cls,
-                  const std::vector<std::pair<int, int>>& pairs, const SetLossWeights& w, double ce_norm,
-                  double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes, SetLossTerms* out) {
-  const int Q = int(logits.rows()), K1 = int(logits.cols());
-  dlogits->setZero(Q, K1);
-  dboxes->setZero(Q, 4);
-  for (int q = 0; q < Q; ++q) {
-    if (w.focal) {
-      const double s = w.ce / num_boxes;
-      for (int k = 0; k < K1; ++k) {
-        double dx = 0;
-        out->ce += s * FocalTerm(double(logits(q, k)), k == cls[size_t(q)], w.alpha, w.gamma, &dx);
-        (*dlogits)(q, k) = S(s * dx);
-      }
-      continue;
-    }
-    const double wq = cls[size_t(q)] == K1 - 1 ? w.no_object : 1.0, s = w.ce * wq / ce_norm;
-    out->ce += -s * std::log(std::max(prob(q, cls[size_t(q)]), 1e-300));
-    for (int k = 0; k < K1; ++k) (*dlogits)(q, k) = S(s * (prob(q, k) - (k == cls[size_t(q)] ? 1.0 : 0.0)));
-  }
-  for (const auto& [q, t] : pairs) {
-    const Box& tc = targets[size_t(t)].cxcywh;
-    const Box qc{double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))};
-    for (int k = 0; k < 4; ++k) {
-      const double d = qc[size_t(k)] - tc[size_t(k)];
-      out->l1 += w.l1 * std::fabs(d) / num_boxes;
-      (*dboxes)(q, k) += S(w.l1 * (d > 0 ? 1 : d < 0 ? -1 : 0) / num_boxes);
-    }
-    Box da;
-    const double g = Giou(CxcywhToXyxy(qc), CxcywhToXyxy(tc), &da);
-    out->giou += w.giou * (1 - g) / num_boxes;
-    const double s = -w.giou / num_boxes;  // d(1 − GIoU) = −dGIoU
-    (*dboxes)(q, 0) += S(s * (da[0] + da[2]));
-    (*dboxes)(q, 1) += S(s * (da[1] + da[3]));
-    (*dboxes)(q, 2) += S(s * 0.5 * (da[2] - da[0]));
-    (*dboxes)(q, 3) += S(s * 0.5 * (da[3] - da[1]));
-  }
-}
-
-// The matching and loss of one layer: logits (Q, K+1), boxes (Q, 4) cxcywh
-// after the sigmoid; writes dlogits and dboxes (same shapes). `ce_norm` is
-// the batch's sum of class weights, `num_boxes` its number of targets.
-template <typename S>
-SetLossTerms SetLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vector<DetTarget>& targets,
-                     const SetLossWeights& w, double ce_norm, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes) {
-  const int Q = int(logits.rows()), K1 = int(logits.cols()), T = int(targets.size());
-  ZSNAV_CHECK_LE(T, Q) << "SetLoss(): more targets than queries";
-  const Mat<double> prob = w.focal ? Mat<double>() : SoftmaxRows(logits);
-  SetLossTerms out;
-  if (T > 0) {
-    Mat<double> cost(T, Q);
-    for (int t = 0; t < T; ++t) {
-      const Box tb = CxcywhToXyxy(targets[size_t(t)].cxcywh);
-      for (int q = 0; q < Q; ++q) {
-        double l1 = 0;
-        for (int k = 0; k < 4; ++k) l1 += std::fabs(double(boxes(q, k)) - targets[size_t(t)].cxcywh[size_t(k)]);
-        const Box qb =
-            CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
-        double cls_cost = 0;
-        if (w.focal) {  // Deformable DETR's: the focal loss's positive term minus its negative one
-          double unused = 0;
-          const double x = double(logits(q, targets[size_t(t)].cls));
-          cls_cost = FocalTerm(x, true, w.alpha, w.gamma, &unused) - FocalTerm(x, false, w.alpha, w.gamma, &unused);
-        } else {
-          cls_cost = -prob(q, targets[size_t(t)].cls);
-        }
-        cost(t, q) = w.cost_class * cls_cost + w.cost_l1 * l1 - w.cost_giou * Giou(qb, tb, nullptr);
-      }
-    }
-    out.match = HungarianMatch(cost);
-  }
-  std::vector<int> cls(size_t(Q), w.focal ? K1 : K1 - 1);  // no-object, or no class
-  std::vector<std::pair<int, int>> pairs;
-  for (int t = 0; t < T; ++t) {
-    cls[size_t(out.match[size_t(t)])] = targets[size_t(t)].cls;
-    pairs.push_back({out.match[size_t(t)], t});
-  }
-  AssignedLoss(prob, logits, boxes, targets, cls, pairs, w, ce_norm, num_boxes, dlogits, dboxes, &out);
-  return out;
-}
-
-// The denoising loss of one layer: rows g·T + t (g < groups) reconstruct
-// targets[t] (its true class, its box); normalised by groups × the batch's
-// boxes for both the cross-entropy and the box terms.
-template <typename S>
-SetLossTerms DenoiseLoss(const Mat<S>& logits, const Mat<S>& boxes, const std::vector<DetTarget>& targets, int groups,
-                         const SetLossWeights& w, double num_boxes, Mat<S>* dlogits, Mat<S>* dboxes) {
-  const int T = int(targets.size());
-  ZSNAV_CHECK_EQ(logits.rows(), Eigen::Index(groups) * T) << "DenoiseLoss(): rows";
-  std::vector<int> cls(size_t(groups * T));
-  std::vector<std::pair<int, int>> pairs;
-  for (int g = 0; g < groups; ++g)
-    for (int t = 0; t < T; ++t) cls[size_t(g * T + t)] = targets[size_t(t)].cls, pairs.push_back({g * T + t, t});
-  SetLossTerms out;
-  const double norm = double(groups) * num_boxes;
-  AssignedLoss(w.focal ? Mat<double>() : SoftmaxRows(logits), logits, boxes, targets, cls, pairs, w, norm, norm,
-               dlogits, dboxes, &out);
-  return out;
-}
 
 template <typename S>
 class Detector {
@@ -334,39 +171,7 @@ class Detector {
   int64_t input_size() const { return int64_t(cfg_.channels) * tokens() + int64_t(cfg_.fine_channels) * fine_tokens(); }
 
   // Noised copies of `targets` (DN-DETR) from `rng`; none without targets.
-  Denoising MakeDenoising(const std::vector<DetTarget>& targets, pipeline::Rng* rng) const {
-    Denoising dn;
-    const int G = cfg_.dn_groups, T = int(targets.size()), Q = cfg_.queries;
-    if (G <= 0 || T == 0) return dn;
-    dn.groups = G, dn.targets = T;
-    const int N = G * T;
-    dn.content.resize(N, cfg_.d), dn.pos.resize(N, cfg_.d), dn.anchor.resize(N, 4);
-    dn.labels.resize(size_t(N));
-    for (int r = 0; r < N; ++r) {
-      const DetTarget& t = targets[size_t(r % T)];
-      int label = t.cls;
-      if (rng->Uniform() < 0.5 * cfg_.dn_label_noise) label = int(rng->Below(uint64_t(cfg_.classes)));
-      dn.labels[size_t(r)] = label;
-      dn.content.row(r) = label_.Eff().row(label);
-      Box b = CxcywhToXyxy(t.cxcywh);
-      const double hw2[4] = {t.cxcywh[2] / 2, t.cxcywh[3] / 2, t.cxcywh[2] / 2, t.cxcywh[3] / 2};
-      for (int k = 0; k < 4; ++k)
-        b[size_t(k)] = std::clamp(b[size_t(k)] + rng->Uniform(-1, 1) * cfg_.dn_box_noise * hw2[k], 0.0, 1.0);
-      const double cx = 0.5 * (b[0] + b[2]), cy = 0.5 * (b[1] + b[3]);
-      const double w = std::max(b[2] - b[0], 1e-3), h = std::max(b[3] - b[1], 1e-3);
-      dn.anchor(r, 0) = S(Logit(cx)), dn.anchor(r, 1) = S(Logit(cy));
-      dn.anchor(r, 2) = S(Logit(w)), dn.anchor(r, 3) = S(Logit(h));
-      EmbedPoint(cx, cy, dn.pos.row(r));
-    }
-    // Matching queries see matching queries only; group g sees them and itself.
-    const S blocked = S(-1e9);
-    dn.mask = Mat<S>::Zero(Q + N, Q + N);
-    dn.mask.block(0, Q, Q, N).setConstant(blocked);
-    for (int g = 0; g < G; ++g)
-      for (int h = 0; h < G; ++h)
-        if (g != h) dn.mask.block(Q + g * T, Q + h * T, T, T).setConstant(blocked);
-    return dn;
-  }
+  Denoising MakeDenoising(const std::vector<DetTarget>& targets, pipeline::Rng* rng) const;
 
   // One image: `map` is its channel-major row of C*h*w values (then the
   // finer map's, with fine_layers; input_size() in all). With `dn`,
@@ -380,83 +185,7 @@ class Detector {
   // empty or has one entry per image (null: no denoising rows). Output rows
   // are image-major, as the layout's; `features` has them all.
   void ForwardBatch(const std::vector<const S*>& maps, Output* out, Cache* c,
-                    const std::vector<const Denoising*>& dns = {}) const {
-    const int C = cfg_.channels, hw = tokens(), L = cfg_.dec_layers, Q = cfg_.queries;
-    const int B = int(maps.size());
-    ZSNAV_CHECK(dns.empty() || int(dns.size()) == B) << "Detector::ForwardBatch(): one denoising entry per image";
-    Layout local;
-    Layout& lay = c ? c->layout : local;
-    lay.rows.assign(1, 0), lay.enc.clear(), lay.self.clear(), lay.cross.clear(), lay.cross_fine.clear();
-    const int hf = fine_tokens();
-    for (int b = 0; b < B; ++b) {
-      const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
-      const Eigen::Index r0 = lay.rows.back(), n = Q + (dn ? dn->rows() : 0), m0 = Eigen::Index(b) * hw;
-      lay.rows.push_back(r0 + n);
-      lay.enc.push_back({m0, hw, m0, hw, nullptr});
-      lay.self.push_back({r0, n, r0, n, dn && dn->rows() > 0 ? &dn->mask : nullptr});
-      lay.cross.push_back({r0, n, m0, hw, nullptr});
-      lay.cross_fine.push_back({r0, n, Eigen::Index(b) * hf, hf, nullptr});
-    }
-    const Eigen::Index R = lay.rows.back();
-    Mat<S> tok(Eigen::Index(B) * hw, C);
-    for (int b = 0; b < B; ++b)
-      tok.middleRows(Eigen::Index(b) * hw, hw) = Eigen::Map<const Mat<S>>(maps[size_t(b)], C, hw).transpose();
-    const Mat<S> pos = B == 1 ? pos_ : Mat<S>(pos_.replicate(B, 1));
-    Mat<S> mem;
-    proj_.Forward(tok, &mem, c ? &c->proj : nullptr);
-    if (c) c->enc.resize(enc_.size()), c->dec.resize(size_t(L)), c->norm.resize(size_t(L));
-    if (c) c->cls.resize(size_t(L)), c->b1.resize(size_t(L)), c->b2.resize(size_t(L)), c->b3.resize(size_t(L));
-    if (c) c->h1.resize(size_t(L)), c->h2.resize(size_t(L));
-    for (size_t i = 0; i < enc_.size(); ++i) {
-      Mat<S> next;
-      enc_[i].Forward(mem, pos, &next, c ? &c->enc[i] : nullptr, &lay.enc);
-      mem = std::move(next);
-    }
-    Mat<S> fine, fine_pos;
-    if (hf > 0) {
-      const int CF = cfg_.fine_channels;
-      Mat<S> ftok(Eigen::Index(B) * hf, CF);
-      for (int b = 0; b < B; ++b)
-        ftok.middleRows(Eigen::Index(b) * hf, hf) =
-            Eigen::Map<const Mat<S>>(maps[size_t(b)] + int64_t(C) * hw, CF, hf).transpose();
-      fine_proj_.Forward(ftok, &fine, c ? &c->fine_proj : nullptr);
-      UpsampleAdd(mem, B, &fine);
-      fine_pos = B == 1 ? fine_pos_ : Mat<S>(fine_pos_.replicate(B, 1));
-    }
-    Mat<S> tgt = Mat<S>::Zero(R, cfg_.d), qpos(R, cfg_.d), anchor(R, 4);
-    for (int b = 0; b < B; ++b) {
-      const Eigen::Index r0 = lay.rows[size_t(b)], n = lay.rows[size_t(b) + 1] - r0 - Q;
-      qpos.middleRows(r0, Q) = query_.Eff(), anchor.middleRows(r0, Q) = anchor_logit_;
-      if (n == 0) continue;
-      const Denoising& dn = *dns[size_t(b)];
-      tgt.middleRows(r0 + Q, n) = dn.content, qpos.middleRows(r0 + Q, n) = dn.pos;
-      anchor.middleRows(r0 + Q, n) = dn.anchor;
-    }
-    out->logits.resize(size_t(L));
-    out->boxes.resize(size_t(L));
-    for (int l = 0; l < L; ++l) {
-      const size_t i = size_t(l);
-      Mat<S> next, o, h1, h2, z;
-      if (IsFine(l))
-        dec_[i].Forward(tgt, fine, fine_pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self,
-                        &lay.cross_fine);
-      else
-        dec_[i].Forward(tgt, mem, pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self, &lay.cross);
-      tgt = std::move(next);
-      norm_.Forward(tgt, &o, c ? &c->norm[i] : nullptr);
-      cls_.Forward(o, &out->logits[i], c ? &c->cls[i] : nullptr);
-      b1_.Forward(o, &h1, c ? &c->b1[i] : nullptr);
-      Mat<S> r1 = h1.cwiseMax(S(0));
-      b2_.Forward(r1, &h2, c ? &c->b2[i] : nullptr);
-      Mat<S> r2 = h2.cwiseMax(S(0));
-      b3_.Forward(r2, &z, c ? &c->b3[i] : nullptr);
-      z += anchor;
-      out->boxes[i] = z.unaryExpr([](S v) { return S(1) / (S(1) + std::exp(-v)); });
-      if (cfg_.refine) anchor = z;  // the next layer starts from this box
-      if (c) c->h1[i] = std::move(h1), c->h2[i] = std::move(h2);
-      if (l == L - 1) out->features = std::move(o);
-    }
-  }
+                    const std::vector<const Denoising*>& dns = {}) const;
 
   // Gradients of every layer's logits and (post-sigmoid) boxes; accumulates
   // into the parameters. `out` is the Forward's output.
@@ -466,55 +195,7 @@ class Detector {
   }
   // The same for ForwardBatch (its `dns`).
   void BackwardBatch(const Output& out, const std::vector<Mat<S>>& dlogits, const std::vector<Mat<S>>& dboxes,
-                     const Cache& c, const std::vector<const Denoising*>& dns = {}) {
-    const int L = cfg_.dec_layers, Q = cfg_.queries;
-    const Layout& lay = c.layout;
-    const int B = lay.images();
-    Mat<S> dtgt = Mat<S>::Zero(lay.rows.back(), cfg_.d), dmem = Mat<S>::Zero(Eigen::Index(B) * tokens(), cfg_.d);
-    Mat<S> dfine = Mat<S>::Zero(Eigen::Index(B) * fine_tokens(), cfg_.d);
-    Mat<S> dnext;  // refine without detach: the next layer's box gradient, which flows into this box
-    for (int l = L - 1; l >= 0; --l) {
-      const size_t i = size_t(l);
-      Mat<S> dz = dboxes[i].cwiseProduct(out.boxes[i].cwiseProduct((S(1) - out.boxes[i].array()).matrix()));
-      if (cfg_.refine && !cfg_.refine_detach) {
-        if (dnext.size() > 0) dz += dnext;
-        dnext = dz;
-      }
-      Mat<S> dr2, dr1, do1, do2, dO, dh;
-      b3_.Backward(dz, c.b3[i], &dr2);
-      dr2 = dr2.cwiseProduct((c.h2[i].array() > S(0)).template cast<S>().matrix());
-      b2_.Backward(dr2, c.b2[i], &dr1);
-      dr1 = dr1.cwiseProduct((c.h1[i].array() > S(0)).template cast<S>().matrix());
-      b1_.Backward(dr1, c.b1[i], &do1);
-      cls_.Backward(dlogits[i], c.cls[i], &do2);
-      dO = do1 + do2;
-      norm_.Backward(dO, c.norm[i], &dh);
-      dtgt += dh;
-      Mat<S> dprev, dm, dqp;
-      dec_[i].Backward(dtgt, c.dec[i], &dprev, &dm, &dqp);
-      (IsFine(l) ? dfine : dmem) += dm;
-      for (int b = 0; b < B; ++b)  // the denoising positions are fixed
-        query_.grad += dqp.middleRows(lay.rows[size_t(b)], Q);
-      dtgt = std::move(dprev);
-    }
-    // The first layer's input: zeros for the matching queries, the label
-    // embeddings for the denoising ones.
-    for (int b = 0; b < B; ++b) {
-      const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
-      const Eigen::Index r0 = lay.rows[size_t(b)] + Q;
-      for (int r = 0; dn && r < dn->rows(); ++r) label_.grad.row(dn->labels[size_t(r)]) += dtgt.row(r0 + r);
-    }
-    if (fine_tokens() > 0) {
-      fine_proj_.Backward(dfine, c.fine_proj, nullptr);  // the backbone is frozen
-      DownsampleAdd(dfine, B, &dmem);                    // the upsampled memory's gradient
-    }
-    for (size_t i = enc_.size(); i-- > 0;) {
-      Mat<S> dprev;
-      enc_[i].Backward(dmem, c.enc[i], &dprev);
-      dmem = std::move(dprev);
-    }
-    proj_.Backward(dmem, c.proj, nullptr);  // the backbone is frozen
-  }
+                     const Cache& c, const std::vector<const Denoising*>& dns = {});
 
   // Forward, set loss of every layer, backward, for one image of a batch;
   // returns the last layer's terms (the auxiliary ones are trained too).
@@ -531,46 +212,7 @@ class Detector {
   std::vector<SetLossTerms> TrainBatch(const std::vector<const S*>& maps,
                                        const std::vector<const std::vector<DetTarget>*>& targets,
                                        const SetLossWeights& w, double ce_norm, double num_boxes,
-                                       const std::vector<pipeline::Rng*>& noise = {}) {
-    const int B = int(maps.size()), Q = cfg_.queries;
-    ZSNAV_CHECK(int(targets.size()) == B && (noise.empty() || int(noise.size()) == B))
-        << "Detector::TrainBatch(): one target list (and noise) per image";
-    ZSNAV_CHECK(w.focal == cfg_.focal) << "Detector::TrainBatch(): the loss weights' focal (" << w.focal
-                                       << ") differs from the head's (" << cfg_.focal << ")";
-    std::vector<Denoising> dn(size_t(noise.empty() ? 0 : B));
-    std::vector<const Denoising*> dns;
-    for (size_t b = 0; b < dn.size(); ++b) {
-      dn[b] = MakeDenoising(*targets[b], noise[b]);
-      dns.push_back(dn[b].rows() > 0 ? &dn[b] : nullptr);
-    }
-    Output out;
-    Cache c;
-    ForwardBatch(maps, &out, &c, dns);
-    const auto& rows = c.layout.rows;
-    std::vector<Mat<S>> dl(out.logits.size()), db(out.boxes.size());
-    std::vector<SetLossTerms> last(static_cast<size_t>(B));
-    std::vector<double> dn_loss(size_t(B), 0.0);
-    for (size_t l = 0; l < out.logits.size(); ++l) {
-      dl[l].resize(out.logits[l].rows(), out.logits[l].cols()), db[l].resize(out.boxes[l].rows(), 4);
-      for (int b = 0; b < B; ++b) {
-        const Eigen::Index r0 = rows[size_t(b)], N = rows[size_t(b) + 1] - r0 - Q;
-        const auto& t = *targets[size_t(b)];
-        Mat<S> dlq, dbq;
-        last[size_t(b)] = SetLoss<S>(out.logits[l].middleRows(r0, Q), out.boxes[l].middleRows(r0, Q), t, w, ce_norm,
-                                     num_boxes, &dlq, &dbq);
-        dl[l].middleRows(r0, Q) = dlq, db[l].middleRows(r0, Q) = dbq;
-        if (N == 0) continue;
-        Mat<S> dld, dbd;
-        const SetLossTerms d = DenoiseLoss<S>(out.logits[l].middleRows(r0 + Q, N), out.boxes[l].middleRows(r0 + Q, N),
-                                              t, dn[size_t(b)].groups, w, num_boxes, &dld, &dbd);
-        dn_loss[size_t(b)] += d.ce + d.l1 + d.giou;
-        dl[l].middleRows(r0 + Q, N) = dld, db[l].middleRows(r0 + Q, N) = dbd;
-      }
-    }
-    BackwardBatch(out, dl, db, c, dns);
-    for (int b = 0; b < B; ++b) last[size_t(b)].dn = dn_loss[size_t(b)];
-    return last;
-  }
+                                       const std::vector<pipeline::Rng*>& noise = {});
 
   void VisitParameters(ParameterVisitor<S>* v, const std::string& p) {
     proj_.VisitParameters(v, Join(p, "input_proj"));
@@ -635,102 +277,221 @@ class Detector {
   Mat<S> fine_pos_;            // (fine_side², d) with fine_layers
 };
 
-// One image's detections. Postprocess is DETR's PostProcess: per query, the
-// best known class (no-object excluded) and its probability. `sigmoid`:
-// the logits are a focal head's (DetectorConfig::focal), one independent
-// score per class and no no-object column.
-// PostprocessTopK is Deformable DETR's and DINO's: the k most probable
-// (query, known class) pairs of the image, so that a query unsure between
-// two classes gives a detection for each (ties: lower query, then class).
-struct Detection {
-  int query = 0, cls = 0;
-  double score = 0;
-  Box xyxy{0, 0, 0, 0};  // [0, 1] of the image
-};
-namespace detail {
-// One query's known-class scores: the softmax over classes + no-object
-// without the latter, or each class's sigmoid; and its box.
+// The passes, out of the class body. Not compiled once in a models .cc with
+// explicit instantiations: that put these Eigen instantiations after
+// libceres.a's SSE2 copies on the link line, whose aligned_malloc then won
+// over ours (AVX-512, handmade alignment) and freed into a crash
+// (docs/notebook/2026-12-21-house.md).
 template <typename S>
-void QueryOutput(const Mat<S>& logits, const Mat<S>& boxes, int q, bool sigmoid, std::vector<double>* p, Box* xyxy) {
-  const int K1 = int(logits.cols());
-  p->resize(size_t(K1));
-  if (sigmoid) {
-    for (int k = 0; k < K1; ++k) (*p)[size_t(k)] = Sigmoid(double(logits(q, k)));
-  } else {
-    double m = -1e300, z = 0;
-    for (int k = 0; k < K1; ++k) m = std::max(m, double(logits(q, k)));
-    for (int k = 0; k < K1; ++k) z += ((*p)[size_t(k)] = std::exp(double(logits(q, k)) - m));
-    for (double& v : *p) v /= z;
-    p->pop_back();
+typename Detector<S>::Denoising Detector<S>::MakeDenoising(const std::vector<DetTarget>& targets, pipeline::Rng* rng) const {
+  Denoising dn;
+  const int G = cfg_.dn_groups, T = int(targets.size()), Q = cfg_.queries;
+  if (G <= 0 || T == 0) return dn;
+  dn.groups = G, dn.targets = T;
+  const int N = G * T;
+  dn.content.resize(N, cfg_.d), dn.pos.resize(N, cfg_.d), dn.anchor.resize(N, 4);
+  dn.labels.resize(size_t(N));
+  for (int r = 0; r < N; ++r) {
+    const DetTarget& t = targets[size_t(r % T)];
+    int label = t.cls;
+    if (rng->Uniform() < 0.5 * cfg_.dn_label_noise) label = int(rng->Below(uint64_t(cfg_.classes)));
+    dn.labels[size_t(r)] = label;
+    dn.content.row(r) = label_.Eff().row(label);
+    Box b = CxcywhToXyxy(t.cxcywh);
+    const double hw2[4] = {t.cxcywh[2] / 2, t.cxcywh[3] / 2, t.cxcywh[2] / 2, t.cxcywh[3] / 2};
+    for (int k = 0; k < 4; ++k)
+      b[size_t(k)] = std::clamp(b[size_t(k)] + rng->Uniform(-1, 1) * cfg_.dn_box_noise * hw2[k], 0.0, 1.0);
+    const double cx = 0.5 * (b[0] + b[2]), cy = 0.5 * (b[1] + b[3]);
+    const double w = std::max(b[2] - b[0], 1e-3), h = std::max(b[3] - b[1], 1e-3);
+    dn.anchor(r, 0) = S(Logit(cx)), dn.anchor(r, 1) = S(Logit(cy));
+    dn.anchor(r, 2) = S(Logit(w)), dn.anchor(r, 3) = S(Logit(h));
+    EmbedPoint(cx, cy, dn.pos.row(r));
   }
-  *xyxy = CxcywhToXyxy({double(boxes(q, 0)), double(boxes(q, 1)), double(boxes(q, 2)), double(boxes(q, 3))});
-}
-}  // namespace detail
-
-template <typename S>
-std::vector<Detection> PostprocessTopK(const Mat<S>& logits, const Mat<S>& boxes, int k, bool sigmoid = false) {
-  std::vector<Detection> all;
-  std::vector<double> p;
-  Box xyxy;
-  for (int q = 0; q < logits.rows(); ++q) {
-    detail::QueryOutput(logits, boxes, q, sigmoid, &p, &xyxy);
-    for (int c = 0; c < int(p.size()); ++c) all.push_back({q, c, p[size_t(c)], xyxy});
-  }
-  const size_t n = std::min(all.size(), size_t(std::max(0, k)));
-  std::partial_sort(all.begin(), all.begin() + std::ptrdiff_t(n), all.end(),
-                    [](const Detection& a, const Detection& b) {
-                      if (a.score != b.score) return a.score > b.score;
-                      return a.query != b.query ? a.query < b.query : a.cls < b.cls;
-                    });
-  all.resize(n);
-  return all;
-}
-template <typename S>
-std::vector<Detection> Postprocess(const Mat<S>& logits, const Mat<S>& boxes, bool sigmoid = false) {
-  std::vector<Detection> out;
-  std::vector<double> p;
-  for (int q = 0; q < logits.rows(); ++q) {
-    Detection d;
-    d.query = q;
-    d.score = -1;
-    detail::QueryOutput(logits, boxes, q, sigmoid, &p, &d.xyxy);
-    for (int k = 0; k < int(p.size()); ++k)
-      if (p[size_t(k)] > d.score) d.score = p[size_t(k)], d.cls = k;
-    out.push_back(d);
-  }
-  return out;
+  // Matching queries see matching queries only; group g sees them and itself.
+  const S blocked = S(-1e9);
+  dn.mask = Mat<S>::Zero(Q + N, Q + N);
+  dn.mask.block(0, Q, Q, N).setConstant(blocked);
+  for (int g = 0; g < G; ++g)
+    for (int h = 0; h < G; ++h)
+      if (g != h) dn.mask.block(Q + g * T, Q + h * T, T, T).setConstant(blocked);
+  return dn;
 }
 
-// Average precision at one IoU threshold over a set of images, per class
-// (COCO's 101-point interpolation). Ground truths marked `ignore` neither
-// count as misses nor make a detection that overlaps them a false positive.
-// With an area range [lo, hi) (box area, the boxes' units squared), COCO's
-// AP_small / AP_medium / AP_large: ground truths outside it are ignored,
-// and so is a detection outside it that matches nothing.
-struct GroundTruth {
-  int cls = 0;
-  Box xyxy{0, 0, 0, 0};
-  bool ignore = false;
-};
-struct ApResult {
-  std::vector<double> ap;  // per class; NaN when the class has no ground truth
-  std::vector<int> positives;
-  double mean = 0;  // over classes with ground truth
-};
-struct AreaRange {
-  double lo = 0, hi = std::numeric_limits<double>::infinity();
-  bool Contains(const Box& b) const {
-    const double a = (b[2] - b[0]) * (b[3] - b[1]);
-    return a >= lo && a < hi;
+template <typename S>
+void Detector<S>::ForwardBatch(const std::vector<const S*>& maps, Output* out, Cache* c,
+                  const std::vector<const Denoising*>& dns) const {
+  const int C = cfg_.channels, hw = tokens(), L = cfg_.dec_layers, Q = cfg_.queries;
+  const int B = int(maps.size());
+  ZSNAV_CHECK(dns.empty() || int(dns.size()) == B) << "Detector::ForwardBatch(): one denoising entry per image";
+  Layout local;
+  Layout& lay = c ? c->layout : local;
+  lay.rows.assign(1, 0), lay.enc.clear(), lay.self.clear(), lay.cross.clear(), lay.cross_fine.clear();
+  const int hf = fine_tokens();
+  for (int b = 0; b < B; ++b) {
+    const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
+    const Eigen::Index r0 = lay.rows.back(), n = Q + (dn ? dn->rows() : 0), m0 = Eigen::Index(b) * hw;
+    lay.rows.push_back(r0 + n);
+    lay.enc.push_back({m0, hw, m0, hw, nullptr});
+    lay.self.push_back({r0, n, r0, n, dn && dn->rows() > 0 ? &dn->mask : nullptr});
+    lay.cross.push_back({r0, n, m0, hw, nullptr});
+    lay.cross_fine.push_back({r0, n, Eigen::Index(b) * hf, hf, nullptr});
   }
-};
-ApResult AveragePrecision(const std::vector<std::vector<Detection>>& dets,
-                          const std::vector<std::vector<GroundTruth>>& gts, int classes, double iou = 0.5,
-                          AreaRange area = {});
-double Iou(const Box& a, const Box& b);
-// The same AP for a ranking: items sorted by score (ties in item order),
-// labels 0/1 (a multi-label classifier's AP for one class). NaN without a
-// positive.
-double RankingAp(const std::vector<float>& scores, const std::vector<uint8_t>& labels);
+  const Eigen::Index R = lay.rows.back();
+  Mat<S> tok(Eigen::Index(B) * hw, C);
+  for (int b = 0; b < B; ++b)
+    tok.middleRows(Eigen::Index(b) * hw, hw) = Eigen::Map<const Mat<S>>(maps[size_t(b)], C, hw).transpose();
+  const Mat<S> pos = B == 1 ? pos_ : Mat<S>(pos_.replicate(B, 1));
+  Mat<S> mem;
+  proj_.Forward(tok, &mem, c ? &c->proj : nullptr);
+  if (c) c->enc.resize(enc_.size()), c->dec.resize(size_t(L)), c->norm.resize(size_t(L));
+  if (c) c->cls.resize(size_t(L)), c->b1.resize(size_t(L)), c->b2.resize(size_t(L)), c->b3.resize(size_t(L));
+  if (c) c->h1.resize(size_t(L)), c->h2.resize(size_t(L));
+  for (size_t i = 0; i < enc_.size(); ++i) {
+    Mat<S> next;
+    enc_[i].Forward(mem, pos, &next, c ? &c->enc[i] : nullptr, &lay.enc);
+    mem = std::move(next);
+  }
+  Mat<S> fine, fine_pos;
+  if (hf > 0) {
+    const int CF = cfg_.fine_channels;
+    Mat<S> ftok(Eigen::Index(B) * hf, CF);
+    for (int b = 0; b < B; ++b)
+      ftok.middleRows(Eigen::Index(b) * hf, hf) =
+          Eigen::Map<const Mat<S>>(maps[size_t(b)] + int64_t(C) * hw, CF, hf).transpose();
+    fine_proj_.Forward(ftok, &fine, c ? &c->fine_proj : nullptr);
+    UpsampleAdd(mem, B, &fine);
+    fine_pos = B == 1 ? fine_pos_ : Mat<S>(fine_pos_.replicate(B, 1));
+  }
+  Mat<S> tgt = Mat<S>::Zero(R, cfg_.d), qpos(R, cfg_.d), anchor(R, 4);
+  for (int b = 0; b < B; ++b) {
+    const Eigen::Index r0 = lay.rows[size_t(b)], n = lay.rows[size_t(b) + 1] - r0 - Q;
+    qpos.middleRows(r0, Q) = query_.Eff(), anchor.middleRows(r0, Q) = anchor_logit_;
+    if (n == 0) continue;
+    const Denoising& dn = *dns[size_t(b)];
+    tgt.middleRows(r0 + Q, n) = dn.content, qpos.middleRows(r0 + Q, n) = dn.pos;
+    anchor.middleRows(r0 + Q, n) = dn.anchor;
+  }
+  out->logits.resize(size_t(L));
+  out->boxes.resize(size_t(L));
+  for (int l = 0; l < L; ++l) {
+    const size_t i = size_t(l);
+    Mat<S> next, o, h1, h2, z;
+    if (IsFine(l))
+      dec_[i].Forward(tgt, fine, fine_pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self,
+                      &lay.cross_fine);
+    else
+      dec_[i].Forward(tgt, mem, pos, qpos, &next, c ? &c->dec[i] : nullptr, nullptr, &lay.self, &lay.cross);
+    tgt = std::move(next);
+    norm_.Forward(tgt, &o, c ? &c->norm[i] : nullptr);
+    cls_.Forward(o, &out->logits[i], c ? &c->cls[i] : nullptr);
+    b1_.Forward(o, &h1, c ? &c->b1[i] : nullptr);
+    Mat<S> r1 = h1.cwiseMax(S(0));
+    b2_.Forward(r1, &h2, c ? &c->b2[i] : nullptr);
+    Mat<S> r2 = h2.cwiseMax(S(0));
+    b3_.Forward(r2, &z, c ? &c->b3[i] : nullptr);
+    z += anchor;
+    out->boxes[i] = z.unaryExpr([](S v) { return S(1) / (S(1) + std::exp(-v)); });
+    if (cfg_.refine) anchor = z;  // the next layer starts from this box
+    if (c) c->h1[i] = std::move(h1), c->h2[i] = std::move(h2);
+    if (l == L - 1) out->features = std::move(o);
+  }
+}
+
+template <typename S>
+void Detector<S>::BackwardBatch(const Output& out, const std::vector<Mat<S>>& dlogits, const std::vector<Mat<S>>& dboxes,
+                   const Cache& c, const std::vector<const Denoising*>& dns) {
+  const int L = cfg_.dec_layers, Q = cfg_.queries;
+  const Layout& lay = c.layout;
+  const int B = lay.images();
+  Mat<S> dtgt = Mat<S>::Zero(lay.rows.back(), cfg_.d), dmem = Mat<S>::Zero(Eigen::Index(B) * tokens(), cfg_.d);
+  Mat<S> dfine = Mat<S>::Zero(Eigen::Index(B) * fine_tokens(), cfg_.d);
+  Mat<S> dnext;  // refine without detach: the next layer's box gradient, which flows into this box
+  for (int l = L - 1; l >= 0; --l) {
+    const size_t i = size_t(l);
+    Mat<S> dz = dboxes[i].cwiseProduct(out.boxes[i].cwiseProduct((S(1) - out.boxes[i].array()).matrix()));
+    if (cfg_.refine && !cfg_.refine_detach) {
+      if (dnext.size() > 0) dz += dnext;
+      dnext = dz;
+    }
+    Mat<S> dr2, dr1, do1, do2, dO, dh;
+    b3_.Backward(dz, c.b3[i], &dr2);
+    dr2 = dr2.cwiseProduct((c.h2[i].array() > S(0)).template cast<S>().matrix());
+    b2_.Backward(dr2, c.b2[i], &dr1);
+    dr1 = dr1.cwiseProduct((c.h1[i].array() > S(0)).template cast<S>().matrix());
+    b1_.Backward(dr1, c.b1[i], &do1);
+    cls_.Backward(dlogits[i], c.cls[i], &do2);
+    dO = do1 + do2;
+    norm_.Backward(dO, c.norm[i], &dh);
+    dtgt += dh;
+    Mat<S> dprev, dm, dqp;
+    dec_[i].Backward(dtgt, c.dec[i], &dprev, &dm, &dqp);
+    (IsFine(l) ? dfine : dmem) += dm;
+    for (int b = 0; b < B; ++b)  // the denoising positions are fixed
+      query_.grad += dqp.middleRows(lay.rows[size_t(b)], Q);
+    dtgt = std::move(dprev);
+  }
+  // The first layer's input: zeros for the matching queries, the label
+  // embeddings for the denoising ones.
+  for (int b = 0; b < B; ++b) {
+    const Denoising* dn = dns.empty() ? nullptr : dns[size_t(b)];
+    const Eigen::Index r0 = lay.rows[size_t(b)] + Q;
+    for (int r = 0; dn && r < dn->rows(); ++r) label_.grad.row(dn->labels[size_t(r)]) += dtgt.row(r0 + r);
+  }
+  if (fine_tokens() > 0) {
+    fine_proj_.Backward(dfine, c.fine_proj, nullptr);  // the backbone is frozen
+    DownsampleAdd(dfine, B, &dmem);                    // the upsampled memory's gradient
+  }
+  for (size_t i = enc_.size(); i-- > 0;) {
+    Mat<S> dprev;
+    enc_[i].Backward(dmem, c.enc[i], &dprev);
+    dmem = std::move(dprev);
+  }
+  proj_.Backward(dmem, c.proj, nullptr);  // the backbone is frozen
+}
+
+template <typename S>
+std::vector<SetLossTerms> Detector<S>::TrainBatch(const std::vector<const S*>& maps,
+                                     const std::vector<const std::vector<DetTarget>*>& targets,
+                                     const SetLossWeights& w, double ce_norm, double num_boxes,
+                                     const std::vector<pipeline::Rng*>& noise) {
+  const int B = int(maps.size()), Q = cfg_.queries;
+  ZSNAV_CHECK(int(targets.size()) == B && (noise.empty() || int(noise.size()) == B))
+      << "Detector::TrainBatch(): one target list (and noise) per image";
+  ZSNAV_CHECK(w.focal == cfg_.focal) << "Detector::TrainBatch(): the loss weights' focal (" << w.focal
+                                     << ") differs from the head's (" << cfg_.focal << ")";
+  std::vector<Denoising> dn(size_t(noise.empty() ? 0 : B));
+  std::vector<const Denoising*> dns;
+  for (size_t b = 0; b < dn.size(); ++b) {
+    dn[b] = MakeDenoising(*targets[b], noise[b]);
+    dns.push_back(dn[b].rows() > 0 ? &dn[b] : nullptr);
+  }
+  Output out;
+  Cache c;
+  ForwardBatch(maps, &out, &c, dns);
+  const auto& rows = c.layout.rows;
+  std::vector<Mat<S>> dl(out.logits.size()), db(out.boxes.size());
+  std::vector<SetLossTerms> last(static_cast<size_t>(B));
+  std::vector<double> dn_loss(size_t(B), 0.0);
+  for (size_t l = 0; l < out.logits.size(); ++l) {
+    dl[l].resize(out.logits[l].rows(), out.logits[l].cols()), db[l].resize(out.boxes[l].rows(), 4);
+    for (int b = 0; b < B; ++b) {
+      const Eigen::Index r0 = rows[size_t(b)], N = rows[size_t(b) + 1] - r0 - Q;
+      const auto& t = *targets[size_t(b)];
+      Mat<S> dlq, dbq;
+      last[size_t(b)] = SetLoss<S>(out.logits[l].middleRows(r0, Q), out.boxes[l].middleRows(r0, Q), t, w, ce_norm,
+                                   num_boxes, &dlq, &dbq);
+      dl[l].middleRows(r0, Q) = dlq, db[l].middleRows(r0, Q) = dbq;
+      if (N == 0) continue;
+      Mat<S> dld, dbd;
+      const SetLossTerms d = DenoiseLoss<S>(out.logits[l].middleRows(r0 + Q, N), out.boxes[l].middleRows(r0 + Q, N),
+                                            t, dn[size_t(b)].groups, w, num_boxes, &dld, &dbd);
+      dn_loss[size_t(b)] += d.ce + d.l1 + d.giou;
+      dl[l].middleRows(r0 + Q, N) = dld, db[l].middleRows(r0 + Q, N) = dbd;
+    }
+  }
+  BackwardBatch(out, dl, db, c, dns);
+  for (int b = 0; b < B; ++b) last[size_t(b)].dn = dn_loss[size_t(b)];
+  return last;
+}
 
 }  // namespace zsnav::models

@@ -134,7 +134,9 @@ int CmdStage(int argc, char** argv) {
   po::options_description d("zsnav stage <scenes|render|graph|features|episodes|backbone>");
   d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
       "world", po::value<std::string>(), "world folder (holds world.json)")(
-      "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date");
+      "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date")(
+      "config", po::value<std::string>(), "backbone | detector: JSON file of settings overrides (unknown keys are errors)")(
+      "print-config", "backbone | detector: print the resolved settings as JSON and exit");
   po::positional_options_description pos;
   pos.add("stage", 1);
   po::variables_map vm;
@@ -154,11 +156,22 @@ int CmdStage(int argc, char** argv) {
   std::string what = stage;
   if (stage == "episodes") {
     s = stages::RunEpisodesStage(dir, cfg.value(), opt, &skipped);
-  } else if (stage == "backbone") {
-    s = stages::RunBackboneStage(dir, cfg.value(), opt, &skipped);
-  } else if (stage == "detector") {
-    s = stages::RunDetectorStage(dir, cfg.value(), opt, &skipped);
+  } else if (stage == "backbone" || stage == "detector") {
+    const std::string config = vm.count("config") ? vm["config"].as<std::string>() : "";
+    if (stage == "backbone") {
+      auto bs = stages::ResolveBackboneSettings(cfg.value(), config);
+      if (!bs.ok()) return Fail(bs.status());
+      if (vm.count("print-config")) return std::printf("%s\n", bs.value().ToJson().dump(2).c_str()), 0;
+      s = stages::RunBackboneStage(dir, cfg.value(), bs.value(), opt, &skipped);
+    } else {
+      auto ds = stages::ResolveDetectorSettings(cfg.value(), config);
+      if (!ds.ok()) return Fail(ds.status());
+      if (vm.count("print-config")) return std::printf("%s\n", ds.value().ToJson().dump(2).c_str()), 0;
+      s = stages::RunDetectorStage(dir, cfg.value(), ds.value(), opt, &skipped);
+    }
   } else {
+    if (vm.count("config") || vm.count("print-config"))
+      return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone and detector stages"));
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
     if (!spec.ok()) return Fail(spec.status());

@@ -95,8 +95,11 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
                  ".h5 FORCE\n\t@$(Z) stage buffers --world $(W) --scene " + n + "\n";
     targets += " $(W)/buffers/" + n + ".h5";
   }
-  mk += "$(W)/backbone.h5:" + train_frames + " FORCE\n\t@$(Z) stage backbone --world $(W)\n";
-  mk += "$(W)/detector.h5:" + train_features + " FORCE\n\t@$(Z) stage detector --world $(W)\n";
+  // BACKBONE_CONFIG / DETECTOR_CONFIG: a settings file for the stage's --config.
+  mk += "$(W)/backbone.h5:" + train_frames +
+        " FORCE\n\t@$(Z) stage backbone --world $(W)$(if $(BACKBONE_CONFIG), --config $(BACKBONE_CONFIG))\n";
+  mk += "$(W)/detector.h5:" + train_features +
+        " FORCE\n\t@$(Z) stage detector --world $(W)$(if $(DETECTOR_CONFIG), --config $(DETECTOR_CONFIG))\n";
   mk += per_scene;
   mk += ".PHONY: perception\nperception:" + targets + "\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);

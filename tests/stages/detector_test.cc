@@ -49,7 +49,7 @@ TEST(DropChannels, ZeroesWholePlanesAndScalesTheRest) {
   auto dropped = [&](uint64_t seed) {
     std::vector<float> r = row;
     pipeline::Rng rng(seed);
-    DropChannels(r.data(), C, plane, 0.25, &rng);
+    models::DropChannels(r.data(), C, plane, 0.25, &rng);
     return r;
   };
   const auto a = dropped(3), b = dropped(3), c = dropped(4);

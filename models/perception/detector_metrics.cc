@@ -1,17 +1,9 @@
-#include "models/perception/detector.h"
+#include "models/perception/detector_metrics.h"
 
 #include <limits>
 #include <numeric>
 
 namespace zsnav::models {
-
-double Iou(const Box& a, const Box& b) {
-  const double iw = std::max(0.0, std::min(a[2], b[2]) - std::max(a[0], b[0]));
-  const double ih = std::max(0.0, std::min(a[3], b[3]) - std::max(a[1], b[1]));
-  const double inter = iw * ih;
-  const double uni = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
-  return uni > 0 ? inter / uni : 0.0;
-}
 
 namespace {
 
