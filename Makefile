@@ -11,20 +11,25 @@ WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 
-.PHONY: deps build test test-unit smoke demo world world-plan perception bench clean golden-update asan lint format
+.PHONY: deps build test test-unit check smoke demo world world-plan perception bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
 
+# The compiler's output goes to $(BUILD)/build.log; its tail is shown on failure.
 build: deps
 	@cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release $(CMAKE_ARGS) >/dev/null
-	@cmake --build $(BUILD) -j$(JOBS)
+	@cmake --build $(BUILD) -j$(JOBS) >$(BUILD)/build.log 2>&1 || { tail -n 60 $(BUILD)/build.log; exit 1; }
+	@echo "[build] $(BUILD)/bin/zsnav (log: $(BUILD)/build.log)"
 
 test: build
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
 
+# The unit tests and every finite-difference gradient check (seconds).
 test-unit: build
-	cd $(BUILD) && ctest --output-on-failure -j$(JOBS) -L unit
+	cd $(BUILD) && ctest --output-on-failure -j$(JOBS) -L 'unit|gradcheck'
+
+check: test-unit
 
 smoke: build
 	cd $(BUILD) && ctest --output-on-failure -L e2e
@@ -34,11 +39,18 @@ smoke: build
 world-plan: build
 	@$(ZSNAV) plan --family $(FAMILY) --profile $(PROFILE) --seed $(SEED) --out $(WORLD)
 
+# Each stage in turn over all its scenes (make -j over the scenes), with
+# one progress line per stage (zsnav tally) instead of a line per scene.
+WORLD_STAGES      := scenes render graph episodes
+PERCEPTION_STAGES := backbone features detector buffers
+run-stage = $(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) STAGE_FLAGS=--brief stage-$(1) \
+	| $(ZSNAV) tally --world $(WORLD) --stage $(1)
+
 world: world-plan
-	@$(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) all
+	@$(foreach s,$(WORLD_STAGES),$(call run-stage,$(s)) &&) true
 
 perception: world
-	@$(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) perception
+	@$(foreach s,$(PERCEPTION_STAGES),$(call run-stage,$(s)) &&) true
 
 # The main job: world, perception, the Baseline trained with the profile's
 # budget (resumes if interrupted), the best checkpoint on val, then test once.
@@ -46,11 +58,15 @@ CKPT ?= $(WORLD)/baseline.h5
 demo: perception
 	@$(ZSNAV) train --world $(WORLD) --model baseline --out $(CKPT) --quiet --restart-stale
 	@$(ZSNAV) select --world $(WORLD) --checkpoints $(CKPT) --out $(WORLD)/select_baseline.json | tail -1
+	@echo
 	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $(WORLD)/eval_random_test.json
 	@$(ZSNAV) evaluate --world $(WORLD) --agent baseline --checkpoint $(CKPT).best.h5 --split test --seeds 1 \
 	  --out $(WORLD)/eval_baseline_test.json | tail -n +3
 	@$(ZSNAV) evaluate --world $(WORLD) --agent oracle --split test --seeds 1 --out $(WORLD)/eval_oracle_test.json \
 	  | tail -n +3
+	@echo
+	@echo "files: $(WORLD)/ (world, perception), $(CKPT) and $(CKPT).best.h5 (the Baseline)," \
+	  "$(CKPT).curves.png, $(WORLD)/eval_*_test.json"
 
 bench: build
 	$(ZSNAV) bench render --family thor --size 300

@@ -11,6 +11,7 @@
 
 #include "data/catalog/catalog.h"
 #include "data/world/world_config.h"
+#include "stages/cli/tally.h"
 #include "models/nav/registry.h"
 #include "pipeline/json_config.h"
 #include "pipeline/progress.h"
@@ -41,7 +42,8 @@ const char* kUsage =
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
-    "  bench     render | env | nn | backbone | train: throughput figures\n";
+    "  bench     render | env | nn | backbone | train: throughput figures\n"
+    "  tally     one progress line per stage of a world.mk run (make demo)\n";
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "zsnav: %s\n", s.ToString().c_str());
@@ -136,7 +138,8 @@ int CmdStage(int argc, char** argv) {
       "world", po::value<std::string>(), "world folder (holds world.json)")(
       "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date")(
       "config", po::value<std::string>(), "backbone | detector: JSON file of settings overrides (unknown keys are errors)")(
-      "print-config", "backbone | detector: print the resolved settings as JSON and exit");
+      "print-config", "backbone | detector: print the resolved settings as JSON and exit")(
+      "brief", "print one line to stdout, '<stage> <item> made|up-to-date', and no progress (world.mk under make)");
   po::positional_options_description pos;
   pos.add("stage", 1);
   po::variables_map vm;
@@ -147,10 +150,15 @@ int CmdStage(int argc, char** argv) {
   const std::string stage = vm["stage"].as<std::string>(), dir = vm["world"].as<std::string>();
   auto cfg = stages::LoadWorld(dir);
   if (!cfg.ok()) return Fail(cfg.status());
-  pipeline::StderrProgress progress(stage, stage == "render" ? "frames" : "items");
+  // Brief: per-item progress only for the long whole-world stages, once a minute.
+  const bool brief = vm.count("brief");
+  const bool long_stage = stage == "backbone" || stage == "detector";
+  pipeline::StderrProgress progress(stage, stage == "render" ? "frames" : long_stage ? "steps" : "items",
+                                    brief ? 60.0 : 2.0);
+  pipeline::SilentProgress silent;
   stages::StageOptions opt;
   opt.force = vm.count("force");
-  opt.progress = &progress;
+  opt.progress = brief && !long_stage ? static_cast<pipeline::Progress*>(&silent) : &progress;
   bool skipped = false;
   Status s;
   std::string what = stage;
@@ -192,10 +200,15 @@ int CmdStage(int argc, char** argv) {
           "'"));
   }
   if (!s.ok()) return Fail(s);
-  if (skipped)
+  if (brief) {
+    const std::string item = vm.count("scene") ? vm["scene"].as<std::string>() : "-";
+    std::printf("%s %s %s\n", stage.c_str(), item.c_str(), skipped ? "up-to-date" : "made");
+    std::fflush(stdout);
+  } else if (skipped) {
     std::fprintf(stderr, "[%s] up to date\n", what.c_str());
-  else
+  } else {
     progress.Finish(what);
+  }
   return 0;
 }
 
@@ -462,6 +475,7 @@ int main(int argc, char** argv) {
   if (cmd == "world") return CmdWorld(argc - 1, argv + 1, false);
   if (cmd == "plan") return CmdWorld(argc - 1, argv + 1, true);
   if (cmd == "stage") return CmdStage(argc - 1, argv + 1);
+  if (cmd == "tally") return cli::CmdTally(argc - 1, argv + 1);
   if (cmd == "evaluate") return CmdEvaluate(argc - 1, argv + 1);
   if (cmd == "train") return CmdTrain(argc - 1, argv + 1);
   if (cmd == "select") return CmdSelect(argc - 1, argv + 1);

@@ -62,46 +62,55 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
   mk += "Z := " + bin + "\nW := " + dir + "\n\n.PHONY: all FORCE\nFORCE:\n";
   // Perception-only scenes: scenes and frames, no graph.
   const std::vector<data::SceneSpec> specs = data::ListAllScenes(cfg);
-  std::string graphs, perception_frames;
+  std::string graphs, perception_frames, all_scenes, all_frames;
   for (const auto& s : specs) {
     const std::string n = s.name;
-    mk += "$(W)/scenes/" + n + ".h5: $(W)/world.json FORCE\n\t@$(Z) stage scenes --world $(W) --scene " + n + "\n";
+    all_scenes += " $(W)/scenes/" + n + ".h5", all_frames += " $(W)/frames/" + n + ".h5";
+    mk += "$(W)/scenes/" + n + ".h5: $(W)/world.json FORCE\n\t@$(Z) stage scenes --world $(W) --scene " + n + " $(STAGE_FLAGS)\n";
     mk += "$(W)/frames/" + n + ".h5: $(W)/scenes/" + n + ".h5 FORCE\n\t@$(Z) stage render --world $(W) --scene " + n +
-          "\n";
+          " $(STAGE_FLAGS)\n";
     if (s.perception) {
       perception_frames += " $(W)/frames/" + n + ".h5";
       continue;
     }
     mk +=
-        "$(W)/graph/" + n + ".h5: $(W)/frames/" + n + ".h5 FORCE\n\t@$(Z) stage graph --world $(W) --scene " + n + "\n";
+        "$(W)/graph/" + n + ".h5: $(W)/frames/" + n + ".h5 FORCE\n\t@$(Z) stage graph --world $(W) --scene " + n + " $(STAGE_FLAGS)\n";
     graphs += " $(W)/graph/" + n + ".h5";
   }
-  mk += "$(W)/episodes.h5:" + graphs + " FORCE\n\t@$(Z) stage episodes --world $(W)\n";
+  mk += "$(W)/episodes.h5:" + graphs + " FORCE\n\t@$(Z) stage episodes --world $(W) $(STAGE_FLAGS)\n";
   mk += "all: $(W)/episodes.h5" + perception_frames + "\n\n";
+  // One target per stage over its scenes (the Makefile runs them in order
+  // with STAGE_FLAGS=--brief and tallies each into one progress line).
+  mk += ".PHONY: stage-scenes stage-render stage-graph stage-episodes stage-backbone stage-features stage-detector "
+        "stage-buffers\n";
+  mk += "stage-scenes:" + all_scenes + "\nstage-render:" + all_frames + "\nstage-graph:" + graphs +
+        "\nstage-episodes: $(W)/episodes.h5\n";
   // Perception: the backbone needs the training scenes' frames; features
   // need it and their scene's frames. The detector trains on the training
   // scenes' features (and their frames' boxes); the buffers of a scene need
   // it and the scene's features.
   // Perception-only scenes train both and have features, but no buffers.
-  std::string train_frames, train_features, per_scene, targets;
+  std::string train_frames, train_features, per_scene, targets, features, buffers;
   for (const auto& s : specs) {
     const std::string n = s.name;
     if (s.split == 0) train_frames += " $(W)/frames/" + n + ".h5", train_features += " $(W)/features/" + n + ".h5";
     per_scene += "$(W)/features/" + n + ".h5: $(W)/backbone.h5 $(W)/frames/" + n +
-                 ".h5 FORCE\n\t@$(Z) stage features --world $(W) --scene " + n + "\n";
-    targets += " $(W)/features/" + n + ".h5";
+                 ".h5 FORCE\n\t@$(Z) stage features --world $(W) --scene " + n + " $(STAGE_FLAGS)\n";
+    targets += " $(W)/features/" + n + ".h5", features += " $(W)/features/" + n + ".h5";
     if (s.perception) continue;
     per_scene += "$(W)/buffers/" + n + ".h5: $(W)/detector.h5 $(W)/features/" + n +
-                 ".h5 FORCE\n\t@$(Z) stage buffers --world $(W) --scene " + n + "\n";
-    targets += " $(W)/buffers/" + n + ".h5";
+                 ".h5 FORCE\n\t@$(Z) stage buffers --world $(W) --scene " + n + " $(STAGE_FLAGS)\n";
+    targets += " $(W)/buffers/" + n + ".h5", buffers += " $(W)/buffers/" + n + ".h5";
   }
   // BACKBONE_CONFIG / DETECTOR_CONFIG: a settings file for the stage's --config.
   mk += "$(W)/backbone.h5:" + train_frames +
-        " FORCE\n\t@$(Z) stage backbone --world $(W)$(if $(BACKBONE_CONFIG), --config $(BACKBONE_CONFIG))\n";
+        " FORCE\n\t@$(Z) stage backbone --world $(W)$(if $(BACKBONE_CONFIG), --config $(BACKBONE_CONFIG)) $(STAGE_FLAGS)\n";
   mk += "$(W)/detector.h5:" + train_features +
-        " FORCE\n\t@$(Z) stage detector --world $(W)$(if $(DETECTOR_CONFIG), --config $(DETECTOR_CONFIG))\n";
+        " FORCE\n\t@$(Z) stage detector --world $(W)$(if $(DETECTOR_CONFIG), --config $(DETECTOR_CONFIG)) $(STAGE_FLAGS)\n";
   mk += per_scene;
   mk += ".PHONY: perception\nperception:" + targets + "\n";
+  mk += "stage-backbone: $(W)/backbone.h5\nstage-features:" + features + "\nstage-detector: $(W)/detector.h5\n" +
+        "stage-buffers:" + buffers + "\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <set>
+
 #include <Eigen/Eigenvalues>
 #include <numeric>
 
@@ -102,8 +104,21 @@ TEST(Gcn, PermutationEquivariant) {
 
 TEST(Augment, SeededAndAtTheExtremes) {
   UGraph g = RandomGraph(23, 0.3, 9);
-  pipeline::Rng a(1), b(1), c(1);
-  EXPECT_EQ(boost::num_edges(DropEdges(g, 0.3, &a)), boost::num_edges(DropEdges(g, 0.3, &b)));
+  pipeline::Rng a(1), b(1), c(1), d(2);
+  // Compared by edge sets: the same seed drops the same edges, another seed others.
+  auto edges = [](const UGraph& h) {
+    std::set<std::pair<size_t, size_t>> e;
+    for (auto [it, end] = boost::edges(h); it != end; ++it) {
+      const size_t u = boost::source(*it, h), v = boost::target(*it, h);
+      e.insert({std::min(u, v), std::max(u, v)});
+    }
+    return e;
+  };
+  const auto ea = edges(DropEdges(g, 0.3, &a)), eb = edges(DropEdges(g, 0.3, &b)), ed = edges(DropEdges(g, 0.3, &d));
+  EXPECT_EQ(ea, eb);
+  EXPECT_NE(ea, ed);
+  EXPECT_LT(ea.size(), edges(g).size());
+  for (const auto& e : ea) EXPECT_TRUE(edges(g).count(e)) << "a dropped graph's edges are the graph's";
   EXPECT_EQ(boost::num_edges(DropEdges(g, 0.0, &c)), boost::num_edges(g));
   EXPECT_EQ(boost::num_edges(DropEdges(g, 1.0, &c)), 0u);
   DMat x = RandomDense(23, 40, 2);

@@ -44,7 +44,11 @@ TEST(GradCheck, McfmLossAndModifier) {
   const double z = (s(1, 0) + s(2, 0) + s(4, 0)) / 3 - (s(0, 0) + s(3, 0)) / 2;
   M a, b, c;
   EXPECT_NEAR(m.Loss(fk, p, ft, present, absent, &a, &b, &c), -std::log(1 / (1 + std::exp(-z))), 1e-12);
-  EXPECT_NEAR(pure(), -std::log(1 / (1 + std::exp(-z))), 1e-12);
+  // Its sign: with present and absent swapped the margin turns, and
+  // -ln σ(z) + ln σ(-z) = -z whatever the scores.
+  M a2, b2, c2;
+  EXPECT_NEAR(m.Loss(fk, p, ft, present, absent, &a, &b, &c) - m.Loss(fk, p, ft, absent, present, &a2, &b2, &c2), -z,
+              1e-12);
   // f_t' = f_t + f_t W3, and its gradient.
   M r = RandomMat(1, 8, 5), dft2;
   std::vector<GradCheckEntry> e2{{"ft", &ft, &dft2}};

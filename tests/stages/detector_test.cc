@@ -90,6 +90,21 @@ TEST(RepeatFactors, AreLvisFactorsOfEachImagesRarestClass) {
   EXPECT_DOUBLE_EQ(high[0], 2.0);  // sqrt(3 / 0.75)
 }
 
+// The buffers stage refuses a perception-only scene (no graph, no
+// episodes), naming it, before it reads anything.
+TEST_F(DetectorTest, BuffersRefuseAPerceptionOnlyScene) {
+  std::string dir = testing::TinyWorld("thor");
+  auto cfg = LoadWorld(dir).value();
+  const auto perception = data::ListPerceptionScenes(cfg);
+  ASSERT_FALSE(perception.empty());
+  bool skipped = true;
+  Status s = RunBuffersStage(dir, cfg, perception[0], {}, &skipped);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find(perception[0].name), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("buffers"), std::string::npos) << s.message();
+  EXPECT_FALSE(pipeline::FileExists(BuffersPath(dir, perception[0].name)));
+}
+
 TEST_F(DetectorTest, TrainingSetIsStrictlyZeroShot) {
   std::string dir = testing::TinyWorld("thor");
   auto cfg = LoadWorld(dir).value();

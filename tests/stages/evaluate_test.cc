@@ -96,9 +96,15 @@ TEST(OfflineEnv, OracleScoresFullSplAndRandomIsSeeded) {
     EXPECT_EQ(r.length, 3);
     EXPECT_DOUBLE_EQ(EpisodeSpl(r), 1.0);
   }
-  models::RandomAgent a, b;
-  auto ra = RunEpisodes(scenes, eps, &a, 4), rb = RunEpisodes(scenes, eps, &b, 4);
-  for (size_t i = 0; i < ra.size(); ++i) EXPECT_EQ(ra[i].length, rb[i].length);
+  models::RandomAgent a, b, c;
+  std::vector<data::Episode> many(40, ep);
+  auto ra = RunEpisodes(scenes, many, &a, 4), rb = RunEpisodes(scenes, many, &b, 4);
+  auto rc = RunEpisodes(scenes, many, &c, 5);
+  std::vector<int> la, lb, lc;
+  for (size_t i = 0; i < ra.size(); ++i)
+    la.push_back(ra[i].length), lb.push_back(rb[i].length), lc.push_back(rc[i].length);
+  EXPECT_EQ(la, lb);  // the same seed, the same episodes
+  EXPECT_NE(la, lc);  // another seed, other ones
 }
 
 }  // namespace
