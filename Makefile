@@ -11,7 +11,7 @@ WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 
-.PHONY: deps build test test-unit check smoke demo world world-plan perception bench clean golden-update asan lint format
+.PHONY: deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
@@ -51,6 +51,11 @@ world: world-plan
 
 perception: world
 	@$(foreach s,$(PERCEPTION_STAGES),$(call run-stage,$(s)) &&) true
+
+# The unlabeled-object pretraining (issue 28): the TFG's known-class crops so far.
+PRETRAIN_STAGES := crops
+pretrain: perception
+	@$(foreach s,$(PRETRAIN_STAGES),$(call run-stage,$(s)) &&) true
 
 # The main job: world, perception, the Baseline trained with the profile's
 # budget (resumes if interrupted), the best checkpoint on val, then test once.

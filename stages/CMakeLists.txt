@@ -21,6 +21,7 @@ add_library(zsnav_stages STATIC
   perception/perception_common.cc
   perception/perception_settings.cc
   perception/perception_stages.cc
+  pretrain/crops_stage.cc
   world/episodes_stage.cc
   world/graph_stage.cc
   world/render_stage.cc

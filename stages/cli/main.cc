@@ -12,6 +12,7 @@
 #include "data/catalog/catalog.h"
 #include "data/world/world_config.h"
 #include "stages/cli/tally.h"
+#include "stages/pretrain/crops_stage.h"
 #include "models/nav/registry.h"
 #include "pipeline/json_config.h"
 #include "pipeline/progress.h"
@@ -33,7 +34,7 @@ const char* kUsage =
     "  world     build a world: scenes, render, graph, episodes (resumable)\n"
     "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
     "  stage     run one stage: scenes|render|graph|features|buffers --scene NAME, or\n"
-    "            episodes|backbone|detector\n"
+    "            episodes|backbone|detector|crops\n"
     "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
     "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
     "  train     A3C training of a navigation agent (--model) on a world's training scenes (resumable)\n"
@@ -133,12 +134,12 @@ int CmdWorld(int argc, char** argv, bool plan_only) {
 }
 
 int CmdStage(int argc, char** argv) {
-  po::options_description d("zsnav stage <scenes|render|graph|features|episodes|backbone>");
+  po::options_description d("zsnav stage <scenes|render|graph|episodes|backbone|features|detector|buffers|crops>");
   d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
       "world", po::value<std::string>(), "world folder (holds world.json)")(
       "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date")(
-      "config", po::value<std::string>(), "backbone | detector: JSON file of settings overrides (unknown keys are errors)")(
-      "print-config", "backbone | detector: print the resolved settings as JSON and exit")(
+      "config", po::value<std::string>(), "backbone | detector | crops: JSON file of settings overrides (unknown keys are errors)")(
+      "print-config", "backbone | detector | crops: print the resolved settings as JSON and exit")(
       "brief", "print one line to stdout, '<stage> <item> made|up-to-date', and no progress (world.mk under make)");
   po::positional_options_description pos;
   pos.add("stage", 1);
@@ -152,7 +153,7 @@ int CmdStage(int argc, char** argv) {
   if (!cfg.ok()) return Fail(cfg.status());
   // Brief: per-item progress only for the long whole-world stages, once a minute.
   const bool brief = vm.count("brief");
-  const bool long_stage = stage == "backbone" || stage == "detector";
+  const bool long_stage = stage == "backbone" || stage == "detector" || stage == "crops";
   pipeline::StderrProgress progress(stage, stage == "render" ? "frames" : long_stage ? "steps" : "items",
                                     brief ? 60.0 : 2.0);
   pipeline::SilentProgress silent;
@@ -164,6 +165,16 @@ int CmdStage(int argc, char** argv) {
   std::string what = stage;
   if (stage == "episodes") {
     s = stages::RunEpisodesStage(dir, cfg.value(), opt, &skipped);
+  } else if (stage == "crops") {
+    stages::CropsSettings cs = stages::CropsFor(cfg.value());
+    if (vm.count("config")) {
+      const std::string path = vm["config"].as<std::string>();
+      auto j = pipeline::ReadJsonFile(path);
+      if (!j.ok()) return Fail(j.status());
+      if (Status m = cs.MergeJson(j.value(), path); !m.ok()) return Fail(m);
+    }
+    if (vm.count("print-config")) return std::printf("%s\n", cs.ToJson().dump(2).c_str()), 0;
+    s = stages::RunCropsStage(dir, cfg.value(), cs, opt, &skipped);
   } else if (stage == "backbone" || stage == "detector") {
     const std::string config = vm.count("config") ? vm["config"].as<std::string>() : "";
     if (stage == "backbone") {
@@ -179,7 +190,8 @@ int CmdStage(int argc, char** argv) {
     }
   } else {
     if (vm.count("config") || vm.count("print-config"))
-      return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone and detector stages"));
+      return Fail(
+          Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone, detector and crops stages"));
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
     if (!spec.ok()) return Fail(spec.status());

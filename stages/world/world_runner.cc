@@ -107,10 +107,12 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
         " FORCE\n\t@$(Z) stage backbone --world $(W)$(if $(BACKBONE_CONFIG), --config $(BACKBONE_CONFIG)) $(STAGE_FLAGS)\n";
   mk += "$(W)/detector.h5:" + train_features +
         " FORCE\n\t@$(Z) stage detector --world $(W)$(if $(DETECTOR_CONFIG), --config $(DETECTOR_CONFIG)) $(STAGE_FLAGS)\n";
+  mk += "$(W)/crops.h5:" + train_frames + " FORCE\n\t@$(Z) stage crops --world $(W)" +
+        "$(if $(CROPS_CONFIG), --config $(CROPS_CONFIG)) $(STAGE_FLAGS)\n";
   mk += per_scene;
   mk += ".PHONY: perception\nperception:" + targets + "\n";
   mk += "stage-backbone: $(W)/backbone.h5\nstage-features:" + features + "\nstage-detector: $(W)/detector.h5\n" +
-        "stage-buffers:" + buffers + "\n";
+        "stage-buffers:" + buffers + "\nstage-crops: $(W)/crops.h5\n.PHONY: stage-crops\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

@@ -1,0 +1,215 @@
+#include "stages/pretrain/crops_stage.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <tuple>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "data/catalog/catalog.h"
+#include "pipeline/artifact.h"
+#include "pipeline/h5.h"
+#include "pipeline/rng.h"
+#include "stages/perception/perception_common.h"
+
+namespace zsnav::stages {
+
+using pipeline::Dims;
+using pipeline::H5File;
+using pipeline::Json;
+
+CropsSettings CropsSettings::ForProfile(const std::string& profile) {
+  CropsSettings s;
+  if (profile == "paper") {
+    s.side = 64, s.min_pixels = 400, s.max_per_class = 2000;
+  } else if (profile == "default") {
+    s.side = 32, s.min_pixels = 100, s.max_per_class = 1000;
+  } else {  // tiny
+    s.side = 16, s.min_pixels = 40, s.max_per_class = 200;
+  }
+  return s;
+}
+
+Status CropsSettings::MergeJson(const Json& j, const std::string& where) {
+  if (!j.is_object()) return Status::InvalidArgument(where + ": expected a JSON object of crops settings");
+  pipeline::JsonFields f(j, where);
+  f.Get("side", &side), f.Get("min_pixels", &min_pixels), f.Get("max_per_class", &max_per_class);
+  f.Get("background", &background), f.Get("margin", &margin), f.Get("sheet_columns", &sheet_columns);
+  ZSNAV_RETURN_IF_ERROR(f.Finish());
+  std::string err;
+  if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
+  return Status::Ok();
+}
+
+Json CropsSettings::ToJson() const {
+  return {{"side", side},         {"min_pixels", min_pixels}, {"max_per_class", max_per_class},
+          {"background", background}, {"margin", margin},     {"sheet_columns", sheet_columns}};
+}
+
+bool CropsSettings::Validate(std::string* e) const {
+  auto range = [&](const char* field, double v, double lo, double hi) {
+    if (v >= lo && v <= hi) return true;
+    char b[160];
+    std::snprintf(b, sizeof(b), "%s: expected %g..%g, got %g", field, lo, hi, v);
+    *e = b;
+    return false;
+  };
+  return range("side", side, 4, 512) && range("min_pixels", min_pixels, 1, 1 << 24) &&
+         range("max_per_class", max_per_class, 1, 1 << 24) && range("background", background, 0, 255) &&
+         range("margin", margin, 0, 2) && range("sheet_columns", sheet_columns, 1, 64);
+}
+
+std::string CropsPath(const std::string& dir) { return dir + "/crops.h5"; }
+std::string CropSheetPath(const std::string& dir, const std::string& class_name) {
+  return dir + "/crops/" + class_name + ".png";
+}
+
+namespace {
+
+struct Candidate {
+  int scene = 0, state = 0, id = 0, cls = 0, pixels = 0;
+  int box[4] = {0, 0, 0, 0};  // x0, y0, x1, y1, inclusive
+};
+
+// The instance's pixels in a square around its box (grown by `margin`), the
+// rest `background`, resized to side × side (area averaging).
+void CutCrop(const uint8_t* rgb, const uint16_t* mask, int H, int W, const Candidate& c, const CropsSettings& cs,
+             uint8_t* out) {
+  const int w = c.box[2] - c.box[0] + 1, h = c.box[3] - c.box[1] + 1;
+  const int side = std::max(1, int(std::ceil(std::max(w, h) * (1 + cs.margin))));
+  const int x0 = (c.box[0] + c.box[2] + 1) / 2 - side / 2, y0 = (c.box[1] + c.box[3] + 1) / 2 - side / 2;
+  cv::Mat square(side, side, CV_8UC3, cv::Scalar::all(cs.background));
+  for (int y = 0; y < side; ++y)
+    for (int x = 0; x < side; ++x) {
+      const int fx = x0 + x, fy = y0 + y;
+      if (fx < 0 || fy < 0 || fx >= W || fy >= H || mask[size_t(fy) * W + fx] != c.id) continue;
+      for (int k = 0; k < 3; ++k) square.at<cv::Vec3b>(y, x)[k] = rgb[(size_t(fy) * W + fx) * 3 + k];
+    }
+  cv::Mat small(cs.side, cs.side, CV_8UC3, out);
+  cv::resize(square, small, cv::Size(cs.side, cs.side), 0, 0, cv::INTER_AREA);
+}
+
+// Up to 8 rows of `columns` crops of one class, written atomically.
+Status WriteSheet(const std::string& path, const std::vector<const uint8_t*>& crops, const CropsSettings& cs) {
+  const int n = std::min<int>(int(crops.size()), 8 * cs.sheet_columns), s = cs.side;
+  const int cols = std::min(n, cs.sheet_columns), rows = (n + cols - 1) / cols;
+  cv::Mat sheet(rows * s, cols * s, CV_8UC3, cv::Scalar::all(cs.background));
+  for (int i = 0; i < n; ++i) {
+    cv::Mat rgb(s, s, CV_8UC3, const_cast<uint8_t*>(crops[size_t(i)])), bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    bgr.copyTo(sheet(cv::Rect((i % cols) * s, (i / cols) * s, s, s)));
+  }
+  const std::string folder = path.substr(0, path.rfind('/'));
+  if (!pipeline::MakeDirs(folder)) return Status::IoError("cannot create " + folder);
+  const std::string partial = path + ".partial.png";
+  if (!cv::imwrite(partial, sheet)) return Status::IoError("cannot write " + partial);
+  if (std::rename(partial.c_str(), path.c_str()) != 0) return Status::IoError("cannot rename " + partial);
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status RunCropsStage(const std::string& dir, const data::WorldConfig& cfg, const CropsSettings& cs,
+                     const StageOptions& opt, bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "crops"));
+  std::string invalid;
+  if (!cs.Validate(&invalid)) return Status::InvalidArgument("crops settings: " + invalid);
+  const data::Catalog& cat = data::Catalog::Embedded();
+  WorldPaths w{dir};
+  pipeline::Provenance p;
+  p.stage = "crops";
+  p.schema_version = kCropsSchema;
+  p.config_json = cs.ToJson().dump();
+  p.inputs["seed"] = std::to_string(cfg.seed);
+  p.inputs["catalog"] = cat.hash();
+  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
+    auto fi = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
+    if (!fi.ok()) return fi.status();
+    p.inputs["frames/" + spec.name] = fi.value().fingerprint;
+  }
+  *skipped = !opt.force && pipeline::IsUpToDate(CropsPath(dir), p);
+  if (*skipped) return Status::Ok();
+
+  // Every known-class instance seen large enough in a training frame.
+  const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
+  std::map<int, std::vector<Candidate>> by_class;
+  std::vector<std::string> scenes;
+  ZSNAV_RETURN_IF_ERROR(ForEachLabelledFrame(dir, cfg, 0, true, &scenes, [&](const LabelledFrame& f) {
+    for (const FrameObject& o : f.objects) {
+      if (o.pixels < cs.min_pixels || cat.Kind(cfg.family, o.cls) != data::TargetKind::kKnown) continue;
+      Candidate c;
+      c.scene = f.scene, c.state = f.state, c.id = o.id, c.cls = o.cls, c.pixels = o.pixels;
+      std::copy(o.bbox, o.bbox + 4, c.box);
+      by_class[o.cls].push_back(c);
+    }
+  }));
+  // A seeded draw of at most max_per_class per class, then in reading order.
+  std::vector<Candidate> chosen;
+  for (int cls : known) {
+    auto& v = by_class[cls];
+    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "crops/" + cat.cls(cls).name, 0));
+    for (size_t i = v.size(); i > 1; --i) std::swap(v[i - 1], v[rng.Below(i)]);
+    if (int(v.size()) > cs.max_per_class) v.resize(size_t(cs.max_per_class));
+    std::stable_sort(v.begin(), v.end(), [](const Candidate& a, const Candidate& b) {
+      return std::tie(a.scene, a.state, a.id) < std::tie(b.scene, b.state, b.id);
+    });
+    chosen.insert(chosen.end(), v.begin(), v.end());
+  }
+  if (chosen.empty()) return Status::DataError(dir + ": no known-class instance of at least " +
+                                               std::to_string(cs.min_pixels) + " pixels in the training frames");
+  const int H = cfg.image_height, W = cfg.image_width, S = cs.side, A = cat.num_attributes();
+  const size_t crop_bytes = size_t(S) * S * 3;
+  std::vector<uint8_t> images(chosen.size() * crop_bytes), attributes(chosen.size() * size_t(A));
+  std::vector<int32_t> cls(chosen.size()), source(chosen.size() * 3), pixels(chosen.size());
+  std::vector<uint8_t> rgb(size_t(H) * W * 3);
+  std::vector<uint16_t> mask(size_t(H) * W);
+  std::vector<H5File> frames;
+  for (const auto& n : scenes) {
+    auto f = H5File::Open(w.frames(n));
+    if (!f.ok()) return f.status();
+    frames.push_back(std::move(f.value()));
+  }
+  int loaded_scene = -1, loaded_state = -1;
+  for (size_t i = 0; i < chosen.size(); ++i) {
+    const Candidate& c = chosen[i];
+    if (c.scene != loaded_scene || c.state != loaded_state) {
+      const H5File& f = frames[size_t(c.scene)];
+      ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/rgb", hsize_t(c.state), Dims{1, hsize_t(H), hsize_t(W), 3}, rgb.data()));
+      ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/instance", hsize_t(c.state), Dims{1, hsize_t(H), hsize_t(W)}, mask.data()));
+      loaded_scene = c.scene, loaded_state = c.state;
+    }
+    CutCrop(rgb.data(), mask.data(), H, W, c, cs, &images[i * crop_bytes]);
+    cls[i] = c.cls, pixels[i] = c.pixels;
+    source[3 * i] = c.scene, source[3 * i + 1] = c.state, source[3 * i + 2] = c.id;
+    std::copy(cat.cls(c.cls).attributes.begin(), cat.cls(c.cls).attributes.end(), &attributes[i * size_t(A)]);
+    if (opt.progress) opt.progress->Update(int64_t(i + 1), int64_t(chosen.size()));
+  }
+  // The sheets first: crops.h5, written last, says the stage is complete.
+  for (int k : known) {
+    std::vector<const uint8_t*> of;
+    for (size_t i = 0; i < chosen.size(); ++i)
+      if (cls[i] == k) of.push_back(&images[i * crop_bytes]);
+    if (!of.empty()) ZSNAV_RETURN_IF_ERROR(WriteSheet(CropSheetPath(dir, cat.cls(k).name), of, cs));
+  }
+  pipeline::ArtifactWriter aw;
+  ZSNAV_RETURN_IF_ERROR(aw.Open(CropsPath(dir), p));
+  const hsize_t N = chosen.size();
+  pipeline::DatasetOptions o;
+  o.chunk = {std::min<hsize_t>(N, 256), hsize_t(S), hsize_t(S), 3};
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/images", Dims{N, hsize_t(S), hsize_t(S), 3}, images.data(), o));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/class", cls));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/attributes", Dims{N, hsize_t(A)}, attributes.data()));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/source", Dims{N, 3}, source.data()));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/pixels", pixels));
+  std::string names;
+  for (const auto& n : scenes) names += (names.empty() ? "" : ",") + n;
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "scenes", names));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "side", int64_t{S}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "background", int64_t{cs.background}));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/images", "layout", std::string("(N, side, side, 3) RGB")));
+  return aw.Commit();
+}
+
+}  // namespace zsnav::stages
