@@ -25,4 +25,8 @@ add_library(zsnav_data STATIC
 )
 target_include_directories(zsnav_data PUBLIC ${PROJECT_SOURCE_DIR})
 target_include_directories(zsnav_data SYSTEM PRIVATE ${OSMESA_INCLUDE_DIR})
-target_link_libraries(zsnav_data PUBLIC zsnav_pipeline Eigen3::Eigen PRIVATE Ceres::ceres ${OSMESA_LIBRARY})
+# Ceres: its headers here, its library at the very end of every link line
+# (pipeline/CMakeLists.txt says why).
+target_include_directories(zsnav_data SYSTEM PRIVATE $<TARGET_PROPERTY:Ceres::ceres,INTERFACE_INCLUDE_DIRECTORIES>)
+target_compile_definitions(zsnav_data PRIVATE $<TARGET_PROPERTY:Ceres::ceres,INTERFACE_COMPILE_DEFINITIONS>)
+target_link_libraries(zsnav_data PUBLIC zsnav_pipeline Eigen3::Eigen PRIVATE ${OSMESA_LIBRARY})

@@ -9,6 +9,7 @@ add_library(zsnav_models STATIC
   nn/detection.cc
   perception/augment.cc
   perception/darknet_export.cc
+  perception/detector.cc
   perception/detector_metrics.cc
   perception/torchvision_io.cc
 )
