@@ -15,6 +15,7 @@
 #include "stages/pretrain/crops_stage.h"
 #include "models/nav/registry.h"
 #include "pipeline/json_config.h"
+#include "pipeline/settings_check.h"
 #include "pipeline/progress.h"
 #include "stages/bench/bench.h"
 #include "stages/eval/evaluate.h"
@@ -78,12 +79,7 @@ pipeline::StatusOr<data::WorldConfig> WorldFromFlags(const po::variables_map& vm
   if (!c.ok()) return c.status();
   data::WorldConfig cfg = c.value();
   cfg.seed = vm["seed"].as<uint64_t>();
-  if (vm.count("config")) {
-    const std::string path = vm["config"].as<std::string>();
-    auto j = pipeline::ReadJsonFile(path);
-    if (!j.ok()) return j.status();
-    ZSNAV_RETURN_IF_ERROR(cfg.MergeJson(j.value(), path));
-  }
+  if (vm.count("config")) ZSNAV_RETURN_IF_ERROR(pipeline::MergeJsonFile(&cfg, vm["config"].as<std::string>()));
   std::string err;
   if (!cfg.Validate(&err)) return Status::InvalidArgument("world config: " + err);
   return cfg;
@@ -167,12 +163,8 @@ int CmdStage(int argc, char** argv) {
     s = stages::RunEpisodesStage(dir, cfg.value(), opt, &skipped);
   } else if (stage == "crops") {
     stages::CropsSettings cs = stages::CropsFor(cfg.value());
-    if (vm.count("config")) {
-      const std::string path = vm["config"].as<std::string>();
-      auto j = pipeline::ReadJsonFile(path);
-      if (!j.ok()) return Fail(j.status());
-      if (Status m = cs.MergeJson(j.value(), path); !m.ok()) return Fail(m);
-    }
+    if (vm.count("config"))
+      if (Status m = pipeline::MergeJsonFile(&cs, vm["config"].as<std::string>()); !m.ok()) return Fail(m);
     if (vm.count("print-config")) return std::printf("%s\n", cs.ToJson().dump(2).c_str()), 0;
     s = stages::RunCropsStage(dir, cfg.value(), cs, opt, &skipped);
   } else if (stage == "backbone" || stage == "detector") {

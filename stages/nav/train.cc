@@ -8,6 +8,7 @@
 
 #include "models/nav/registry.h"
 #include "pipeline/artifact.h"
+#include "pipeline/settings_check.h"
 #include "stages/nav/hogwild.h"
 #include "stages/world/world_stages.h"
 
@@ -30,11 +31,7 @@ pipeline::StatusOr<TrainSettings> ResolveTrainSettings(const data::WorldConfig& 
   auto s = TrainSettings::ForProfile(cfg.profile, opt.model);
   if (!s.ok()) return s.status();
   TrainSettings t = s.value();
-  if (!opt.config.empty()) {
-    auto j = pipeline::ReadJsonFile(opt.config);
-    if (!j.ok()) return j.status();
-    ZSNAV_RETURN_IF_ERROR(t.MergeJson(j.value(), opt.config));
-  }
+  ZSNAV_RETURN_IF_ERROR(pipeline::MergeJsonFile(&t, opt.config));
   if (opt.steps) t.steps = *opt.steps;
   if (opt.envs) t.envs = *opt.envs;
   if (opt.rollout) t.rollout = *opt.rollout;

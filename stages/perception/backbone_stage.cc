@@ -118,11 +118,7 @@ Status RunBackboneStage(const std::string& dir, const data::WorldConfig& cfg, co
   p.schema_version = kBackboneSchema;
   p.config_json = BackboneConfigJson(bs, K);
   p.inputs["seed"] = std::to_string(cfg.seed);
-  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
-    auto fi = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
-    if (!fi.ok()) return fi.status();
-    p.inputs["frames/" + spec.name] = fi.value().fingerprint;
-  }
+  ZSNAV_RETURN_IF_ERROR(AddTrainingFrames(dir, cfg, &p));
   *skipped = !opt.force && pipeline::IsUpToDate(BackbonePath(dir), p);
   if (*skipped) return Status::Ok();
 

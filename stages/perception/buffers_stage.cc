@@ -39,7 +39,7 @@ Status RunBuffersStage(const std::string& dir, const data::WorldConfig& cfg, con
   H5File& ff = fd.value().file;
   auto ri = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
   if (!ri.ok()) return ri.status();
-  auto trained = TrainedDetectorSettings(dir, cfg);
+  auto trained = TrainedDetectorSettings(dir, cfg, di.value());
   if (!trained.ok()) return trained.status();
   const DetectorSettings& ds = trained.value();
   pipeline::Provenance p;

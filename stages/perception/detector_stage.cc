@@ -407,15 +407,20 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir) {
 }
 
 StatusOr<DetectorSettings> TrainedDetectorSettings(const std::string& dir, const data::WorldConfig& cfg) {
-  DetectorSettings ds = DetectorFor(cfg);
   auto info = pipeline::CheckArtifact(DetectorPath(dir), "detector", kDetectorSchema);
   if (!info.ok()) return info.status();
+  return TrainedDetectorSettings(dir, cfg, info.value());
+}
+
+StatusOr<DetectorSettings> TrainedDetectorSettings(const std::string& dir, const data::WorldConfig& cfg,
+                                                  const pipeline::ArtifactInfo& detector) {
+  DetectorSettings ds = DetectorFor(cfg);
   Json j;
   try {
-    j = Json::parse(info.value().config_json);
+    j = Json::parse(detector.config_json);
   } catch (const std::exception& e) {
-    return Status::DataError(DetectorPath(dir) + ": zsnav_config: expected JSON, found an unreadable value (" +
-                             e.what() + ")");
+    return Status::DataError(DetectorPath(dir) + ": zsnav_config: expected JSON, found an unreadable value (" + e.what() +
+                             ")");
   }
   try {
     if (j.contains("min_pixels")) ds.min_pixels = j["min_pixels"].get<int>();
@@ -423,7 +428,7 @@ StatusOr<DetectorSettings> TrainedDetectorSettings(const std::string& dir, const
     if (j.contains("queries")) ds.net.queries = j["queries"].get<int>();
   } catch (const std::exception& e) {
     return Status::DataError(DetectorPath(dir) + ": zsnav_config: min_pixels / present_threshold / queries: expected "
-                             "numbers, found " + info.value().config_json);
+                             "numbers, found " + detector.config_json);
   }
   return ds;
 }

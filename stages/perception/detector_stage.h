@@ -45,5 +45,8 @@ StatusOr<models::Detector<float>> LoadDetector(const std::string& dir);
 // them (min_pixels, present_threshold, queries): the profile's, overridden
 // by what the file records.
 StatusOr<DetectorSettings> TrainedDetectorSettings(const std::string& dir, const data::WorldConfig& cfg);
+// The same from detector.h5's provenance, already checked by the caller.
+StatusOr<DetectorSettings> TrainedDetectorSettings(const std::string& dir, const data::WorldConfig& cfg,
+                                                  const pipeline::ArtifactInfo& detector);
 
 }  // namespace zsnav::stages

@@ -140,6 +140,16 @@ std::vector<BestQuery> BestPerClass(const models::Detector<float>::Output& o, co
   return best;
 }
 
+Status AddTrainingFrames(const std::string& dir, const data::WorldConfig& cfg, pipeline::Provenance* p) {
+  const WorldPaths w{dir};
+  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
+    auto fi = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
+    if (!fi.ok()) return fi.status();
+    p->inputs["frames/" + spec.name] = fi.value().fingerprint;
+  }
+  return Status::Ok();
+}
+
 Status ForEachLabelledFrame(const std::string& dir, const data::WorldConfig& cfg, int split, bool with_perception,
                             std::vector<std::string>* scenes, const std::function<void(const LabelledFrame&)>& fn) {
   WorldPaths w{dir};

@@ -68,6 +68,10 @@ struct LabelledFrame {
 Status ForEachLabelledFrame(const std::string& dir, const data::WorldConfig& cfg, int split, bool with_perception,
                             std::vector<std::string>* scenes, const std::function<void(const LabelledFrame&)>& fn);
 
+// Records the frames of every training scene (ListPerceptionTrainingScenes)
+// among p's inputs, "frames/<scene>" -> fingerprint, after checking each.
+Status AddTrainingFrames(const std::string& dir, const data::WorldConfig& cfg, pipeline::Provenance* p);
+
 // A file derived from an upstream artifact of the world (features and the
 // detector from the backbone, buffers from the detector), opened after
 // checking it was made from the current one; the refusal names both (their

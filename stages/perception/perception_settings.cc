@@ -1,8 +1,6 @@
 #include "stages/perception/perception_settings.h"
 
-#include <cmath>
-#include <cstdio>
-#include <type_traits>
+#include "pipeline/settings_check.h"
 
 namespace zsnav::stages {
 
@@ -11,43 +9,11 @@ using pipeline::Status;
 
 namespace {
 
-// Validate's checks: each names the field, the value and the range.
-struct Checker {
-  std::string* error;
-  bool ok = true;
-  template <typename T>
-  void Range(const char* field, T v, T lo, T hi) {
-    if (ok && !(v >= lo && v <= hi))
-      Fail(std::string(field) + ": expected " + Num(lo) + ".." + Num(hi) + ", got " + Num(v));
-  }
-  // lo < v <= hi (a rate or a fraction that must not be 0).
-  void Open(const char* field, double v, double lo, double hi) {
-    if (ok && !(v > lo && v <= hi))
-      Fail(std::string(field) + ": expected in (" + Num(lo) + ", " + Num(hi) + "], got " + Num(v));
-  }
-  void Fail(const std::string& m) {
-    ok = false;
-    *error = m;
-  }
-  template <typename T>
-  static std::string Num(T v) {
-    if constexpr (std::is_integral_v<T>) {
-      return std::to_string(v);
-    } else {
-      char b[32];
-      std::snprintf(b, sizeof(b), "%g", double(v));
-      return b;
-    }
-  }
-};
+using Checker = pipeline::RangeCheck;
 
 template <typename S>
 pipeline::StatusOr<S> Resolve(S s, const std::string& config_path, const char* what) {
-  if (!config_path.empty()) {
-    auto j = pipeline::ReadJsonFile(config_path);
-    if (!j.ok()) return j.status();
-    ZSNAV_RETURN_IF_ERROR(s.MergeJson(j.value(), config_path));
-  }
+  ZSNAV_RETURN_IF_ERROR(pipeline::MergeJsonFile(&s, config_path));
   std::string err;
   if (!s.Validate(&err)) return Status::InvalidArgument(std::string(what) + " settings: " + err);
   return s;

@@ -12,6 +12,7 @@
 #include "pipeline/artifact.h"
 #include "pipeline/h5.h"
 #include "pipeline/rng.h"
+#include "pipeline/settings_check.h"
 #include "stages/perception/perception_common.h"
 
 namespace zsnav::stages {
@@ -49,16 +50,14 @@ Json CropsSettings::ToJson() const {
 }
 
 bool CropsSettings::Validate(std::string* e) const {
-  auto range = [&](const char* field, double v, double lo, double hi) {
-    if (v >= lo && v <= hi) return true;
-    char b[160];
-    std::snprintf(b, sizeof(b), "%s: expected %g..%g, got %g", field, lo, hi, v);
-    *e = b;
-    return false;
-  };
-  return range("side", side, 4, 512) && range("min_pixels", min_pixels, 1, 1 << 24) &&
-         range("max_per_class", max_per_class, 1, 1 << 24) && range("background", background, 0, 255) &&
-         range("margin", margin, 0, 2) && range("sheet_columns", sheet_columns, 1, 64);
+  pipeline::RangeCheck c{e};
+  c.Range("side", side, 4, 512);
+  c.Range("min_pixels", min_pixels, 1, 1 << 24);
+  c.Range("max_per_class", max_per_class, 1, 1 << 24);
+  c.Range("background", background, 0, 255);
+  c.Range("margin", margin, 0.0, 2.0);
+  c.Range("sheet_columns", sheet_columns, 1, 64);
+  return c.ok;
 }
 
 std::string CropsPath(const std::string& dir) { return dir + "/crops.h5"; }
@@ -124,11 +123,7 @@ Status RunCropsStage(const std::string& dir, const data::WorldConfig& cfg, const
   p.config_json = cs.ToJson().dump();
   p.inputs["seed"] = std::to_string(cfg.seed);
   p.inputs["catalog"] = cat.hash();
-  for (const auto& spec : data::ListPerceptionTrainingScenes(cfg)) {
-    auto fi = pipeline::CheckArtifact(w.frames(spec.name), "render", kFramesSchema);
-    if (!fi.ok()) return fi.status();
-    p.inputs["frames/" + spec.name] = fi.value().fingerprint;
-  }
+  ZSNAV_RETURN_IF_ERROR(AddTrainingFrames(dir, cfg, &p));
   *skipped = !opt.force && pipeline::IsUpToDate(CropsPath(dir), p);
   if (*skipped) return Status::Ok();
 
