@@ -29,7 +29,6 @@ const Material kMaterials[] = {
     {"leather", {0.36f, 0.21f, 0.12f}, 0.05f, 0, Pattern::kSpeckle, 0.35f},
     {"stone", {0.58f, 0.58f, 0.55f}, 0.06f, 0, Pattern::kSpeckle, 0.3f},
     {"organic", {0.72f, 0.36f, 0.14f}, 0.10f, 0, Pattern::kSpeckle, 0.3f},
-    {"wax", {0.95f, 0.84f, 0.88f}, 0.04f, 0, Pattern::kSolid, 0.45f},
 };
 
 std::array<float, 3> HsvToRgb(float h, float s, float v) {

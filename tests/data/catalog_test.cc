@@ -140,20 +140,34 @@ Eigen::VectorXd ClassStats(const Catalog& c, const ClassDef& cls, int instances)
   return s / instances;
 }
 
-// The zero-shot premise: a ridge regression from attributes to appearance,
-// fitted on known and unknown classes only, predicts the unseen classes
-// far better than chance (a random training class's appearance).
-TEST(Catalog, AttributesPredictUnseenAppearance) {
+// The generator learns what an attribute looks like from KNOWN classes only,
+// so every attribute of an unknown or unseen class has a known holder.
+TEST(Catalog, EveryUnlabeledAttributeHasAKnownHolder) {
   const Catalog& c = Catalog::Embedded();
   for (const char* fam : {"thor", "robothor"}) {
-    std::vector<int> train, test;
+    std::vector<uint8_t> held(size_t(c.num_attributes()), 0);
+    for (int id : c.Targets(fam, TargetKind::kKnown))
+      for (int a = 0; a < c.num_attributes(); ++a) held[size_t(a)] |= c.cls(id).attributes[size_t(a)];
+    for (TargetKind k : {TargetKind::kUnknown, TargetKind::kUnseen})
+      for (int id : c.Targets(fam, k))
+        for (int a = 0; a < c.num_attributes(); ++a)
+          EXPECT_TRUE(!c.cls(id).Has(a) || held[size_t(a)])
+              << fam << " " << c.cls(id).name << ": '" << c.attribute_names()[size_t(a)] << "' has no known holder";
+  }
+}
+
+// The zero-shot premise: a ridge regression from attributes to appearance,
+// fitted on what training sees (known and unknown targets and the context
+// classes), predicts each unseen class better than chance (a random training
+// class's appearance), class by class so that no good class hides a bad one.
+TEST(Catalog, AttributesPredictEachUnseenAppearance) {
+  const Catalog& c = Catalog::Embedded();
+  for (const char* fam : {"thor", "robothor"}) {
+    std::vector<int> train;
     for (int k = 0; k < 2; ++k)
       for (int id : c.Targets(fam, TargetKind(k))) train.push_back(id);
-    // Context classes (furniture, structure) carry attributes too and are
-    // seen in training scenes; unseen classes never are.
     for (const auto& cls : c.classes())
       if (c.Kind(fam, cls.id) == TargetKind::kNone && cls.kind != "structure") train.push_back(cls.id);
-    for (int id : c.Targets(fam, TargetKind::kUnseen)) test.push_back(id);
     const int A = c.num_attributes();
     Eigen::MatrixXd X(train.size(), A + 1), Y(train.size(), 8);
     for (size_t i = 0; i < train.size(); ++i) {
@@ -163,17 +177,17 @@ TEST(Catalog, AttributesPredictUnseenAppearance) {
     }
     Eigen::MatrixXd W =
         (X.transpose() * X + 0.3 * Eigen::MatrixXd::Identity(A + 1, A + 1)).ldlt().solve(X.transpose() * Y);
-    double err = 0, chance = 0;
-    for (int id : test) {
+    for (int id : c.Targets(fam, TargetKind::kUnseen)) {
       Eigen::VectorXd x(A + 1);
       for (int a = 0; a < A; ++a) x[a] = c.cls(id).attributes[size_t(a)];
       x[A] = 1;
       Eigen::VectorXd truth = ClassStats(c, c.cls(id), 30);
-      err += (W.transpose() * x - truth).squaredNorm();
+      double err = (W.transpose() * x - truth).squaredNorm(), chance = 0;
       for (long i = 0; i < Y.rows(); ++i) chance += (Y.row(i).transpose() - truth).squaredNorm() / double(Y.rows());
+      std::printf("%s %-12s error %.4f vs chance %.4f (ratio %.2f)\n", fam, c.cls(id).name.c_str(), err, chance,
+                  err / chance);
+      EXPECT_LT(err, 0.5 * chance) << fam << " " << c.cls(id).name;
     }
-    std::printf("%s: attribute predictor error %.4f vs chance %.4f (ratio %.2f)\n", fam, err, chance, err / chance);
-    EXPECT_LT(err, 0.5 * chance) << fam;
   }
 }
 
