@@ -1,9 +1,11 @@
 // DDPM (Ho et al. 2020) for the TFG: the linear β schedule, forward noising
-// x_t = sqrt(ᾱ_t) x_0 + sqrt(1 − ᾱ_t) ε, and the noise-prediction loss
+// x_t = sqrt(ᾱ_t) x_0 + sqrt(1 − ᾱ_t) ε, the noise-prediction loss
 // ‖ε_θ(x_t, t) − ε‖² (mean), whose gradient w.r.t. the prediction drives
-// the denoiser's Backward.
+// the denoiser's Backward, and respaced deterministic sampling (DDIM,
+// Song et al. 2021, η = 0).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -35,6 +37,29 @@ class DdpmSchedule {
  private:
   std::vector<double> betas_, alpha_bar_;
 };
+
+// `steps` timesteps of [0, T) evenly spaced, descending from T − 1 to 0.
+inline std::vector<int> RespacedSteps(int T, int steps) {
+  steps = std::max(1, std::min(steps, T));
+  std::vector<int> ts;
+  for (int i = 0; i < steps; ++i) {
+    const int t = steps == 1 ? T - 1 : int(std::lround(double(T - 1) * (steps - 1 - i) / (steps - 1)));
+    if (ts.empty() || t != ts.back()) ts.push_back(t);
+  }
+  return ts;
+}
+
+// One DDIM step (η = 0) from x_t (ᾱ_t = ab) to the previous kept step
+// (ᾱ = ab_prev; 1 after the last): x̂_0 from the predicted noise, clipped to
+// [−1, 1], the noise recomputed from the clipped x̂_0, then
+// x = sqrt(ab_prev) x̂_0 + sqrt(1 − ab_prev) ε.
+template <typename S>
+void DdimStep(Mat<S>* x, const Mat<S>& eps, double ab, double ab_prev) {
+  const S sa = S(std::sqrt(ab)), sb = S(std::sqrt(1 - ab));
+  Mat<S> x0 = ((*x - sb * eps) / sa).cwiseMax(S(-1)).cwiseMin(S(1));
+  Mat<S> e = (*x - sa * x0) / std::max(sb, S(1e-12));
+  *x = S(std::sqrt(ab_prev)) * x0 + S(std::sqrt(1 - ab_prev)) * e;
+}
 
 // The DDPM training loss on a predicted noise.
 template <typename S>

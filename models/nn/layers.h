@@ -54,7 +54,7 @@ class Linear {
   bool has_bias_ = true;
 };
 
-enum class Act { kReLU, kLeakyReLU, kSigmoid, kTanh, kGELU };
+enum class Act { kReLU, kLeakyReLU, kSigmoid, kTanh, kGELU, kSiLU };
 
 // Element-wise activation; the cache keeps the input.
 template <typename S>
@@ -85,6 +85,8 @@ class Activation {
         return std::tanh(v);
       case Act::kGELU:
         return S(0.5) * v * (S(1) + std::erf(v / std::sqrt(S(2))));  // exact GELU
+      case Act::kSiLU:
+        return v / (S(1) + std::exp(-v));
     }
     return v;
   }
@@ -106,6 +108,10 @@ class Activation {
         const S cdf = S(0.5) * (S(1) + std::erf(v / std::sqrt(S(2))));
         const S pdf = std::exp(-S(0.5) * v * v) / std::sqrt(S(2) * S(M_PI));
         return cdf + v * pdf;
+      }
+      case Act::kSiLU: {
+        const S sg = S(1) / (S(1) + std::exp(-v));
+        return sg * (S(1) + v * (S(1) - sg));
       }
     }
     return S(1);

@@ -1,0 +1,163 @@
+#include "models/tfg/tfg.h"
+
+#include <algorithm>
+
+namespace zsnav::models {
+
+const char* TfgConditioningName(TfgConditioning m) { return m == TfgConditioning::kJoint ? "joint" : "composable"; }
+
+bool ParseTfgConditioning(const std::string& name, TfgConditioning* m) {
+  if (name == "joint") return *m = TfgConditioning::kJoint, true;
+  if (name == "composable") return *m = TfgConditioning::kComposable, true;
+  return false;
+}
+
+template <typename S>
+Tfg<S>::Tfg(const TfgConfig& c, pipeline::Rng* rng)
+    : cfg_(c),
+      schedule_(c.diffusion_steps, 1e-4 * 1000.0 / c.diffusion_steps, 0.02 * 1000.0 / c.diffusion_steps),
+      unet_(c.unet, rng),
+      t1_(c.unet.emb, c.unet.emb, rng),
+      t2_(c.unet.emb, c.unet.emb, rng),
+      c1_(c.attributes, c.unet.emb, rng),
+      c2_(c.unet.emb, c.unet.emb, rng) {
+  null_.Init("null", 1, c.unet.emb);
+  for (Eigen::Index i = 0; i < null_.value.size(); ++i) null_.value.data()[i] = static_cast<S>(0.1 * rng->Normal());
+}
+
+template <typename S>
+void Tfg<S>::Predict(const Mat<S>& x, const std::vector<int>& t, const Mat<S>& cond, const std::vector<uint8_t>& null,
+                     Mat<S>* eps, Cache* c) const {
+  ZSNAV_CHECK(size_t(x.rows()) == t.size() && cond.rows() == x.rows() && null.size() == t.size())
+      << "Tfg::Predict(): batch";
+  Mat<S> h, a, temb, cemb;
+  t1_.Forward(TimestepEmbedding<S>(t, cfg_.unet.emb), &h, c ? &c->t1 : nullptr);
+  act_.Forward(h, &a, c ? &c->ta : nullptr);
+  t2_.Forward(a, &temb, c ? &c->t2 : nullptr);
+  c1_.Forward(cond, &h, c ? &c->c1 : nullptr);
+  act_.Forward(h, &a, c ? &c->ca : nullptr);
+  c2_.Forward(a, &cemb, c ? &c->c2 : nullptr);
+  for (size_t i = 0; i < null.size(); ++i)
+    if (null[i]) cemb.row(Eigen::Index(i)) = null_.Eff().row(0);
+  if (c) c->null = null;
+  unet_.Forward(x, temb + cemb, eps, c ? &c->unet : nullptr);
+}
+
+template <typename S>
+void Tfg<S>::Backward(const Mat<S>& deps, const Cache& c) {
+  Mat<S> demb, d, da;
+  unet_.Backward(deps, c.unet, nullptr, &demb);
+  t2_.Backward(demb, c.t2, &d);
+  act_.Backward(d, c.ta, &da);
+  t1_.Backward(da, c.t1, nullptr);
+  Mat<S> dc = demb;
+  for (size_t i = 0; i < c.null.size(); ++i)
+    if (c.null[i]) null_.grad.row(0) += dc.row(Eigen::Index(i)), dc.row(Eigen::Index(i)).setZero();
+  c2_.Backward(dc, c.c2, &d);
+  act_.Backward(d, c.ca, &da);
+  c1_.Backward(da, c.c1, nullptr);
+}
+
+template <typename S>
+void Tfg<S>::TrainingCondition(const uint8_t* attrs, pipeline::Rng* rng, S* row) const {
+  const int A = cfg_.attributes;
+  std::fill(row, row + A, S(0));
+  if (cfg_.mode == TfgConditioning::kJoint) {
+    for (int a = 0; a < A; ++a) row[a] = attrs[a] ? S(1) : S(0);
+    return;
+  }
+  std::vector<int> held;
+  for (int a = 0; a < A; ++a)
+    if (attrs[a]) held.push_back(a);
+  if (!held.empty()) row[held[size_t(rng->Below(held.size()))]] = S(1);
+}
+
+template <typename S>
+S Tfg<S>::TrainBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double drop, pipeline::Rng* rng) {
+  const Eigen::Index N = x0.rows();
+  const int A = cfg_.attributes;
+  ZSNAV_CHECK(attrs.size() == size_t(N) * size_t(A)) << "Tfg::TrainBatch(): attributes";
+  std::vector<int> t(static_cast<size_t>(N));
+  std::vector<uint8_t> null(static_cast<size_t>(N));
+  Mat<S> cond(N, A), noise(N, x0.cols()), xt(N, x0.cols());
+  for (Eigen::Index n = 0; n < N; ++n) {
+    t[size_t(n)] = int(rng->Below(uint64_t(schedule_.steps())));
+    null[size_t(n)] = rng->Uniform() < drop;
+    TrainingCondition(&attrs[size_t(n) * size_t(A)], rng, cond.row(n).data());
+    for (Eigen::Index k = 0; k < x0.cols(); ++k) noise(n, k) = static_cast<S>(rng->Normal());
+    const S a = S(std::sqrt(schedule_.alpha_bar(t[size_t(n)]))), b = S(std::sqrt(1 - schedule_.alpha_bar(t[size_t(n)])));
+    xt.row(n) = a * x0.row(n) + b * noise.row(n);
+  }
+  Cache c;
+  Mat<S> eps, deps;
+  Predict(xt, t, cond, null, &eps, &c);
+  const S loss = DdpmLoss(eps, noise, &deps);
+  Backward(deps, c);
+  return loss;
+}
+
+template <typename S>
+Mat<S> Tfg<S>::GuidedNoise(const Mat<S>& x, int t, const std::vector<uint8_t>& attrs, double w) const {
+  const Eigen::Index K = x.rows();
+  const int A = cfg_.attributes;
+  // Conditions: ∅, then the whole vector (joint) or each held attribute (composable).
+  std::vector<Mat<S>> conds;
+  if (cfg_.mode == TfgConditioning::kJoint) {
+    Mat<S> c = Mat<S>::Zero(1, A);
+    for (int a = 0; a < A; ++a) c(0, a) = attrs[size_t(a)] ? S(1) : S(0);
+    conds.push_back(c);
+  } else {
+    for (int a = 0; a < A; ++a)
+      if (attrs[size_t(a)]) {
+        Mat<S> c = Mat<S>::Zero(1, A);
+        c(0, a) = S(1);
+        conds.push_back(c);
+      }
+  }
+  const Eigen::Index R = K * Eigen::Index(1 + conds.size());
+  Mat<S> xs(R, x.cols()), cs = Mat<S>::Zero(R, A), eps;
+  std::vector<uint8_t> null(size_t(R), 0);
+  for (Eigen::Index j = 0; j <= Eigen::Index(conds.size()); ++j)
+    for (Eigen::Index n = 0; n < K; ++n) {
+      xs.row(j * K + n) = x.row(n);
+      if (j == 0)
+        null[size_t(n)] = 1;
+      else
+        cs.row(j * K + n) = conds[size_t(j - 1)];
+    }
+  Predict(xs, std::vector<int>(size_t(R), t), cs, null, &eps, nullptr);
+  Mat<S> out = eps.topRows(K);
+  for (size_t j = 1; j <= conds.size(); ++j) out += S(w) * (eps.middleRows(Eigen::Index(j) * K, K) - eps.topRows(K));
+  return out;
+}
+
+template <typename S>
+Mat<S> Tfg<S>::Sample(const std::vector<uint8_t>& attrs, int k, int steps, double w, pipeline::Rng* rng) const {
+  ZSNAV_CHECK(int(attrs.size()) == cfg_.attributes) << "Tfg::Sample(): attributes";
+  const std::vector<int> ts = RespacedSteps(schedule_.steps(), steps);
+  Mat<S> x(k, image_size());
+  for (Eigen::Index i = 0; i < x.size(); ++i) x.data()[i] = static_cast<S>(rng->Normal());
+  for (size_t i = 0; i < ts.size(); ++i) {
+    const int t = ts[i];
+    const double ab = schedule_.alpha_bar(t), ab_prev = i + 1 < ts.size() ? schedule_.alpha_bar(ts[i + 1]) : 1.0;
+    Mat<S> eps = GuidedNoise(x, t, attrs, w);
+    DdimStep(&x, eps, ab, ab_prev);
+  }
+  return x.cwiseMax(S(-1)).cwiseMin(S(1));
+}
+
+template <typename S>
+void Tfg<S>::VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {
+  unet_.VisitParameters(v, Join(prefix, "unet"));
+  t1_.VisitParameters(v, Join(prefix, "time.0"));
+  t2_.VisitParameters(v, Join(prefix, "time.1"));
+  c1_.VisitParameters(v, Join(prefix, "cond.0"));
+  c2_.VisitParameters(v, Join(prefix, "cond.1"));
+  null_.name = Join(prefix, "cond.null");
+  v->Visit(&null_);
+}
+
+template class Tfg<float>;
+template class Tfg<double>;
+
+}  // namespace zsnav::models
