@@ -22,6 +22,8 @@ add_library(zsnav_stages STATIC
   perception/perception_settings.cc
   perception/perception_stages.cc
   pretrain/crops_stage.cc
+  pretrain/tfg_eval.cc
+  pretrain/tfg_stage.cc
   world/episodes_stage.cc
   world/graph_stage.cc
   world/render_stage.cc

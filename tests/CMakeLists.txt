@@ -51,3 +51,4 @@ add_dependencies(stages_detector_test zsnav)
 add_dependencies(stages_train_test zsnav)
 add_dependencies(stages_perception_test zsnav)
 add_dependencies(stages_world_test zsnav)  # the CLI tests run the binary
+zsnav_add_test(stages/tfg e2e)

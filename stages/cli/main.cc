@@ -13,6 +13,8 @@
 #include "data/world/world_config.h"
 #include "stages/cli/tally.h"
 #include "stages/pretrain/crops_stage.h"
+#include "stages/pretrain/tfg_eval.h"
+#include "stages/pretrain/tfg_stage.h"
 #include "models/nav/registry.h"
 #include "pipeline/json_config.h"
 #include "pipeline/settings_check.h"
@@ -35,9 +37,10 @@ const char* kUsage =
     "  world     build a world: scenes, render, graph, episodes (resumable)\n"
     "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
     "  stage     run one stage: scenes|render|graph|features|buffers --scene NAME, or\n"
-    "            episodes|backbone|detector|crops\n"
+    "            episodes|backbone|detector|crops|tfg|tfg-generate\n"
     "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
     "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
+    "  evaluate-tfg  do generated images of unlabeled classes look like their class to the backbone? (--world DIR)\n"
     "  train     A3C training of a navigation agent (--model) on a world's training scenes (resumable)\n"
     "  select    evaluate every saved checkpoint of a run on val and name the best\n"
     "  evaluate  SR/SPL of an agent (random, oracle or a trained model) on a world's val or test episodes\n"
@@ -130,12 +133,13 @@ int CmdWorld(int argc, char** argv, bool plan_only) {
 }
 
 int CmdStage(int argc, char** argv) {
-  po::options_description d("zsnav stage <scenes|render|graph|episodes|backbone|features|detector|buffers|crops>");
+  po::options_description d(
+      "zsnav stage <scenes|render|graph|episodes|backbone|features|detector|buffers|crops|tfg|tfg-generate>");
   d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
       "world", po::value<std::string>(), "world folder (holds world.json)")(
       "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date")(
-      "config", po::value<std::string>(), "backbone | detector | crops: JSON file of settings overrides (unknown keys are errors)")(
-      "print-config", "backbone | detector | crops: print the resolved settings as JSON and exit")(
+      "config", po::value<std::string>(), "backbone | detector | crops | tfg | tfg-generate: JSON file of settings overrides (unknown keys are errors)")(
+      "print-config", "backbone | detector | crops | tfg | tfg-generate: print the resolved settings as JSON and exit")(
       "brief", "print one line to stdout, '<stage> <item> made|up-to-date', and no progress (world.mk under make)");
   po::positional_options_description pos;
   pos.add("stage", 1);
@@ -149,7 +153,8 @@ int CmdStage(int argc, char** argv) {
   if (!cfg.ok()) return Fail(cfg.status());
   // Brief: per-item progress only for the long whole-world stages, once a minute.
   const bool brief = vm.count("brief");
-  const bool long_stage = stage == "backbone" || stage == "detector" || stage == "crops";
+  const bool long_stage =
+      stage == "backbone" || stage == "detector" || stage == "crops" || stage == "tfg" || stage == "tfg-generate";
   pipeline::StderrProgress progress(stage, stage == "render" ? "frames" : long_stage ? "steps" : "items",
                                     brief ? 60.0 : 2.0);
   pipeline::SilentProgress silent;
@@ -167,6 +172,13 @@ int CmdStage(int argc, char** argv) {
       if (Status m = pipeline::MergeJsonFile(&cs, vm["config"].as<std::string>()); !m.ok()) return Fail(m);
     if (vm.count("print-config")) return std::printf("%s\n", cs.ToJson().dump(2).c_str()), 0;
     s = stages::RunCropsStage(dir, cfg.value(), cs, opt, &skipped);
+  } else if (stage == "tfg" || stage == "tfg-generate") {
+    stages::TfgSettings ts = stages::TfgFor(cfg.value());
+    if (vm.count("config"))
+      if (Status m = pipeline::MergeJsonFile(&ts, vm["config"].as<std::string>()); !m.ok()) return Fail(m);
+    if (vm.count("print-config")) return std::printf("%s\n", ts.ToJson().dump(2).c_str()), 0;
+    s = stage == "tfg" ? stages::RunTfgStage(dir, cfg.value(), ts, opt, &skipped)
+                       : stages::RunTfgGenerateStage(dir, cfg.value(), ts, opt, &skipped);
   } else if (stage == "backbone" || stage == "detector") {
     const std::string config = vm.count("config") ? vm["config"].as<std::string>() : "";
     if (stage == "backbone") {
@@ -183,7 +195,7 @@ int CmdStage(int argc, char** argv) {
   } else {
     if (vm.count("config") || vm.count("print-config"))
       return Fail(
-          Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone, detector and crops stages"));
+          Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone, detector, crops, tfg and tfg-generate stages"));
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
     if (!spec.ok()) return Fail(spec.status());
@@ -315,6 +327,21 @@ int CmdSelect(int argc, char** argv) {
     if (!ws.ok()) return Fail(ws);
   }
   std::printf("%s", md.c_str());
+  return 0;
+}
+
+int CmdEvaluateTfg(int argc, char** argv) {
+  po::options_description d("zsnav evaluate-tfg");
+  stages::TfgEvalOptions o;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
+      "out", po::value<std::string>(&o.out), "write the result JSON here");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  std::string report;
+  auto r = stages::EvaluateTfg(o, &report);
+  if (!r.ok()) return Fail(r.status());
+  std::printf("%s", report.c_str());
   return 0;
 }
 
@@ -484,6 +511,7 @@ int main(int argc, char** argv) {
   if (cmd == "train") return CmdTrain(argc - 1, argv + 1);
   if (cmd == "select") return CmdSelect(argc - 1, argv + 1);
   if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);
+  if (cmd == "evaluate-tfg") return CmdEvaluateTfg(argc - 1, argv + 1);
   if (cmd == "catalog") return CmdCatalog(argc - 1, argv + 1);
   if (cmd == "export") return CmdFormat(argc - 1, argv + 1, true);
   if (cmd == "perception") return CmdPerception(argc - 1, argv + 1);

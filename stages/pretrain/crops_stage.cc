@@ -90,13 +90,16 @@ void CutCrop(const uint8_t* rgb, const uint16_t* mask, int H, int W, const Candi
   cv::resize(square, small, cv::Size(cs.side, cs.side), 0, 0, cv::INTER_AREA);
 }
 
-// Up to 8 rows of `columns` crops of one class, written atomically.
-Status WriteSheet(const std::string& path, const std::vector<const uint8_t*>& crops, const CropsSettings& cs) {
-  const int n = std::min<int>(int(crops.size()), 8 * cs.sheet_columns), s = cs.side;
-  const int cols = std::min(n, cs.sheet_columns), rows = (n + cols - 1) / cols;
-  cv::Mat sheet(rows * s, cols * s, CV_8UC3, cv::Scalar::all(cs.background));
+}  // namespace
+
+Status WriteImageSheet(const std::string& path, const std::vector<const uint8_t*>& images, int side, int columns,
+                       int max_rows, int background) {
+  const int n = std::min<int>(int(images.size()), max_rows * columns), s = side;
+  const int cols = std::max(1, std::min(n, columns)), rows = std::max(1, (n + cols - 1) / cols);
+  cv::Mat sheet(rows * s, cols * s, CV_8UC3, cv::Scalar::all(background));
   for (int i = 0; i < n; ++i) {
-    cv::Mat rgb(s, s, CV_8UC3, const_cast<uint8_t*>(crops[size_t(i)])), bgr;
+    if (!images[size_t(i)]) continue;
+    cv::Mat rgb(s, s, CV_8UC3, const_cast<uint8_t*>(images[size_t(i)])), bgr;
     cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
     bgr.copyTo(sheet(cv::Rect((i % cols) * s, (i / cols) * s, s, s)));
   }
@@ -108,43 +111,29 @@ Status WriteSheet(const std::string& path, const std::vector<const uint8_t*>& cr
   return Status::Ok();
 }
 
-}  // namespace
-
-Status RunCropsStage(const std::string& dir, const data::WorldConfig& cfg, const CropsSettings& cs,
-                     const StageOptions& opt, bool* skipped) {
-  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "crops"));
-  std::string invalid;
-  if (!cs.Validate(&invalid)) return Status::InvalidArgument("crops settings: " + invalid);
+Status CutCrops(const std::string& dir, const data::WorldConfig& cfg, const CropsSettings& cs, int split,
+                bool with_perception, const std::vector<int>& classes, const std::string& tag,
+                pipeline::Progress* progress, CropSet* out) {
   const data::Catalog& cat = data::Catalog::Embedded();
   WorldPaths w{dir};
-  pipeline::Provenance p;
-  p.stage = "crops";
-  p.schema_version = kCropsSchema;
-  p.config_json = cs.ToJson().dump();
-  p.inputs["seed"] = std::to_string(cfg.seed);
-  p.inputs["catalog"] = cat.hash();
-  ZSNAV_RETURN_IF_ERROR(AddTrainingFrames(dir, cfg, &p));
-  *skipped = !opt.force && pipeline::IsUpToDate(CropsPath(dir), p);
-  if (*skipped) return Status::Ok();
-
-  // Every known-class instance seen large enough in a training frame.
-  const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
   std::map<int, std::vector<Candidate>> by_class;
-  std::vector<std::string> scenes;
-  ZSNAV_RETURN_IF_ERROR(ForEachLabelledFrame(dir, cfg, 0, true, &scenes, [&](const LabelledFrame& f) {
+  for (int c : classes) by_class[c];
+  *out = CropSet{};
+  ZSNAV_RETURN_IF_ERROR(ForEachLabelledFrame(dir, cfg, split, with_perception, &out->scenes, [&](const LabelledFrame& f) {
     for (const FrameObject& o : f.objects) {
-      if (o.pixels < cs.min_pixels || cat.Kind(cfg.family, o.cls) != data::TargetKind::kKnown) continue;
+      auto it = by_class.find(o.cls);
+      if (o.pixels < cs.min_pixels || it == by_class.end()) continue;
       Candidate c;
       c.scene = f.scene, c.state = f.state, c.id = o.id, c.cls = o.cls, c.pixels = o.pixels;
       std::copy(o.bbox, o.bbox + 4, c.box);
-      by_class[o.cls].push_back(c);
+      it->second.push_back(c);
     }
   }));
   // A seeded draw of at most max_per_class per class, then in reading order.
   std::vector<Candidate> chosen;
-  for (int cls : known) {
+  for (int cls : classes) {
     auto& v = by_class[cls];
-    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "crops/" + cat.cls(cls).name, 0));
+    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, tag + "/" + cat.cls(cls).name, 0));
     for (size_t i = v.size(); i > 1; --i) std::swap(v[i - 1], v[rng.Below(i)]);
     if (int(v.size()) > cs.max_per_class) v.resize(size_t(cs.max_per_class));
     std::stable_sort(v.begin(), v.end(), [](const Candidate& a, const Candidate& b) {
@@ -152,16 +141,14 @@ Status RunCropsStage(const std::string& dir, const data::WorldConfig& cfg, const
     });
     chosen.insert(chosen.end(), v.begin(), v.end());
   }
-  if (chosen.empty()) return Status::DataError(dir + ": no known-class instance of at least " +
-                                               std::to_string(cs.min_pixels) + " pixels in the training frames");
-  const int H = cfg.image_height, W = cfg.image_width, S = cs.side, A = cat.num_attributes();
+  const int H = cfg.image_height, W = cfg.image_width, S = cs.side;
   const size_t crop_bytes = size_t(S) * S * 3;
-  std::vector<uint8_t> images(chosen.size() * crop_bytes), attributes(chosen.size() * size_t(A));
-  std::vector<int32_t> cls(chosen.size()), source(chosen.size() * 3), pixels(chosen.size());
+  out->images.resize(chosen.size() * crop_bytes);
+  out->cls.resize(chosen.size()), out->source.resize(chosen.size() * 3), out->pixels.resize(chosen.size());
   std::vector<uint8_t> rgb(size_t(H) * W * 3);
   std::vector<uint16_t> mask(size_t(H) * W);
   std::vector<H5File> frames;
-  for (const auto& n : scenes) {
+  for (const auto& n : out->scenes) {
     auto f = H5File::Open(w.frames(n));
     if (!f.ok()) return f.status();
     frames.push_back(std::move(f.value()));
@@ -175,29 +162,62 @@ Status RunCropsStage(const std::string& dir, const data::WorldConfig& cfg, const
       ZSNAV_RETURN_IF_ERROR(f.ReadBlock("/instance", hsize_t(c.state), Dims{1, hsize_t(H), hsize_t(W)}, mask.data()));
       loaded_scene = c.scene, loaded_state = c.state;
     }
-    CutCrop(rgb.data(), mask.data(), H, W, c, cs, &images[i * crop_bytes]);
-    cls[i] = c.cls, pixels[i] = c.pixels;
-    source[3 * i] = c.scene, source[3 * i + 1] = c.state, source[3 * i + 2] = c.id;
-    std::copy(cat.cls(c.cls).attributes.begin(), cat.cls(c.cls).attributes.end(), &attributes[i * size_t(A)]);
-    if (opt.progress) opt.progress->Update(int64_t(i + 1), int64_t(chosen.size()));
+    CutCrop(rgb.data(), mask.data(), H, W, c, cs, &out->images[i * crop_bytes]);
+    out->cls[i] = c.cls, out->pixels[i] = c.pixels;
+    out->source[3 * i] = c.scene, out->source[3 * i + 1] = c.state, out->source[3 * i + 2] = c.id;
+    if (progress) progress->Update(int64_t(i + 1), int64_t(chosen.size()));
   }
+  return Status::Ok();
+}
+
+Status RunCropsStage(const std::string& dir, const data::WorldConfig& cfg, const CropsSettings& cs,
+                     const StageOptions& opt, bool* skipped) {
+  ZSNAV_RETURN_IF_ERROR(RefuseImported(cfg, "crops"));
+  std::string invalid;
+  if (!cs.Validate(&invalid)) return Status::InvalidArgument("crops settings: " + invalid);
+  const data::Catalog& cat = data::Catalog::Embedded();
+  pipeline::Provenance p;
+  p.stage = "crops";
+  p.schema_version = kCropsSchema;
+  p.config_json = cs.ToJson().dump();
+  p.inputs["seed"] = std::to_string(cfg.seed);
+  p.inputs["catalog"] = cat.hash();
+  ZSNAV_RETURN_IF_ERROR(AddTrainingFrames(dir, cfg, &p));
+  *skipped = !opt.force && pipeline::IsUpToDate(CropsPath(dir), p);
+  if (*skipped) return Status::Ok();
+
+  // Every known-class instance seen large enough in a training frame.
+  const auto& known = cat.Targets(cfg.family, data::TargetKind::kKnown);
+  CropSet set;
+  ZSNAV_RETURN_IF_ERROR(CutCrops(dir, cfg, cs, 0, true, known, "crops", opt.progress, &set));
+  if (set.size() == 0)
+    return Status::DataError(dir + ": no known-class instance of at least " + std::to_string(cs.min_pixels) +
+                             " pixels in the training frames");
+  const int S = cs.side, A = cat.num_attributes();
+  const size_t crop_bytes = size_t(S) * S * 3;
+  const std::vector<uint8_t>& images = set.images;
+  const std::vector<int32_t>& cls = set.cls;
+  const std::vector<std::string>& scenes = set.scenes;
+  std::vector<uint8_t> attributes(set.size() * size_t(A));
+  for (size_t i = 0; i < set.size(); ++i)
+    std::copy(cat.cls(cls[i]).attributes.begin(), cat.cls(cls[i]).attributes.end(), &attributes[i * size_t(A)]);
   // The sheets first: crops.h5, written last, says the stage is complete.
   for (int k : known) {
     std::vector<const uint8_t*> of;
-    for (size_t i = 0; i < chosen.size(); ++i)
+    for (size_t i = 0; i < set.size(); ++i)
       if (cls[i] == k) of.push_back(&images[i * crop_bytes]);
-    if (!of.empty()) ZSNAV_RETURN_IF_ERROR(WriteSheet(CropSheetPath(dir, cat.cls(k).name), of, cs));
+    if (!of.empty()) ZSNAV_RETURN_IF_ERROR(WriteImageSheet(CropSheetPath(dir, cat.cls(k).name), of, S, cs.sheet_columns, 8, cs.background));
   }
   pipeline::ArtifactWriter aw;
   ZSNAV_RETURN_IF_ERROR(aw.Open(CropsPath(dir), p));
-  const hsize_t N = chosen.size();
+  const hsize_t N = set.size();
   pipeline::DatasetOptions o;
   o.chunk = {std::min<hsize_t>(N, 256), hsize_t(S), hsize_t(S), 3};
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/images", Dims{N, hsize_t(S), hsize_t(S), 3}, images.data(), o));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/class", cls));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/attributes", Dims{N, hsize_t(A)}, attributes.data()));
-  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/source", Dims{N, 3}, source.data()));
-  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/pixels", pixels));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/source", Dims{N, 3}, set.source.data()));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/pixels", set.pixels));
   std::string names;
   for (const auto& n : scenes) names += (names.empty() ? "" : ",") + n;
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "scenes", names));

@@ -14,6 +14,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "data/world/world_config.h"
 #include "pipeline/json_config.h"
@@ -37,6 +38,29 @@ struct CropsSettings {
   bool Validate(std::string* error) const;
 };
 inline CropsSettings CropsFor(const data::WorldConfig& cfg) { return CropsSettings::ForProfile(cfg.profile); }
+
+// Crops cut in memory: N images (side, side, 3) with their class, source
+// (scene index into `scenes`, state, instance id) and visible pixels.
+struct CropSet {
+  std::vector<std::string> scenes;
+  std::vector<uint8_t> images;
+  std::vector<int32_t> cls, source, pixels;
+  size_t size() const { return cls.size(); }
+  const uint8_t* image(size_t i, int side) const { return &images[i * size_t(side) * size_t(side) * 3]; }
+};
+// The crops of instances of `classes` seen with at least min_pixels in the
+// frames of split's scenes (training with with_perception: the perception-
+// only scenes too), at most max_per_class of each (a draw seeded by
+// `tag` and the class), in reading order. The crops stage cuts known
+// classes of the training scenes; evaluation cuts any class of val scenes.
+Status CutCrops(const std::string& dir, const data::WorldConfig& cfg, const CropsSettings& cs, int split,
+                bool with_perception, const std::vector<int>& classes, const std::string& tag,
+                pipeline::Progress* progress, CropSet* out);
+
+// A PNG of images (side, side, 3) RGB in rows of `columns` (at most
+// max_rows; a null image leaves its cell `background`), written atomically.
+Status WriteImageSheet(const std::string& path, const std::vector<const uint8_t*>& images, int side, int columns,
+                       int max_rows, int background);
 
 std::string CropsPath(const std::string& dir);
 std::string CropSheetPath(const std::string& dir, const std::string& class_name);

@@ -109,10 +109,16 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
         " FORCE\n\t@$(Z) stage detector --world $(W)$(if $(DETECTOR_CONFIG), --config $(DETECTOR_CONFIG)) $(STAGE_FLAGS)\n";
   mk += "$(W)/crops.h5:" + train_frames + " FORCE\n\t@$(Z) stage crops --world $(W)" +
         "$(if $(CROPS_CONFIG), --config $(CROPS_CONFIG)) $(STAGE_FLAGS)\n";
+  // TFG_CONFIG: one settings file for both generator stages.
+  mk += "$(W)/tfg.h5: $(W)/crops.h5 FORCE\n\t@$(Z) stage tfg --world $(W)$(if $(TFG_CONFIG), --config $(TFG_CONFIG))"
+        " $(STAGE_FLAGS)\n";
+  mk += "$(W)/tfg_images.h5: $(W)/tfg.h5 $(W)/backbone.h5 FORCE\n\t@$(Z) stage tfg-generate --world $(W)"
+        "$(if $(TFG_CONFIG), --config $(TFG_CONFIG)) $(STAGE_FLAGS)\n";
   mk += per_scene;
   mk += ".PHONY: perception\nperception:" + targets + "\n";
   mk += "stage-backbone: $(W)/backbone.h5\nstage-features:" + features + "\nstage-detector: $(W)/detector.h5\n" +
-        "stage-buffers:" + buffers + "\nstage-crops: $(W)/crops.h5\n.PHONY: stage-crops\n";
+        "stage-buffers:" + buffers + "\nstage-crops: $(W)/crops.h5\nstage-tfg: $(W)/tfg.h5\n" +
+        "stage-tfg-generate: $(W)/tfg_images.h5\n.PHONY: stage-crops stage-tfg stage-tfg-generate\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

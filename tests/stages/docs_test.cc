@@ -11,6 +11,7 @@
 #include "stages/nav/run_files.h"
 #include "stages/perception/perception_common.h"
 #include "stages/pretrain/crops_stage.h"
+#include "stages/pretrain/tfg_stage.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
 
@@ -37,7 +38,8 @@ TEST(Docs, FormatsStateTheSchemaVersionsTheCodeWrites) {
       {"kGraphSchema", kGraphSchema},       {"kEpisodesSchema", kEpisodesSchema},
       {"kBackboneSchema", kBackboneSchema}, {"kFeaturesSchema", kFeaturesSchema},
       {"kDetectorSchema", kDetectorSchema}, {"kBuffersSchema", kBuffersSchema},
-      {"kCropsSchema", kCropsSchema},       {"kNavCheckpointSchema", kNavCheckpointSchema}};
+      {"kCropsSchema", kCropsSchema},       {"kNavCheckpointSchema", kNavCheckpointSchema},
+      {"kTfgSchema", kTfgSchema},           {"kTfgImagesSchema", kTfgImagesSchema}};
   EXPECT_EQ(stated, code) << "docs/formats.md's schema table and the code's constants differ";
 }
 
