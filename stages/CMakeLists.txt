@@ -2,6 +2,7 @@ add_library(zsnav_stages STATIC
   bench/bench.cc
   bench/bench_backbone.cc
   bench/bench_nn.cc
+  bench/bench_tfg.cc
   bench/bench_train.cc
   eval/evaluate.cc
   nav/agent.cc

@@ -4,7 +4,6 @@
 #include <string>
 
 #include "data/store/nav_data.h"
-#include "data/store/nav_data.h"
 #include "pipeline/status.h"
 
 namespace zsnav::stages {
@@ -39,5 +38,9 @@ struct BenchTrainOptions {
   int64_t steps = 40000;
 };
 pipeline::Status BenchTrain(const BenchTrainOptions& o);
+// The TFG at `profile`'s sizes with `threads` intra-op threads; prints per
+// mode the train step, the UNet's prediction with and without its backward
+// and tfg_<mode>_sampled_images_per_s, then last tfg_train_steps_per_s.
+pipeline::Status BenchTfg(const std::string& profile, int threads, int reps);
 
 }  // namespace zsnav::stages

@@ -47,7 +47,7 @@ const char* kUsage =
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
-    "  bench     render | env | nn | backbone | train: throughput figures\n"
+    "  bench     render | env | nn | backbone | train | tfg: throughput figures\n"
     "  tally     one progress line per stage of a world.mk run (make demo)\n";
 
 int Fail(const Status& s) {
@@ -434,7 +434,7 @@ int CmdCatalog(int argc, char** argv) {
 }
 
 int CmdBench(int argc, char** argv) {
-  po::options_description d("zsnav bench <render|env|nn|backbone|train>");
+  po::options_description d("zsnav bench <render|env|nn|backbone|train|tfg>");
   std::string what, family, vs = "opencv", model, profile;
   stages::BenchTrainOptions bt;
   int size = 300, threads = 1, max_frames = 4000, batch = 16;
@@ -448,7 +448,7 @@ int CmdBench(int argc, char** argv) {
       "steps", po::value<int64_t>(&steps)->default_value(20000000), "environment steps")(
       "vs", po::value<std::string>(&vs)->default_value("opencv"), "backbone: what to compare with (opencv)")(
       "model", po::value<std::string>(&model)->default_value("baseline"), "train: the model")(
-      "profile", po::value<std::string>(&profile)->default_value("paper"), "train: model sizes of this profile")(
+      "profile", po::value<std::string>(&profile)->default_value("paper"), "train, tfg: model sizes of this profile")(
       "workers", po::value<int>(&bt.workers)->default_value(2), "train: asynchronous workers")(
       "envs", po::value<int>(&bt.envs)->default_value(0), "train: environments per worker (0: the profile's)")(
       "scenes", po::value<int>(&bt.scenes)->default_value(1), "train: rooms, each with its own random maps")(
@@ -470,11 +470,13 @@ int CmdBench(int argc, char** argv) {
     s = stages::BenchNn();
   else if (what == "train")
     bt.model = model, bt.profile = profile, s = stages::BenchTrain(bt);
+  else if (what == "tfg")
+    s = stages::BenchTfg(vm["profile"].defaulted() ? "default" : profile, threads, 5);
   else if (what == "backbone")
     s = vs == "opencv" ? stages::BenchBackbone(7)
                        : Status::InvalidArgument("zsnav bench backbone: expected --vs opencv, got '" + vs + "'");
   else
-    s = Status::InvalidArgument("zsnav bench: expected render|env|nn|backbone|train, got '" + what + "'");
+    s = Status::InvalidArgument("zsnav bench: expected render|env|nn|backbone|train|tfg, got '" + what + "'");
   return s.ok() ? 0 : Fail(s);
 }
 

@@ -149,5 +149,18 @@ TEST(Tfg, RefusesUnknownCropsAndBadSettings) {
   EXPECT_NE(m.message().find("guidnce"), std::string::npos) << m.message();
 }
 
+// The Fréchet distance: 0 between a sample and itself, ‖Δμ‖² between a
+// sample and its shift, and the closed form between two diagonal Gaussians.
+TEST(Tfg, FrechetDistanceByItsClosedForms) {
+  Eigen::MatrixXd a = Eigen::MatrixXd::Random(50, 3);
+  EXPECT_NEAR(FrechetDistance(a, a), 0, 1e-6);
+  Eigen::MatrixXd b = a.rowwise() + Eigen::RowVector3d(1, 2, -2);
+  EXPECT_NEAR(FrechetDistance(a, b), 9, 1e-6);
+  // Scaling a centred sample by 2: tr(Σ + 4Σ − 2·2Σ) = tr(Σ).
+  Eigen::MatrixXd c = a.rowwise() - a.colwise().mean();
+  Eigen::MatrixXd cov = c.transpose() * c / 49.0;
+  EXPECT_NEAR(FrechetDistance(c, 2 * c), cov.trace(), 1e-6);
+}
+
 }  // namespace
 }  // namespace zsnav::stages
