@@ -13,6 +13,7 @@ add_library(zsnav_models STATIC
   perception/detector_metrics.cc
   perception/torchvision_io.cc
   tfg/tfg.cc
+  uoi/uoi.cc
 )
 target_include_directories(zsnav_models PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(zsnav_models PUBLIC zsnav_pipeline Eigen3::Eigen ${OPENBLAS_LIBRARY} PRIVATE zsnav_opencv)

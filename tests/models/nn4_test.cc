@@ -1,4 +1,5 @@
-// Gradient checks (label gradcheck) of the diffusion UNet's parts and the
+// Gradient checks (label gradcheck) of the UOI transformer (f_t and CLS,
+// one and several classes per sample), the diffusion UNet's parts and the
 // TFG: SiLU, GroupNorm, nearest upsampling, the residual block with its
 // embedding, the UNet, and the TFG's noise prediction through both
 // conditioning paths and the learned null condition; the timestep
@@ -10,6 +11,7 @@
 #include "models/nn/unet.h"
 #include "models/nn/optim.h"
 #include "models/tfg/tfg.h"
+#include "models/uoi/uoi.h"
 #include "tests/support/grad_check.h"
 
 namespace zsnav::models {
@@ -40,6 +42,42 @@ void Check(Module* m, std::vector<M*> xs, std::vector<M>* dxs, const std::functi
       });
   EXPECT_TRUE(rep.ok) << what << "\n" << rep.table;
   EXPECT_GT(rep.checked, 20) << what;
+}
+
+TEST(GradCheck, UoiFeatureAndClsOverOneOrSeveralClasses) {
+  for (int n : {1, 2}) {
+    pipeline::Rng rng(30);
+    UoiConfig c;
+    c.channels = 3, c.side = 2, c.d_model = 8, c.heads = 2, c.ffn = 12, c.layers = 2, c.feature = 5;
+    Uoi<double> u(c, &rng);
+    M obs = RandomMat(2, 12, 31), gen = RandomMat(2 * n, 12, 32);
+    std::vector<M> d;
+    Check(
+        &u, {&obs, &gen}, &d,
+        [&] {
+          M ft, logit, y(2, 6);
+          u.Forward(obs, gen, n, &ft, &logit, nullptr);
+          y << ft, logit;
+          return y;
+        },
+        [&](const M& r) {
+          Uoi<double>::Cache k;
+          M ft, logit;
+          u.Forward(obs, gen, n, &ft, &logit, &k);
+          u.Backward(r.leftCols(5), r.rightCols(1), k, &d[0], &d[1]);
+        },
+        n == 1 ? "Uoi" : "Uoi/2 classes");
+  }
+  // Each sample's output depends on its own observation and classes only.
+  pipeline::Rng rng(33);
+  Uoi<double> u(UoiConfig{3, 2, 8, 2, 12, 1, 5}, &rng);
+  M obs = RandomMat(2, 12, 34), gen = RandomMat(2, 12, 35), f1, l1, f2, l2;
+  u.Forward(obs, gen, 1, &f1, &l1, nullptr);
+  M obs2 = obs;
+  obs2.row(1) *= 3;
+  u.Forward(obs2, gen, 1, &f2, &l2, nullptr);
+  EXPECT_LT((f1.row(0) - f2.row(0)).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_GT((l1.row(1) - l2.row(1)).cwiseAbs().maxCoeff(), 1e-9);
 }
 
 TEST(GradCheck, SiLU) {
