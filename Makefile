@@ -52,8 +52,8 @@ world: world-plan
 perception: world
 	@$(foreach s,$(PERCEPTION_STAGES),$(call run-stage,$(s)) &&) true
 
-# The unlabeled-object pretraining (issue 28): known-class crops, the TFG, its images of unlabeled classes.
-PRETRAIN_STAGES := crops tfg tfg-generate
+# The unlabeled-object pretraining (issue 28): known-class crops, the TFG, its images of unlabeled classes, the UOI.
+PRETRAIN_STAGES := crops tfg tfg-generate uoi
 pretrain: perception
 	@$(foreach s,$(PRETRAIN_STAGES),$(call run-stage,$(s)) &&) true
 

@@ -15,6 +15,7 @@
 #include "stages/pretrain/crops_stage.h"
 #include "stages/pretrain/tfg_eval.h"
 #include "stages/pretrain/tfg_stage.h"
+#include "stages/pretrain/uoi_stage.h"
 #include "models/nav/registry.h"
 #include "pipeline/json_config.h"
 #include "pipeline/settings_check.h"
@@ -37,10 +38,11 @@ const char* kUsage =
     "  world     build a world: scenes, render, graph, episodes (resumable)\n"
     "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
     "  stage     run one stage: scenes|render|graph|features|buffers --scene NAME, or\n"
-    "            episodes|backbone|detector|crops|tfg|tfg-generate\n"
+    "            episodes|backbone|detector|crops|tfg|tfg-generate|uoi\n"
     "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
     "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
     "  evaluate-tfg  do generated images of unlabeled classes look like their class to the backbone? (--world DIR)\n"
+    "  evaluate-uoi  precision, recall and AP of the unlabeled object identifier (--world DIR --split val|test)\n"
     "  train     A3C training of a navigation agent (--model) on a world's training scenes (resumable)\n"
     "  select    evaluate every saved checkpoint of a run on val and name the best\n"
     "  evaluate  SR/SPL of an agent (random, oracle or a trained model) on a world's val or test episodes\n"
@@ -134,12 +136,12 @@ int CmdWorld(int argc, char** argv, bool plan_only) {
 
 int CmdStage(int argc, char** argv) {
   po::options_description d(
-      "zsnav stage <scenes|render|graph|episodes|backbone|features|detector|buffers|crops|tfg|tfg-generate>");
+      "zsnav stage <scenes|render|graph|episodes|backbone|features|detector|buffers|crops|tfg|tfg-generate|uoi>");
   d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
       "world", po::value<std::string>(), "world folder (holds world.json)")(
       "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date")(
-      "config", po::value<std::string>(), "backbone | detector | crops | tfg | tfg-generate: JSON file of settings overrides (unknown keys are errors)")(
-      "print-config", "backbone | detector | crops | tfg | tfg-generate: print the resolved settings as JSON and exit")(
+      "config", po::value<std::string>(), "backbone | detector | crops | tfg | tfg-generate | uoi: JSON file of settings overrides (unknown keys are errors)")(
+      "print-config", "backbone | detector | crops | tfg | tfg-generate | uoi: print the resolved settings as JSON and exit")(
       "brief", "print one line to stdout, '<stage> <item> made|up-to-date', and no progress (world.mk under make)");
   po::positional_options_description pos;
   pos.add("stage", 1);
@@ -154,7 +156,8 @@ int CmdStage(int argc, char** argv) {
   // Brief: per-item progress only for the long whole-world stages, once a minute.
   const bool brief = vm.count("brief");
   const bool long_stage =
-      stage == "backbone" || stage == "detector" || stage == "crops" || stage == "tfg" || stage == "tfg-generate";
+      stage == "backbone" || stage == "detector" || stage == "crops" || stage == "tfg" || stage == "tfg-generate" ||
+      stage == "uoi";
   pipeline::StderrProgress progress(stage, stage == "render" ? "frames" : long_stage ? "steps" : "items",
                                     brief ? 60.0 : 2.0);
   pipeline::SilentProgress silent;
@@ -179,6 +182,12 @@ int CmdStage(int argc, char** argv) {
     if (vm.count("print-config")) return std::printf("%s\n", ts.ToJson().dump(2).c_str()), 0;
     s = stage == "tfg" ? stages::RunTfgStage(dir, cfg.value(), ts, opt, &skipped)
                        : stages::RunTfgGenerateStage(dir, cfg.value(), ts, opt, &skipped);
+  } else if (stage == "uoi") {
+    stages::UoiSettings us = stages::UoiFor(cfg.value());
+    if (vm.count("config"))
+      if (Status m = pipeline::MergeJsonFile(&us, vm["config"].as<std::string>()); !m.ok()) return Fail(m);
+    if (vm.count("print-config")) return std::printf("%s\n", us.ToJson().dump(2).c_str()), 0;
+    s = stages::RunUoiStage(dir, cfg.value(), us, opt, &skipped);
   } else if (stage == "backbone" || stage == "detector") {
     const std::string config = vm.count("config") ? vm["config"].as<std::string>() : "";
     if (stage == "backbone") {
@@ -195,7 +204,7 @@ int CmdStage(int argc, char** argv) {
   } else {
     if (vm.count("config") || vm.count("print-config"))
       return Fail(
-          Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone, detector, crops, tfg and tfg-generate stages"));
+          Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone, detector, crops, tfg, tfg-generate and uoi stages"));
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
     if (!spec.ok()) return Fail(spec.status());
@@ -340,6 +349,22 @@ int CmdEvaluateTfg(int argc, char** argv) {
   if (!Parse(argc, argv, d, &vm, &code)) return code;
   std::string report;
   auto r = stages::EvaluateTfg(o, &report);
+  if (!r.ok()) return Fail(r.status());
+  std::printf("%s", report.c_str());
+  return 0;
+}
+
+int CmdEvaluateUoi(int argc, char** argv) {
+  po::options_description d("zsnav evaluate-uoi");
+  std::string world, split, out;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
+      "split", po::value<std::string>(&split)->default_value("val"), "val | test")(
+      "out", po::value<std::string>(&out), "write the result JSON here");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  std::string report;
+  auto r = stages::EvaluateUoi(world, split, out, &report);
   if (!r.ok()) return Fail(r.status());
   std::printf("%s", report.c_str());
   return 0;
@@ -514,6 +539,7 @@ int main(int argc, char** argv) {
   if (cmd == "select") return CmdSelect(argc - 1, argv + 1);
   if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);
   if (cmd == "evaluate-tfg") return CmdEvaluateTfg(argc - 1, argv + 1);
+  if (cmd == "evaluate-uoi") return CmdEvaluateUoi(argc - 1, argv + 1);
   if (cmd == "catalog") return CmdCatalog(argc - 1, argv + 1);
   if (cmd == "export") return CmdFormat(argc - 1, argv + 1, true);
   if (cmd == "perception") return CmdPerception(argc - 1, argv + 1);

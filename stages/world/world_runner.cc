@@ -114,11 +114,18 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
         " $(STAGE_FLAGS)\n";
   mk += "$(W)/tfg_images.h5: $(W)/tfg.h5 $(W)/backbone.h5 FORCE\n\t@$(Z) stage tfg-generate --world $(W)"
         "$(if $(TFG_CONFIG), --config $(TFG_CONFIG)) $(STAGE_FLAGS)\n";
+  // The UOI: training scenes to learn, val scenes to choose its epoch.
+  std::string nav_inputs;
+  for (const auto& s : specs)
+    if (!s.perception && s.split <= 1) nav_inputs += " $(W)/features/" + s.name + ".h5 $(W)/graph/" + s.name + ".h5";
+  mk += "$(W)/uoi.h5: $(W)/tfg_images.h5 $(W)/detector.h5" + nav_inputs +
+        " FORCE\n\t@$(Z) stage uoi --world $(W)$(if $(UOI_CONFIG), --config $(UOI_CONFIG)) $(STAGE_FLAGS)\n";
   mk += per_scene;
   mk += ".PHONY: perception\nperception:" + targets + "\n";
   mk += "stage-backbone: $(W)/backbone.h5\nstage-features:" + features + "\nstage-detector: $(W)/detector.h5\n" +
         "stage-buffers:" + buffers + "\nstage-crops: $(W)/crops.h5\nstage-tfg: $(W)/tfg.h5\n" +
-        "stage-tfg-generate: $(W)/tfg_images.h5\n.PHONY: stage-crops stage-tfg stage-tfg-generate\n";
+        "stage-tfg-generate: $(W)/tfg_images.h5\nstage-uoi: $(W)/uoi.h5\n" +
+        ".PHONY: stage-crops stage-tfg stage-tfg-generate stage-uoi\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

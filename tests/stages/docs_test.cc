@@ -12,6 +12,7 @@
 #include "stages/perception/perception_common.h"
 #include "stages/pretrain/crops_stage.h"
 #include "stages/pretrain/tfg_stage.h"
+#include "stages/pretrain/uoi_stage.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
 
@@ -39,7 +40,8 @@ TEST(Docs, FormatsStateTheSchemaVersionsTheCodeWrites) {
       {"kBackboneSchema", kBackboneSchema}, {"kFeaturesSchema", kFeaturesSchema},
       {"kDetectorSchema", kDetectorSchema}, {"kBuffersSchema", kBuffersSchema},
       {"kCropsSchema", kCropsSchema},       {"kNavCheckpointSchema", kNavCheckpointSchema},
-      {"kTfgSchema", kTfgSchema},           {"kTfgImagesSchema", kTfgImagesSchema}};
+      {"kTfgSchema", kTfgSchema},           {"kTfgImagesSchema", kTfgImagesSchema},
+      {"kUoiSchema", kUoiSchema}};
   EXPECT_EQ(stated, code) << "docs/formats.md's schema table and the code's constants differ";
 }
 

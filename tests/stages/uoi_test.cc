@@ -1,0 +1,114 @@
+// The UOI stage on the tiny world (a few steps: what is tested is the
+// staging and the rules, not the figures): it trains on unknown classes of
+// training scenes only (its pair counts are recomputed here from the
+// graphs), keeps the epoch of best val AP on UNKNOWN classes, writes the
+// ISR table, CSV and plot, is byte-deterministic and up to date on rerun;
+// evaluate-uoi's last lines; ISR's precision, recall and AP by hand; bad
+// settings are named.
+#include "stages/pretrain/uoi_stage.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <set>
+
+#include "data/catalog/catalog.h"
+#include "data/store/nav_data.h"
+#include "pipeline/h5.h"
+#include "stages/pretrain/tfg_stage.h"
+#include "tests/support/osmesa_skip.h"
+#include "tests/support/tiny_world.h"
+
+namespace zsnav::stages {
+namespace {
+
+TEST(Uoi, IsrFiguresByHand) {
+  // Scores 0.9 (1), 0.8 (0), 0.6 (1), 0.3 (1), 0.1 (0); threshold 0.5.
+  const IsrFigures f = ComputeIsr({0.9f, 0.8f, 0.6f, 0.3f, 0.1f}, {1, 0, 1, 1, 0}, 0.5);
+  EXPECT_NEAR(f.precision, 2.0 / 3, 1e-12);
+  EXPECT_NEAR(f.recall, 2.0 / 3, 1e-12);
+  EXPECT_NEAR(f.ap, (1.0 + 2.0 / 3 + 3.0 / 4) / 3, 1e-12);
+  EXPECT_EQ(f.positives, 3);
+  EXPECT_EQ(ComputeIsr({0.2f}, {0}, 0.5).ap, 0);
+}
+
+TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  const std::string dir = testing::FreshDir("uoi_a");
+  ASSERT_EQ(std::system(("cp -r '" + testing::PerceivedTinyWorld() + "/.' '" + dir + "'").c_str()), 0);
+  const auto cfg = LoadWorld(dir).value();
+  bool skipped = false;
+  TfgSettings ts = TfgFor(cfg);
+  ts.steps = 20, ts.batch = 8, ts.sample_steps = 3, ts.images_per_class = 2;
+  ASSERT_TRUE(RunCropsStage(dir, cfg, CropsFor(cfg), {}, &skipped).ok());
+  ASSERT_TRUE(RunTfgStage(dir, cfg, ts, {}, &skipped).ok());
+  ASSERT_TRUE(RunTfgGenerateStage(dir, cfg, ts, {}, &skipped).ok());
+  UoiSettings us = UoiFor(cfg);
+  us.epochs = 3, us.samples_per_epoch = 64, us.batch = 16, us.val_states = 16;
+  Status s = RunUoiStage(dir, cfg, us, {}, &skipped);
+  ASSERT_TRUE(s.ok()) << s.ToString();
+  EXPECT_FALSE(skipped);
+  const std::string bytes = testing::ReadBytes(UoiPath(dir));
+  ASSERT_TRUE(RunUoiStage(dir, cfg, us, {}, &skipped).ok());
+  EXPECT_TRUE(skipped);
+  StageOptions force;
+  force.force = true;
+  ASSERT_TRUE(RunUoiStage(dir, cfg, us, force, &skipped).ok());
+  EXPECT_EQ(testing::ReadBytes(UoiPath(dir)), bytes);
+
+  // The training pairs: every (state, class) of a training scene whose class
+  // is unknown and present; no other class counts.
+  const auto& cat = data::Catalog::Embedded();
+  int64_t pairs = 0;
+  for (const auto& spec : data::ListScenes(cfg)) {
+    if (spec.split != 0) continue;
+    auto g = pipeline::H5File::Open(dir + "/graph/" + spec.name + ".h5").take();
+    auto nav = data::ReadNavData(g).take();
+    std::set<int> present(nav.instance_class.begin() + 1, nav.instance_class.end());
+    for (int c : present) {
+      EXPECT_NE(cat.Kind("thor", c), data::TargetKind::kUnseen) << spec.name << " holds an unseen instance";
+      if (cat.Kind("thor", c) == data::TargetKind::kUnknown) pairs += nav.num_states();
+    }
+  }
+  auto f = pipeline::H5File::Open(UoiPath(dir)).take();
+  EXPECT_EQ(f.GetAttrInt("/", "positives").take() + f.GetAttrInt("/", "negatives").take(), pairs);
+  // The kept epoch is the best val AP on unknown classes (column 3).
+  std::vector<double> isr;
+  pipeline::Dims d;
+  ASSERT_TRUE(f.Read("/isr", &isr, &d).ok());
+  ASSERT_EQ(d[0], 3u);
+  ASSERT_EQ(d[1], 7u);
+  int best = 0;
+  for (int e = 1; e < 3; ++e)
+    if (isr[size_t(e) * 7 + 3] > isr[size_t(best) * 7 + 3]) best = e;
+  EXPECT_EQ(f.GetAttrInt("/", "kept_epoch").take(), best + 1);
+  EXPECT_TRUE(pipeline::FileExists(dir + "/uoi_isr.csv"));
+  EXPECT_TRUE(pipeline::FileExists(dir + "/uoi_isr.png"));
+
+  std::string report;
+  auto r = EvaluateUoi(dir, "val", dir + "/uoi_val.json", &report);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_NE(report.find("uoi_unknown_ap: "), std::string::npos);
+  EXPECT_EQ(report.substr(report.rfind('\n', report.size() - 2) + 1, 15), "uoi_unseen_ap: ");
+  // The val figures of the kept epoch are the table's.
+  EXPECT_NEAR(r.value()["unknown"]["ap"].get<double>(), isr[size_t(best) * 7 + 3], 1e-4);
+  EXPECT_FALSE(EvaluateUoi(dir, "train", "", &report).ok());
+}
+
+TEST(Uoi, BadSettingsAreNamed) {
+  UoiSettings us;
+  us.d_model = 30;
+  std::string err;
+  EXPECT_FALSE(us.Validate(&err));
+  EXPECT_NE(err.find("d_model: expected a multiple of 4"), std::string::npos) << err;
+  us = UoiSettings{};
+  us.threshold = 0;
+  EXPECT_FALSE(us.Validate(&err));
+  EXPECT_NE(err.find("threshold"), std::string::npos) << err;
+  Status m = us.MergeJson(pipeline::Json{{"layer", 2}}, "uoi.json");
+  ASSERT_FALSE(m.ok());
+  EXPECT_NE(m.message().find("layer"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace zsnav::stages
