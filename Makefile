@@ -53,7 +53,7 @@ perception: world
 	@$(foreach s,$(PERCEPTION_STAGES),$(call run-stage,$(s)) &&) true
 
 # The unlabeled-object pretraining (issue 28): known-class crops, the TFG, its images of unlabeled classes, the UOI.
-PRETRAIN_STAGES := crops tfg tfg-generate uoi
+PRETRAIN_STAGES := crops tfg tfg-generate uoi uoi-buffers
 pretrain: perception
 	@$(foreach s,$(PRETRAIN_STAGES),$(call run-stage,$(s)) &&) true
 

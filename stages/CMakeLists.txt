@@ -25,6 +25,7 @@ add_library(zsnav_stages STATIC
   pretrain/crops_stage.cc
   pretrain/tfg_eval.cc
   pretrain/tfg_stage.cc
+  pretrain/uoi_buffers_stage.cc
   pretrain/uoi_stage.cc
   world/episodes_stage.cc
   world/graph_stage.cc

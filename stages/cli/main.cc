@@ -15,6 +15,7 @@
 #include "stages/pretrain/crops_stage.h"
 #include "stages/pretrain/tfg_eval.h"
 #include "stages/pretrain/tfg_stage.h"
+#include "stages/pretrain/uoi_buffers_stage.h"
 #include "stages/pretrain/uoi_stage.h"
 #include "models/nav/registry.h"
 #include "pipeline/json_config.h"
@@ -37,7 +38,7 @@ const char* kUsage =
     "usage: zsnav <command> [options]   (zsnav <command> --help)\n"
     "  world     build a world: scenes, render, graph, episodes (resumable)\n"
     "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
-    "  stage     run one stage: scenes|render|graph|features|buffers --scene NAME, or\n"
+    "  stage     run one stage: scenes|render|graph|features|buffers|uoi-buffers --scene NAME, or\n"
     "            episodes|backbone|detector|crops|tfg|tfg-generate|uoi\n"
     "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
     "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
@@ -136,12 +137,13 @@ int CmdWorld(int argc, char** argv, bool plan_only) {
 
 int CmdStage(int argc, char** argv) {
   po::options_description d(
-      "zsnav stage <scenes|render|graph|episodes|backbone|features|detector|buffers|crops|tfg|tfg-generate|uoi>");
+      "zsnav stage <scenes|render|graph|episodes|backbone|features|detector|buffers|crops|tfg|tfg-generate|uoi|"
+      "uoi-buffers>");
   d.add_options()("help,h", "show this help")("stage", po::value<std::string>(), "stage name")(
       "world", po::value<std::string>(), "world folder (holds world.json)")(
       "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date")(
-      "config", po::value<std::string>(), "backbone | detector | crops | tfg | tfg-generate | uoi: JSON file of settings overrides (unknown keys are errors)")(
-      "print-config", "backbone | detector | crops | tfg | tfg-generate | uoi: print the resolved settings as JSON and exit")(
+      "config", po::value<std::string>(), "backbone | detector | crops | tfg | tfg-generate | uoi | uoi-buffers: JSON file of settings overrides (unknown keys are errors)")(
+      "print-config", "backbone | detector | crops | tfg | tfg-generate | uoi | uoi-buffers: print the resolved settings as JSON and exit")(
       "brief", "print one line to stdout, '<stage> <item> made|up-to-date', and no progress (world.mk under make)");
   po::positional_options_description pos;
   pos.add("stage", 1);
@@ -201,10 +203,20 @@ int CmdStage(int argc, char** argv) {
       if (vm.count("print-config")) return std::printf("%s\n", ds.value().ToJson().dump(2).c_str()), 0;
       s = stages::RunDetectorStage(dir, cfg.value(), ds.value(), opt, &skipped);
     }
+  } else if (stage == "uoi-buffers") {
+    stages::UoiSettings us = stages::UoiFor(cfg.value());
+    if (vm.count("config"))
+      if (Status m = pipeline::MergeJsonFile(&us, vm["config"].as<std::string>()); !m.ok()) return Fail(m);
+    if (vm.count("print-config")) return std::printf("%s\n", us.ToJson().dump(2).c_str()), 0;
+    if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage uoi-buffers: --scene NAME is required"));
+    auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
+    if (!spec.ok()) return Fail(spec.status());
+    what += " " + spec.value().name;
+    s = stages::RunUoiBuffersStage(dir, cfg.value(), spec.value(), us, opt, &skipped);
   } else {
     if (vm.count("config") || vm.count("print-config"))
       return Fail(
-          Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone, detector, crops, tfg, tfg-generate and uoi stages"));
+          Status::InvalidArgument("zsnav stage " + stage + ": --config is for the backbone, detector, crops, tfg, tfg-generate, uoi and uoi-buffers stages"));
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage " + stage + ": --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
     if (!spec.ok()) return Fail(spec.status());

@@ -21,7 +21,7 @@ namespace {
 // The stage's items in a world: its scenes, or one for a whole-world stage.
 long ItemsOf(const data::WorldConfig& cfg, const std::string& stage) {
   if (stage == "scenes" || stage == "render" || stage == "features") return long(data::ListAllScenes(cfg).size());
-  if (stage == "graph" || stage == "buffers") return long(data::ListScenes(cfg).size());
+  if (stage == "graph" || stage == "buffers" || stage == "uoi-buffers") return long(data::ListScenes(cfg).size());
   return 1;
 }
 

@@ -41,7 +41,7 @@ Status UoiSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("d_model", &d_model), f.Get("heads", &heads), f.Get("ffn", &ffn), f.Get("layers", &layers);
   f.Get("epochs", &epochs), f.Get("samples_per_epoch", &samples_per_epoch), f.Get("batch", &batch), f.Get("lr", &lr);
   f.Get("classes_per_sample", &classes_per_sample), f.Get("threshold", &threshold), f.Get("val_states", &val_states);
-  f.Get("random_map", &random_map), f.Get("threads", &threads);
+  f.Get("random_map", &random_map), f.Get("threads", &threads), f.Get("ground_truth_cls", &ground_truth_cls);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -49,6 +49,12 @@ Status UoiSettings::MergeJson(const Json& j, const std::string& where) {
 }
 
 Json UoiSettings::ToJson() const {
+  Json j = TrainJson();
+  j["ground_truth_cls"] = ground_truth_cls;
+  return j;
+}
+
+Json UoiSettings::TrainJson() const {
   return {{"d_model", d_model}, {"heads", heads},
           {"ffn", ffn},         {"layers", layers},
           {"epochs", epochs},   {"samples_per_epoch", samples_per_epoch},
@@ -101,29 +107,13 @@ IsrFigures ComputeIsr(const std::vector<float>& scores, const std::vector<uint8_
   return f;
 }
 
-namespace {
 
-// tfg_images.h5: the generated maps of each unlabeled class.
-struct Generated {
-  std::vector<int32_t> classes, kinds;
-  std::vector<float> maps, gt;  // (M, K, D), (M, D)
-  int K = 0, D = 0, channels = 0, side = 0;
-  std::string fingerprint;
-  const float* map(size_t m, int k) const { return &maps[(m * size_t(K) + size_t(k)) * size_t(D)]; }
-  const float* mean(size_t m) const { return &gt[m * size_t(D)]; }
-  int Index(int cls) const {
-    for (size_t m = 0; m < classes.size(); ++m)
-      if (classes[m] == cls) return int(m);
-    return -1;
-  }
-};
-
-StatusOr<Generated> ReadGenerated(const std::string& dir) {
+StatusOr<GeneratedMaps> ReadGenerated(const std::string& dir) {
   auto info = pipeline::CheckArtifact(TfgImagesPath(dir), "tfg-generate", kTfgImagesSchema);
   if (!info.ok()) return info.status();
   auto f = H5File::Open(TfgImagesPath(dir));
   if (!f.ok()) return f.status();
-  Generated g;
+  GeneratedMaps g;
   g.fingerprint = info.value().fingerprint;
   Dims d;
   ZSNAV_RETURN_IF_ERROR(f.value().Read("/classes", &g.classes));
@@ -138,15 +128,8 @@ StatusOr<Generated> ReadGenerated(const std::string& dir) {
   return g;
 }
 
-// One navigation scene's maps and, per state, the classes visible from it.
-struct SceneMaps {
-  std::string name;
-  models::Mat<float> maps;                // (S, D)
-  std::vector<std::vector<int>> visible;  // per state, class ids (sorted, unique)
-  std::vector<int> present;               // classes with an instance in the scene
-};
 
-StatusOr<SceneMaps> LoadScene(const std::string& dir, const std::string& name, int D) {
+StatusOr<SceneMaps> LoadSceneMaps(const std::string& dir, const std::string& name, int D) {
   WorldPaths w{dir};
   auto feat = OpenFeatures(dir, name);
   if (!feat.ok()) return feat.status();
@@ -183,6 +166,8 @@ bool Visible(const SceneMaps& s, int state, int cls) {
   return std::binary_search(v.begin(), v.end(), cls);
 }
 
+namespace {
+
 // A measured pair: a state of a scene and one generated class.
 struct Pair {
   int scene = 0, state = 0, m = 0;
@@ -191,7 +176,7 @@ struct Pair {
 
 // The val pairs: a seeded subset of each scene's states, crossed with the
 // unlabeled classes present in the scene.
-std::vector<Pair> MeasuredPairs(const std::vector<SceneMaps>& scenes, const Generated& g, const data::WorldConfig& cfg,
+std::vector<Pair> MeasuredPairs(const std::vector<SceneMaps>& scenes, const GeneratedMaps& g, const data::WorldConfig& cfg,
                                 int states_per_scene) {
   std::vector<Pair> out;
   for (size_t si = 0; si < scenes.size(); ++si) {
@@ -212,7 +197,7 @@ std::vector<Pair> MeasuredPairs(const std::vector<SceneMaps>& scenes, const Gene
 }
 
 // CLS probabilities of pairs (one class each, the mean generated map).
-std::vector<float> Score(models::Uoi<float>* u, const std::vector<SceneMaps>& scenes, const Generated& g,
+std::vector<float> Score(models::Uoi<float>* u, const std::vector<SceneMaps>& scenes, const GeneratedMaps& g,
                          const std::vector<Pair>& pairs) {
   std::vector<float> out(pairs.size());
   const size_t chunk = 256;
@@ -232,7 +217,7 @@ std::vector<float> Score(models::Uoi<float>* u, const std::vector<SceneMaps>& sc
 }
 
 // ISR figures of the pairs of one kind (1 unknown, 2 unseen).
-IsrFigures KindIsr(const std::vector<Pair>& pairs, const std::vector<float>& scores, const Generated& g, int kind,
+IsrFigures KindIsr(const std::vector<Pair>& pairs, const std::vector<float>& scores, const GeneratedMaps& g, int kind,
                    double threshold) {
   std::vector<float> s;
   std::vector<uint8_t> l;
@@ -246,7 +231,7 @@ Status LoadSplit(const std::string& dir, const data::WorldConfig& cfg, int split
                  pipeline::Provenance* p) {
   for (const auto& spec : data::ListScenes(cfg)) {
     if (spec.split != split) continue;
-    auto s = LoadScene(dir, spec.name, D);
+    auto s = LoadSceneMaps(dir, spec.name, D);
     if (!s.ok()) return s.status();
     out->push_back(std::move(s.value()));
     if (p) {
@@ -293,7 +278,7 @@ Status WriteIsrPlot(const std::string& png, const std::vector<std::array<double,
   return Status::Ok();
 }
 
-models::UoiConfig ModelConfig(const UoiSettings& us, const Generated& g, int feature) {
+models::UoiConfig ModelConfig(const UoiSettings& us, const GeneratedMaps& g, int feature) {
   return models::UoiConfig{g.channels, g.side, us.d_model, us.heads, us.ffn, us.layers, feature};
 }
 
@@ -306,11 +291,11 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   if (!us.Validate(&invalid)) return Status::InvalidArgument("uoi settings: " + invalid);
   auto gen = ReadGenerated(dir);
   if (!gen.ok()) return gen.status();
-  const Generated& g = gen.value();
+  const GeneratedMaps& g = gen.value();
   pipeline::Provenance p;
   p.stage = "uoi";
   p.schema_version = kUoiSchema;
-  p.config_json = us.ToJson().dump();
+  p.config_json = us.TrainJson().dump();
   p.inputs["seed"] = std::to_string(cfg.seed);
   p.inputs["tfg_images"] = g.fingerprint;
   // f_t is as wide as the detector's object features (it joins them in the object graph).
@@ -430,28 +415,40 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   return aw.Commit();
 }
 
-StatusOr<Json> EvaluateUoi(const std::string& dir, const std::string& split, const std::string& out,
-                           std::string* report) {
-  const int si = data::SplitIndex(split);
-  if (si != 1 && si != 2) return Status::InvalidArgument("--split: expected val|test, got '" + split + "'");
-  auto cfg = LoadWorld(dir);
-  if (!cfg.ok()) return cfg.status();
+StatusOr<TrainedUoi> LoadUoi(const std::string& dir, const data::WorldConfig& cfg, const GeneratedMaps& g) {
   auto info = pipeline::CheckArtifact(UoiPath(dir), "uoi", kUoiSchema);
   if (!info.ok()) return info.status();
-  UoiSettings us = UoiFor(cfg.value());
-  ZSNAV_RETURN_IF_ERROR(us.MergeJson(Json::parse(info.value().config_json), UoiPath(dir) + ": zsnav_config"));
-  auto gen = ReadGenerated(dir);
-  if (!gen.ok()) return gen.status();
+  TrainedUoi t;
+  t.fingerprint = info.value().fingerprint;
+  t.settings = UoiFor(cfg);
+  ZSNAV_RETURN_IF_ERROR(t.settings.MergeJson(Json::parse(info.value().config_json), UoiPath(dir) + ": zsnav_config"));
   auto f = H5File::Open(UoiPath(dir));
   if (!f.ok()) return f.status();
   auto feature = f.value().GetAttrInt("/", "feature");
   auto kept = f.value().GetAttrInt("/", "kept_epoch");
   if (!feature.ok()) return feature.status();
   if (!kept.ok()) return kept.status();
+  t.kept_epoch = kept.value();
   pipeline::Rng init(0);
-  models::Uoi<float> u(ModelConfig(us, gen.value(), int(feature.value())), &init);
+  t.net = std::make_unique<models::Uoi<float>>(ModelConfig(t.settings, g, int(feature.value())), &init);
   models::CheckpointExtras ex;
-  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(f.value(), models::CollectParams<float>(&u), nullptr, &ex));
+  ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(f.value(), models::CollectParams<float>(t.net.get()), nullptr, &ex));
+  return t;
+}
+
+StatusOr<Json> EvaluateUoi(const std::string& dir, const std::string& split, const std::string& out,
+                           std::string* report) {
+  const int si = data::SplitIndex(split);
+  if (si != 1 && si != 2) return Status::InvalidArgument("--split: expected val|test, got '" + split + "'");
+  auto cfg = LoadWorld(dir);
+  if (!cfg.ok()) return cfg.status();
+  auto gen = ReadGenerated(dir);
+  if (!gen.ok()) return gen.status();
+  auto trained = LoadUoi(dir, cfg.value(), gen.value());
+  if (!trained.ok()) return trained.status();
+  const UoiSettings& us = trained.value().settings;
+  models::Uoi<float>& u = *trained.value().net;
+  const int64_t kept = trained.value().kept_epoch;
   std::vector<SceneMaps> scenes;
   ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg.value(), si, gen.value().D, &scenes, nullptr));
   const std::vector<Pair> pairs = MeasuredPairs(scenes, gen.value(), cfg.value(), us.val_states);
@@ -463,7 +460,7 @@ StatusOr<Json> EvaluateUoi(const std::string& dir, const std::string& split, con
     return Json{{"precision", x.precision}, {"recall", x.recall}, {"ap", x.ap}, {"positives", x.positives},
                 {"pairs", x.pairs}};
   };
-  Json j = {{"world", dir},          {"split", split},          {"kept_epoch", kept.value()},
+  Json j = {{"world", dir},          {"split", split},          {"kept_epoch", kept},
             {"threshold", us.threshold}, {"unknown", row(a)}, {"unseen", row(b)}};
   char line[512];
   std::snprintf(line, sizeof(line),
@@ -471,7 +468,7 @@ StatusOr<Json> EvaluateUoi(const std::string& dir, const std::string& split, con
                 "| unknown | %.3f | %.3f | %.3f | %lld | %lld |\n| unseen | %.3f | %.3f | %.3f | %lld | %lld |\n"
                 "(%s split, UOI of epoch %lld, threshold %.2f)\nuoi_unknown_ap: %.4f\nuoi_unseen_ap: %.4f\n",
                 a.precision, a.recall, a.ap, (long long)a.positives, (long long)a.pairs, b.precision, b.recall, b.ap,
-                (long long)b.positives, (long long)b.pairs, split.c_str(), (long long)kept.value(), us.threshold, a.ap,
+                (long long)b.positives, (long long)b.pairs, split.c_str(), (long long)kept, us.threshold, a.ap,
                 b.ap);
   *report = line;
   if (!out.empty()) ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(out, j.dump(2) + "\n"));

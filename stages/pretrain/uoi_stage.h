@@ -41,10 +41,15 @@ struct UoiSettings {
   int val_states = 64;          // states per val scene measured after each epoch (a seeded subset)
   bool random_map = true;       // train on one of the K generated maps per sample (else the mean)
   int threads = 2;
+  // uoi-buffers: write the ground-truth CLS (an instance of the class is
+  // visible) instead of the UOI's (the paper's supplementary "UOI ground
+  // truth"); f_t stays the UOI's. Recorded in the buffers' attributes.
+  bool ground_truth_cls = false;
 
   static UoiSettings ForProfile(const std::string& profile);
   Status MergeJson(const pipeline::Json& j, const std::string& where);
   pipeline::Json ToJson() const;
+  pipeline::Json TrainJson() const;  // what uoi.h5 depends on (all but ground_truth_cls)
   bool Validate(std::string* error) const;
 };
 inline UoiSettings UoiFor(const data::WorldConfig& cfg) { return UoiSettings::ForProfile(cfg.profile); }
@@ -59,6 +64,41 @@ struct IsrFigures {
   int64_t positives = 0, pairs = 0;
 };
 IsrFigures ComputeIsr(const std::vector<float>& scores, const std::vector<uint8_t>& labels, double threshold);
+
+// tfg_images.h5: the generated maps of each unlabeled class.
+struct GeneratedMaps {
+  std::vector<int32_t> classes, kinds;
+  std::vector<float> maps, gt;  // (M, K, D), (M, D)
+  int K = 0, D = 0, channels = 0, side = 0;
+  std::string fingerprint;
+  const float* map(size_t m, int k) const { return &maps[(m * size_t(K) + size_t(k)) * size_t(D)]; }
+  const float* mean(size_t m) const { return &gt[m * size_t(D)]; }
+  int Index(int cls) const {  // -1 when not generated
+    for (size_t m = 0; m < classes.size(); ++m)
+      if (classes[m] == cls) return int(m);
+    return -1;
+  }
+};
+StatusOr<GeneratedMaps> ReadGenerated(const std::string& dir);
+
+// One navigation scene's backbone maps and, per state, the classes visible from it.
+struct SceneMaps {
+  std::string name;
+  models::Mat<float> maps;                // (S, D)
+  std::vector<std::vector<int>> visible;  // per state, class ids (sorted, unique)
+  std::vector<int> present;               // classes with an instance in the scene
+};
+StatusOr<SceneMaps> LoadSceneMaps(const std::string& dir, const std::string& name, int D);
+bool Visible(const SceneMaps& s, int state, int cls);
+
+// The world's kept UOI, checked, with the settings it was trained with.
+struct TrainedUoi {
+  std::unique_ptr<models::Uoi<float>> net;
+  UoiSettings settings;
+  int64_t kept_epoch = 0;
+  std::string fingerprint;
+};
+StatusOr<TrainedUoi> LoadUoi(const std::string& dir, const data::WorldConfig& cfg, const GeneratedMaps& g);
 
 Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const UoiSettings& us,
                    const StageOptions& opt, bool* skipped);

@@ -12,6 +12,7 @@
 #include "stages/perception/perception_common.h"
 #include "stages/pretrain/crops_stage.h"
 #include "stages/pretrain/tfg_stage.h"
+#include "stages/pretrain/uoi_buffers_stage.h"
 #include "stages/pretrain/uoi_stage.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
@@ -41,7 +42,7 @@ TEST(Docs, FormatsStateTheSchemaVersionsTheCodeWrites) {
       {"kDetectorSchema", kDetectorSchema}, {"kBuffersSchema", kBuffersSchema},
       {"kCropsSchema", kCropsSchema},       {"kNavCheckpointSchema", kNavCheckpointSchema},
       {"kTfgSchema", kTfgSchema},           {"kTfgImagesSchema", kTfgImagesSchema},
-      {"kUoiSchema", kUoiSchema}};
+      {"kUoiSchema", kUoiSchema},           {"kUoiBuffersSchema", kUoiBuffersSchema}};
   EXPECT_EQ(stated, code) << "docs/formats.md's schema table and the code's constants differ";
 }
 

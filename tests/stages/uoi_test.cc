@@ -7,6 +7,8 @@
 // settings are named.
 #include "stages/pretrain/uoi_stage.h"
 
+#include "stages/pretrain/uoi_buffers_stage.h"
+
 #include <gtest/gtest.h>
 
 #include <cstdlib>
@@ -93,6 +95,37 @@ TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
   // The val figures of the kept epoch are the table's.
   EXPECT_NEAR(r.value()["unknown"]["ap"].get<double>(), isr[size_t(best) * 7 + 3], 1e-4);
   EXPECT_FALSE(EvaluateUoi(dir, "train", "", &report).ok());
+
+  // uoi-buffers: a training scene holds the unknown classes, a val scene the
+  // unknown and the unseen ones; CLS is the UOI's on the mean generated map,
+  // or with ground_truth_cls exactly the visibility.
+  auto gen = ReadGenerated(dir).take();
+  auto uoi = LoadUoi(dir, cfg, gen).take();
+  const size_t unknown = cat.Targets("thor", data::TargetKind::kUnknown).size();
+  for (const char* name : {"FloorPlan1", "FloorPlan21"}) {
+    const auto spec = FindScene(cfg, name).take();
+    for (bool gt : {false, true}) {
+      UoiSettings bs = us;
+      bs.ground_truth_cls = gt;
+      Status b = RunUoiBuffersStage(dir, cfg, spec, bs, {}, &skipped);
+      ASSERT_TRUE(b.ok()) << b.ToString();
+      auto buf = ReadUoiBuffers(UoiBuffersPath(dir, name)).take();
+      EXPECT_EQ(buf.cls_source, gt ? "ground_truth" : "uoi");
+      EXPECT_EQ(buf.classes.size(), spec.split == 0 ? unknown : gen.classes.size()) << name;
+      auto sm = LoadSceneMaps(dir, name, gen.D).take();
+      ASSERT_EQ(buf.states, int(sm.maps.rows()));
+      const int u = 1, state = 5, m = gen.Index(buf.classes[u]);
+      models::Mat<float> ft, logit;
+      uoi.net->Forward(sm.maps.row(state), Eigen::Map<const models::Mat<float>>(gen.mean(size_t(m)), 1, gen.D), 1, &ft,
+                       &logit, nullptr);
+      const float want = gt ? float(Visible(sm, state, buf.classes[u])) : 1.f / (1.f + std::exp(-logit(0, 0)));
+      EXPECT_NEAR(buf.cls[size_t(state) * buf.classes.size() + u], want, 1e-5) << name;
+      EXPECT_NEAR(buf.ft[(size_t(state) * buf.classes.size() + u) * size_t(buf.feature) + 3], ft(0, 3), 2e-3);
+    }
+  }
+  const auto perception = data::ListPerceptionScenes(cfg);
+  ASSERT_FALSE(perception.empty());
+  EXPECT_FALSE(RunUoiBuffersStage(dir, cfg, perception[0], us, {}, &skipped).ok());
 }
 
 TEST(Uoi, BadSettingsAreNamed) {
