@@ -1,14 +1,17 @@
-// `zsnav bench tfg`: the target feature generator at a profile's sizes
+// `zsnav bench tfg` and `zsnav bench uoi`. tfg: the target feature generator at a profile's sizes
 // (TfgSettings, CropsSettings' side) on random images and attributes:
 // training steps per second, the UNet's forward and backward apart, and
 // images sampled per second in both conditioning modes; the stage's time at
-// the profile's steps estimated from the measured rate.
+// the profile's steps estimated from the measured rate. uoi: the UOI's
+// forward per state and class (N = 1, batches of 64) at each profile's sizes.
 #include <cstdio>
 
 #include "models/nn/optim.h"
 #include "stages/bench/bench.h"
 #include "stages/bench/timing.h"
+#include "stages/perception/perception_common.h"
 #include "stages/pretrain/tfg_stage.h"
+#include "stages/pretrain/uoi_stage.h"
 
 namespace zsnav::stages {
 
@@ -62,6 +65,34 @@ pipeline::Status BenchTfg(const std::string& profile, int threads, int reps) {
   }
   std::printf("tfg stage at %s (%d steps): about %.1f min\n", profile.c_str(), ts.steps, ts.steps * train_s / 60);
   std::printf("tfg_train_steps_per_s: %.2f\n", 1 / train_s);
+  return pipeline::Status::Ok();
+}
+
+}  // namespace zsnav::stages
+
+namespace zsnav::stages {
+
+pipeline::Status BenchUoi(int threads, int reps) {
+  models::IntraOpThreads intra(threads);
+  double last = 0;
+  for (const char* profile : {"tiny", "default", "paper"}) {
+    auto cfg = data::WorldConfig::ForProfile("thor", profile);
+    if (!cfg.ok()) return cfg.status();
+    const PerceptionShape ps = PerceptionShapeFor(cfg.value());
+    const UoiSettings us = UoiSettings::ForProfile(profile);
+    pipeline::Rng rng(1);
+    models::Uoi<float> u(models::UoiConfig{ps.channels, ps.side, us.d_model, us.heads, us.ffn, us.layers, ps.det_dim},
+                         &rng);
+    const int B = 64, D = ps.channels * ps.side * ps.side;
+    models::Mat<float> obs(B, D), gen(B, D), ft, logit;
+    for (Eigen::Index i = 0; i < obs.size(); ++i) obs.data()[i] = float(rng.Normal()), gen.data()[i] = float(rng.Normal());
+    const double t = MedianSeconds([&] { u.Forward(obs, gen, 1, &ft, &logit, nullptr); }, reps) / B;
+    std::printf("%s: map %dx%d² (%d tokens), d_model %d, %d layers: %.3f ms per state and class\n", profile,
+                ps.channels, ps.side, 1 + 2 * ps.side * ps.side, us.d_model, us.layers, t * 1e3);
+    std::printf("uoi_%s_forward_ms: %.4f\n", profile, t * 1e3);
+    last = t;
+  }
+  std::printf("uoi_forward_ms: %.4f\n", last * 1e3);
   return pipeline::Status::Ok();
 }
 

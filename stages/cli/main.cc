@@ -50,7 +50,7 @@ const char* kUsage =
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
-    "  bench     render | env | nn | backbone | train | tfg: throughput figures\n"
+    "  bench     render | env | nn | backbone | train | tfg | uoi: throughput figures\n"
     "  tally     one progress line per stage of a world.mk run (make demo)\n";
 
 int Fail(const Status& s) {
@@ -471,7 +471,7 @@ int CmdCatalog(int argc, char** argv) {
 }
 
 int CmdBench(int argc, char** argv) {
-  po::options_description d("zsnav bench <render|env|nn|backbone|train|tfg>");
+  po::options_description d("zsnav bench <render|env|nn|backbone|train|tfg|uoi>");
   std::string what, family, vs = "opencv", model, profile;
   stages::BenchTrainOptions bt;
   int size = 300, threads = 1, max_frames = 4000, batch = 16;
@@ -507,13 +507,15 @@ int CmdBench(int argc, char** argv) {
     s = stages::BenchNn();
   else if (what == "train")
     bt.model = model, bt.profile = profile, s = stages::BenchTrain(bt);
+  else if (what == "uoi")
+    s = stages::BenchUoi(threads, 5);
   else if (what == "tfg")
     s = stages::BenchTfg(vm["profile"].defaulted() ? "default" : profile, threads, 5);
   else if (what == "backbone")
     s = vs == "opencv" ? stages::BenchBackbone(7)
                        : Status::InvalidArgument("zsnav bench backbone: expected --vs opencv, got '" + vs + "'");
   else
-    s = Status::InvalidArgument("zsnav bench: expected render|env|nn|backbone|train|tfg, got '" + what + "'");
+    s = Status::InvalidArgument("zsnav bench: expected render|env|nn|backbone|train|tfg|uoi, got '" + what + "'");
   return s.ok() ? 0 : Fail(s);
 }
 
