@@ -19,6 +19,7 @@ add_library(zsnav_data STATIC
   store/frames.cc
   store/nav_data.cc
   store/object_buffers.cc
+  store/uoi_buffers.cc
   world/scene_gen.cc
   world/scene_io.cc
   world/world_config.cc

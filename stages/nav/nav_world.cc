@@ -6,6 +6,7 @@
 #include "data/catalog/catalog.h"
 #include "pipeline/artifact.h"
 #include "stages/perception/perception_stages.h"
+#include "stages/pretrain/uoi_buffers_stage.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
@@ -20,8 +21,8 @@ pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s) {
 }
 
 struct NavReader::Open {
-  pipeline::H5File features, buffers;
-  pipeline::H5Rows maps, feature;
+  pipeline::H5File features, buffers, uoi;
+  pipeline::H5Rows maps, feature, ft;
 };
 
 NavReader::NavReader(const NavWorld* world) : world_(world), open_(world->names.size()) {}
@@ -45,6 +46,14 @@ Status NavReader::Opened(int scene, Open** out) {
     auto f = pipeline::H5Rows::Open(n->buffers, "/feature");
     if (!f.ok()) return f.status();
     n->feature = f.take();
+    if (!world_->uoi_paths.empty() && !world_->uoi_paths[size_t(scene)].empty()) {
+      auto fu = pipeline::H5File::Open(world_->uoi_paths[size_t(scene)]);
+      if (!fu.ok()) return fu.status();
+      n->uoi = fu.take();
+      auto ft = pipeline::H5Rows::Open(n->uoi, "/ft");
+      if (!ft.ok()) return ft.status();
+      n->ft = ft.take();
+    }
     o = std::move(n);
   }
   *out = o.get();
@@ -86,6 +95,28 @@ Status NavReader::FillDetections(int scene, int state, float* out) {
   return Status::Ok();
 }
 
+Status NavReader::FillUoi(int scene, int state, int class_id, float* cls, float* ft) {
+  const NavWorld& w = *world_;
+  if (w.uoi_dim == 0 || w.uoi[size_t(scene)].states == 0)
+    return Status::NotFound(w.dir + ": the navigation world was loaded without the UOI buffers of " +
+                            w.names[size_t(scene)]);
+  const data::UoiBuffers& b = w.uoi[size_t(scene)];
+  const int u = b.Column(class_id), U = b.columns(), F = w.uoi_dim;
+  if (u < 0)
+    return Status::NotFound(w.uoi_paths[size_t(scene)] + ": no column for class " + std::to_string(class_id));
+  *cls = b.cls[size_t(state) * size_t(U) + size_t(u)];
+  if (!w.streamed) {
+    std::memcpy(ft, &b.ft[(size_t(state) * size_t(U) + size_t(u)) * size_t(F)], sizeof(float) * size_t(F));
+    return Status::Ok();
+  }
+  Open* o = nullptr;
+  ZSNAV_RETURN_IF_ERROR(Opened(scene, &o));
+  rows_.resize(size_t(U) * size_t(F));
+  ZSNAV_RETURN_IF_ERROR(o->ft.Read(hsize_t(state), 1, rows_.data()));
+  std::memcpy(ft, &rows_[size_t(u) * size_t(F)], sizeof(float) * size_t(F));
+  return Status::Ok();
+}
+
 std::string NavWorld::PerceptionMismatch(const std::string& file, const std::string& backbone,
                                          const std::string& detector) const {
   if (backbone == backbone_fingerprint && detector == detector_fingerprint) return "";
@@ -100,7 +131,7 @@ models::NavShape NavWorld::shape() const {
 }
 
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
-                                          const std::vector<bool>& perceive, ObsStore store) {
+                                          const std::vector<bool>& perceive, ObsStore store, bool with_uoi) {
   auto cfg = LoadWorld(dir);
   if (!cfg.ok()) return cfg.status();
   const data::Catalog& cat = data::Catalog::Embedded();
@@ -187,6 +218,29 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
     const int64_t vectors = 4 * (int64_t(S) * dim + int64_t(kept.rows()) * w.det_dim);
     w.stream_bytes += vectors;
     w.memory_bytes += vectors + 4 * int64_t(kept.pose.size() + kept.offsets.size() + kept.rows() * 6);
+    if (!with_uoi) continue;
+    w.uoi.resize(names.size()), w.uoi_paths.resize(names.size());
+    const std::string up = UoiBuffersPath(dir, names[i]);
+    auto ui = pipeline::CheckArtifact(up, "uoi-buffers", kUoiBuffersSchema);
+    if (!ui.ok())
+      return Status::NotFound(ui.status().ToString() + ". Hint: an agent of unlabeled objects needs the pretraining "
+                              "stages: make pretrain WORLD=" + dir);
+    auto uf = pipeline::H5File::Open(up);
+    if (!uf.ok()) return uf.status();
+    auto ub = data::ReadUoiBuffers(uf.value(), /*vectors=*/false);
+    if (!ub.ok()) return ub.status();
+    if (ub.value().states != S)
+      return Status::DataError(up + ": " + std::to_string(ub.value().states) + " states, expected " +
+                               std::to_string(S) + " (the graph's)");
+    if (w.uoi_dim == 0) w.uoi_dim = ub.value().feature;
+    if (ub.value().feature != w.uoi_dim)
+      return Status::DataError(up + ": feature " + std::to_string(ub.value().feature) + ", other scenes have " +
+                               std::to_string(w.uoi_dim));
+    w.uoi[i] = ub.take();
+    w.uoi_paths[i] = up;
+    const int64_t ft = 4 * int64_t(S) * w.uoi[i].columns() * w.uoi_dim;
+    w.stream_bytes += ft;
+    w.memory_bytes += ft + 4 * int64_t(w.uoi[i].cls.size());
   }
   w.streamed = store == ObsStore::kStream || (store == ObsStore::kAuto && w.memory_bytes > kStreamAboveBytes);
   if (w.streamed) {
@@ -206,6 +260,11 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
     if (!fb.ok()) return fb.status();
     ZSNAV_RETURN_IF_ERROR(
         fb.value().Read("/feature", &w.objects[i].feature, nullptr, {w.objects[i].rows(), w.det_dim}));
+    if (w.uoi_dim == 0) continue;
+    auto fu = pipeline::H5File::Open(w.uoi_paths[i]);
+    if (!fu.ok()) return fu.status();
+    const long long U = w.uoi[i].columns();
+    ZSNAV_RETURN_IF_ERROR(fu.value().Read("/ft", &w.uoi[i].ft, nullptr, {S, U * w.uoi_dim}));
   }
   return w;
 }

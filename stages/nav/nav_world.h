@@ -21,6 +21,7 @@
 
 #include "data/store/nav_data.h"
 #include "data/store/object_buffers.h"
+#include "data/store/uoi_buffers.h"
 #include "models/nav/nav_net.h"
 #include "pipeline/status.h"
 
@@ -42,6 +43,11 @@ struct NavWorld {
   std::vector<data::ObjectBuffers> objects;
   bool streamed = false;
   std::vector<std::string> feature_paths, buffer_paths;  // per perceived scene
+  // With with_uoi: per perceived scene the UOI's CLS and f_t of the split's
+  // unlabeled classes (uoi_buffers/; `ft` in memory unless streamed).
+  std::vector<data::UoiBuffers> uoi;
+  std::vector<std::string> uoi_paths;
+  int uoi_dim = 0;  // f_t's width (0: not loaded)
   int64_t memory_bytes = 0;                              // observation bytes held in memory
   int64_t stream_bytes = 0;  // of them, what streaming leaves on disk (maps and detector features)
   int channels = 0, side = 0, classes = 0, attributes = 0, det_dim = 0;
@@ -76,6 +82,10 @@ class NavReader {
   // One state's observation rows (float spans of map_dim / det_input).
   pipeline::Status FillMap(int scene, int state, float* out);
   pipeline::Status FillDetections(int scene, int state, float* out);
+  // The UOI's CLS probability and f_t (uoi_dim floats) for an unlabeled
+  // class at a state; NotFound when the world was loaded without with_uoi
+  // or the class is not among the scene's.
+  pipeline::Status FillUoi(int scene, int state, int class_id, float* cls, float* ft);
 
  private:
   struct Open;
@@ -87,9 +97,10 @@ class NavReader {
 
 // Loads the graphs of `names` (scenes of the world) and, where perceive[i],
 // their features and object buffers, refusing files made from another
-// backbone or detector than the world's.
+// backbone or detector than the world's; with_uoi also their UOI buffers.
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
-                                          const std::vector<bool>& perceive, ObsStore store = ObsStore::kAuto);
+                                          const std::vector<bool>& perceive, ObsStore store = ObsStore::kAuto,
+                                          bool with_uoi = false);
 // The world's scenes of one split (0 train, 1 val, 2 test), perceived
 // unless `perceive` is false (graphs only: the Random and Oracle agents).
 pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive = true,

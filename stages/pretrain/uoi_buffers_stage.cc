@@ -16,12 +16,6 @@ std::string UoiBuffersPath(const std::string& dir, const std::string& scene) {
   return dir + "/uoi_buffers/" + scene + ".h5";
 }
 
-int UoiBuffers::Column(int cls_id) const {
-  for (size_t u = 0; u < classes.size(); ++u)
-    if (classes[u] == cls_id) return int(u);
-  return -1;
-}
-
 Status RunUoiBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                           const UoiSettings& us, const StageOptions& opt, bool* skipped) {
   ZSNAV_RETURN_IF_ERROR(RefusePerceptionOnly(spec, "uoi-buffers"));
@@ -81,33 +75,15 @@ Status RunUoiBuffersStage(const std::string& dir, const data::WorldConfig& cfg, 
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/kinds", kinds));
   ZSNAV_RETURN_IF_ERROR(aw.file().Write("/cls", Dims{hsize_t(S), hsize_t(U)}, cls.data()));
   pipeline::DatasetOptions o;
-  o.chunk = {1, hsize_t(std::max(1, U)), hsize_t(F)};
+  o.chunk = {1, hsize_t(std::max(1, U * F))};
   o.float16 = cfg.perception_float16;
-  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/ft", Dims{hsize_t(S), hsize_t(U), hsize_t(F)}, ft.data(), o));
+  ZSNAV_RETURN_IF_ERROR(aw.file().Write("/ft", Dims{hsize_t(S), hsize_t(U) * hsize_t(F)}, ft.data(), o));
+  ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/ft", "layout", std::string("(S, U*F): class u's f_t at [u*F, (u+1)*F)")));
   ZSNAV_RETURN_IF_ERROR(
       aw.file().SetAttr("/", "cls_source", std::string(us.ground_truth_cls ? "ground_truth" : "uoi")));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "feature", int64_t{F}));
   ZSNAV_RETURN_IF_ERROR(aw.file().SetAttr("/", "kept_epoch", trained.value().kept_epoch));
   return aw.Commit();
-}
-
-StatusOr<UoiBuffers> ReadUoiBuffers(const std::string& path) {
-  auto info = pipeline::CheckArtifact(path, "uoi-buffers", kUoiBuffersSchema);
-  if (!info.ok()) return info.status();
-  auto f = H5File::Open(path);
-  if (!f.ok()) return f.status();
-  UoiBuffers b;
-  Dims d;
-  ZSNAV_RETURN_IF_ERROR(f.value().Read("/classes", &b.classes));
-  ZSNAV_RETURN_IF_ERROR(f.value().Read("/kinds", &b.kinds, nullptr, {(long long)b.classes.size()}));
-  ZSNAV_RETURN_IF_ERROR(f.value().Read("/cls", &b.cls, &d, {-1, (long long)b.classes.size()}));
-  b.states = int(d[0]);
-  ZSNAV_RETURN_IF_ERROR(f.value().Read("/ft", &b.ft, &d, {b.states, (long long)b.classes.size(), -1}));
-  b.feature = int(d[2]);
-  auto src = f.value().GetAttrString("/", "cls_source");
-  if (!src.ok()) return src.status();
-  b.cls_source = src.value();
-  return b;
 }
 
 }  // namespace zsnav::stages

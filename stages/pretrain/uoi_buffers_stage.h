@@ -7,7 +7,7 @@
 // order), the UOI's CLS probability and f_t, one class at a time (N = 1)
 // with the class's mean generated map g_t: `classes` int32 (U), `kinds`
 // int32 (U; 1 unknown, 2 unseen), `cls` float32 (S, U), `ft` float32 or
-// float16 like the maps (S, U, F). With UoiSettings::ground_truth_cls the
+// float16 like the maps (S, U·F) (data/store/uoi_buffers.h reads it). With UoiSettings::ground_truth_cls the
 // CLS is 1 where an instance of the class is visible (the success rule) and
 // 0 elsewhere; the root attribute `cls_source` says "uoi" or "ground_truth".
 #pragma once
@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "data/store/uoi_buffers.h"
 #include "stages/pretrain/uoi_stage.h"
 
 namespace zsnav::stages {
@@ -26,14 +27,5 @@ std::string UoiBuffersPath(const std::string& dir, const std::string& scene);
 // Refuses a perception-only scene (no graph, no episodes).
 Status RunUoiBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
                           const UoiSettings& us, const StageOptions& opt, bool* skipped);
-
-struct UoiBuffers {
-  std::vector<int32_t> classes, kinds;
-  int states = 0, feature = 0;
-  std::vector<float> cls, ft;  // (S, U), (S, U, F)
-  std::string cls_source;      // uoi | ground_truth
-  int Column(int cls_id) const;  // -1 when the class is not in the buffers
-};
-StatusOr<UoiBuffers> ReadUoiBuffers(const std::string& path);
 
 }  // namespace zsnav::stages

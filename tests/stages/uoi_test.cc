@@ -17,6 +17,7 @@
 #include "data/catalog/catalog.h"
 #include "data/store/nav_data.h"
 #include "pipeline/h5.h"
+#include "stages/nav/nav_world.h"
 #include "stages/pretrain/tfg_stage.h"
 #include "tests/support/osmesa_skip.h"
 #include "tests/support/tiny_world.h"
@@ -109,7 +110,8 @@ TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
       bs.ground_truth_cls = gt;
       Status b = RunUoiBuffersStage(dir, cfg, spec, bs, {}, &skipped);
       ASSERT_TRUE(b.ok()) << b.ToString();
-      auto buf = ReadUoiBuffers(UoiBuffersPath(dir, name)).take();
+      auto bf = pipeline::H5File::Open(UoiBuffersPath(dir, name)).take();
+      auto buf = data::ReadUoiBuffers(bf).take();
       EXPECT_EQ(buf.cls_source, gt ? "ground_truth" : "uoi");
       EXPECT_EQ(buf.classes.size(), spec.split == 0 ? unknown : gen.classes.size()) << name;
       auto sm = LoadSceneMaps(dir, name, gen.D).take();
@@ -122,6 +124,36 @@ TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
       EXPECT_NEAR(buf.cls[size_t(state) * buf.classes.size() + u], want, 1e-5) << name;
       EXPECT_NEAR(buf.ft[(size_t(state) * buf.classes.size() + u) * size_t(buf.feature) + 3], ft(0, 3), 2e-3);
     }
+  }
+  // The navigation reader gives the same CLS and f_t in memory and streamed.
+  {
+    UoiSettings bs = us;
+    bs.ground_truth_cls = false;
+    for (const char* name : {"FloorPlan1", "FloorPlan21"})
+      ASSERT_TRUE(RunUoiBuffersStage(dir, cfg, FindScene(cfg, name).take(), bs, {}, &skipped).ok());
+    auto mem = LoadNavWorld(dir, {"FloorPlan1", "FloorPlan21"}, {true, true}, ObsStore::kMemory, true).take();
+    auto str = LoadNavWorld(dir, {"FloorPlan1", "FloorPlan21"}, {true, true}, ObsStore::kStream, true).take();
+    ASSERT_TRUE(str.streamed);
+    NavReader rm(&mem), rs(&str);
+    auto bf = pipeline::H5File::Open(UoiBuffersPath(dir, "FloorPlan21")).take();
+    auto buf = data::ReadUoiBuffers(bf).take();
+    const int F = mem.uoi_dim, cls_id = buf.classes.back(), u = buf.columns() - 1;  // an unseen class
+    ASSERT_EQ(F, buf.feature);
+    std::vector<float> a(static_cast<size_t>(F)), b(static_cast<size_t>(F));
+    float ca = 0, cb = 0;
+    for (int state : {0, 7, buf.states - 1}) {
+      ASSERT_TRUE(rm.FillUoi(1, state, cls_id, &ca, a.data()).ok());
+      ASSERT_TRUE(rs.FillUoi(1, state, cls_id, &cb, b.data()).ok());
+      EXPECT_EQ(ca, cb);
+      EXPECT_EQ(a, b);
+      EXPECT_EQ(ca, buf.cls[size_t(state) * size_t(buf.columns()) + size_t(u)]);
+      EXPECT_EQ(a[2], buf.ft[(size_t(state) * size_t(buf.columns()) + size_t(u)) * size_t(F) + 2]);
+    }
+    // A training scene has no unseen column; a world without with_uoi has none at all.
+    EXPECT_FALSE(rm.FillUoi(0, 0, cls_id, &ca, a.data()).ok());
+    auto plain = LoadNavWorld(dir, {"FloorPlan1"}, {true}, ObsStore::kMemory).take();
+    NavReader rp(&plain);
+    EXPECT_FALSE(rp.FillUoi(0, 0, buf.classes.front(), &ca, a.data()).ok());
   }
   const auto perception = data::ListPerceptionScenes(cfg);
   ASSERT_FALSE(perception.empty());
