@@ -24,6 +24,25 @@ class DdpmSchedule {
       alpha_bar_.push_back(prod);
     }
   }
+  // Nichol & Dhariwal's cosine schedule: ᾱ_t = f(t) / f(0), f(t) =
+  // cos²((t/T + s) / (1 + s) · π/2), s = 0.008, β_t clipped to 0.999.
+  static DdpmSchedule Cosine(int steps) {
+    DdpmSchedule d(1);
+    d.betas_.clear(), d.alpha_bar_.clear();
+    auto f = [&](double t) {
+      const double c = std::cos((t / steps + 0.008) / 1.008 * M_PI / 2);
+      return c * c;
+    };
+    double prev = 1;
+    for (int t = 0; t < steps; ++t) {
+      const double ab = f(t + 1) / f(0);
+      const double beta = std::min(0.999, 1 - ab / prev);
+      d.betas_.push_back(beta);
+      prev = prev * (1 - beta);
+      d.alpha_bar_.push_back(prev);
+    }
+    return d;
+  }
   int steps() const { return static_cast<int>(betas_.size()); }
   double beta(int t) const { return betas_[size_t(t)]; }
   double alpha_bar(int t) const { return alpha_bar_[size_t(t)]; }

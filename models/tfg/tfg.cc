@@ -15,7 +15,9 @@ bool ParseTfgConditioning(const std::string& name, TfgConditioning* m) {
 template <typename S>
 Tfg<S>::Tfg(const TfgConfig& c, pipeline::Rng* rng)
     : cfg_(c),
-      schedule_(c.diffusion_steps, 1e-4 * 1000.0 / c.diffusion_steps, 0.02 * 1000.0 / c.diffusion_steps),
+      schedule_(c.cosine ? DdpmSchedule::Cosine(c.diffusion_steps)
+                         : DdpmSchedule(c.diffusion_steps, 1e-4 * 1000.0 / c.diffusion_steps,
+                                        0.02 * 1000.0 / c.diffusion_steps)),
       unet_(c.unet, rng),
       t1_(c.unet.emb, c.unet.emb, rng),
       t2_(c.unet.emb, c.unet.emb, rng),
@@ -79,7 +81,7 @@ S Tfg<S>::TrainBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double
   ZSNAV_CHECK(attrs.size() == size_t(N) * size_t(A)) << "Tfg::TrainBatch(): attributes";
   std::vector<int> t(static_cast<size_t>(N));
   std::vector<uint8_t> null(static_cast<size_t>(N));
-  Mat<S> cond(N, A), noise(N, x0.cols()), xt(N, x0.cols());
+  Mat<S> cond(N, A), noise(N, x0.cols()), xt(N, x0.cols()), target(N, x0.cols());
   for (Eigen::Index n = 0; n < N; ++n) {
     t[size_t(n)] = int(rng->Below(uint64_t(schedule_.steps())));
     null[size_t(n)] = rng->Uniform() < drop;
@@ -87,11 +89,12 @@ S Tfg<S>::TrainBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double
     for (Eigen::Index k = 0; k < x0.cols(); ++k) noise(n, k) = static_cast<S>(rng->Normal());
     const S a = S(std::sqrt(schedule_.alpha_bar(t[size_t(n)]))), b = S(std::sqrt(1 - schedule_.alpha_bar(t[size_t(n)])));
     xt.row(n) = a * x0.row(n) + b * noise.row(n);
+    target.row(n) = cfg_.v_prediction ? Mat<S>(a * noise.row(n) - b * x0.row(n)) : Mat<S>(noise.row(n));
   }
   Cache c;
   Mat<S> eps, deps;
   Predict(xt, t, cond, null, &eps, &c);
-  const S loss = DdpmLoss(eps, noise, &deps);
+  const S loss = DdpmLoss(eps, target, &deps);
   Backward(deps, c);
   return loss;
 }
@@ -128,7 +131,9 @@ Mat<S> Tfg<S>::GuidedNoise(const Mat<S>& x, int t, const std::vector<uint8_t>& a
   Predict(xs, std::vector<int>(size_t(R), t), cs, null, &eps, nullptr);
   Mat<S> out = eps.topRows(K);
   for (size_t j = 1; j <= conds.size(); ++j) out += S(w) * (eps.middleRows(Eigen::Index(j) * K, K) - eps.topRows(K));
-  return out;
+  if (!cfg_.v_prediction) return out;
+  const double ab = schedule_.alpha_bar(t);
+  return S(std::sqrt(1 - ab)) * x + S(std::sqrt(ab)) * out;
 }
 
 template <typename S>

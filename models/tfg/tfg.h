@@ -32,6 +32,8 @@ struct TfgConfig {
   int attributes = 39;  // the catalog's attribute count
   int diffusion_steps = 1000;
   TfgConditioning mode = TfgConditioning::kComposable;
+  bool cosine = false;        // the cosine ᾱ schedule (else DDPM's linear β)
+  bool v_prediction = false;  // the network predicts v = sqrt(ᾱ) ε − sqrt(1 − ᾱ) x_0 (else ε)
 };
 
 template <typename S>
@@ -48,11 +50,12 @@ class Tfg {
   const DdpmSchedule& schedule() const { return schedule_; }
   int image_size() const { return unet_.input_size(); }
 
-  // The predicted noise of x_t (N, image_size) at steps t (N) under
-  // conditions cond (N, attributes); rows with null[i] use ∅.
+  // The network's output for x_t (N, image_size) at steps t (N) under
+  // conditions cond (N, attributes), rows with null[i] using ∅: the
+  // predicted noise, or v with v_prediction.
   void Predict(const Mat<S>& x, const std::vector<int>& t, const Mat<S>& cond, const std::vector<uint8_t>& null,
                Mat<S>* eps, Cache* c) const;
-  // Accumulates parameter gradients from the gradient of the noise prediction.
+  // Accumulates parameter gradients from the gradient of the network's output.
   void Backward(const Mat<S>& deps, const Cache& c);
 
   // The training condition of an image of a class with attribute vector
@@ -62,7 +65,7 @@ class Tfg {
   // One training batch: x0 (N, image_size) in [−1, 1] and the classes'
   // attribute vectors (N·attributes, row-major); draws t, the noise, the
   // condition and the null rows (each with probability `drop`) from rng,
-  // accumulates gradients and returns the mean noise-prediction loss.
+  // accumulates gradients and returns the mean loss (MSE to ε, or to v).
   S TrainBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double drop, pipeline::Rng* rng);
 
   // k images (k, image_size) in [−1, 1] of the class with attribute vector
@@ -70,7 +73,9 @@ class Tfg {
   // w, the initial noise from rng. Nothing of the class but attrs is read.
   Mat<S> Sample(const std::vector<uint8_t>& attrs, int k, int steps, double w, pipeline::Rng* rng) const;
   // The guided noise estimate at one step for a batch of images of one class
-  // (what Sample runs; public for tests).
+  // (what Sample runs; public for tests): the guidance combines the
+  // network's outputs; with v_prediction the combined v̂ becomes
+  // ε̂ = sqrt(1 − ᾱ) x_t + sqrt(ᾱ) v̂.
   Mat<S> GuidedNoise(const Mat<S>& x, int t, const std::vector<uint8_t>& attrs, double w) const;
 
   void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix);

@@ -31,7 +31,8 @@ TfgSettings TfgSettings::ForProfile(const std::string& profile) {
 Status TfgSettings::MergeJson(const Json& j, const std::string& where) {
   if (!j.is_object()) return Status::InvalidArgument(where + ": expected a JSON object of tfg settings");
   pipeline::JsonFields f(j, where);
-  f.Get("mode", &mode), f.Get("diffusion_steps", &diffusion_steps), f.Get("base", &base), f.Get("mults", &mults);
+  f.Get("mode", &mode), f.Get("schedule", &schedule), f.Get("prediction", &prediction);
+  f.Get("diffusion_steps", &diffusion_steps), f.Get("base", &base), f.Get("mults", &mults);
   f.Get("emb", &emb), f.Get("groups", &groups), f.Get("steps", &steps), f.Get("batch", &batch), f.Get("lr", &lr);
   f.Get("lr_drop", &lr_drop), f.Get("drop", &drop), f.Get("flip", &flip), f.Get("threads", &threads);
   f.Get("sample_steps", &sample_steps), f.Get("guidance", &guidance), f.Get("images_per_class", &images_per_class);
@@ -43,7 +44,7 @@ Status TfgSettings::MergeJson(const Json& j, const std::string& where) {
 }
 
 Json TfgSettings::TrainJson() const {
-  return {{"mode", mode},   {"diffusion_steps", diffusion_steps}, {"base", base},     {"mults", mults},
+  return {{"mode", mode},   {"schedule", schedule}, {"prediction", prediction}, {"diffusion_steps", diffusion_steps}, {"base", base},     {"mults", mults},
           {"emb", emb},     {"groups", groups},                   {"steps", steps},   {"batch", batch},
           {"lr", lr},       {"lr_drop", lr_drop},                 {"drop", drop},     {"flip", flip},
           {"threads", threads}};
@@ -66,6 +67,9 @@ bool TfgSettings::Validate(std::string* e) const {
   pipeline::RangeCheck c{e};
   models::TfgConditioning m;
   if (!models::ParseTfgConditioning(mode, &m)) c.Fail("mode: expected composable or joint, got '" + mode + "'");
+  if (c.ok && schedule != "linear" && schedule != "cosine")
+    c.Fail("schedule: expected linear or cosine, got '" + schedule + "'");
+  if (c.ok && prediction != "eps" && prediction != "v") c.Fail("prediction: expected eps or v, got '" + prediction + "'");
   c.Range("diffusion_steps", diffusion_steps, 10, 100000);
   c.Range("base", base, 1, 1024);
   c.Range("emb", emb, 2, 4096);
@@ -95,6 +99,7 @@ models::TfgConfig TfgSettings::ModelConfig(int side, int attributes) const {
   c.unet.side = side, c.unet.channels = 3, c.unet.base = base, c.unet.mults = mults;
   c.unet.emb = emb, c.unet.groups = groups;
   c.attributes = attributes, c.diffusion_steps = diffusion_steps;
+  c.cosine = schedule == "cosine", c.v_prediction = prediction == "v";
   models::ParseTfgConditioning(mode, &c.mode);
   return c;
 }

@@ -33,7 +33,12 @@ constexpr int64_t kTfgSchema = 1, kTfgImagesSchema = 1;
 struct TfgSettings {
   // The model.
   std::string mode = "composable";  // composable | joint (models/tfg/tfg.h)
-  int diffusion_steps = 1000;       // T of the linear β schedule
+  int diffusion_steps = 1000;       // T
+  // Cosine and v: at 16², 2,000 steps, the linear-ε model drew noise (pixel
+  // std 72 against the crops' 29), v-prediction did not (25–27;
+  // docs/notebook/2026-12-22-unlabeled.md).
+  std::string schedule = "cosine";  // linear (DDPM's β) | cosine (Nichol & Dhariwal's ᾱ)
+  std::string prediction = "v";     // eps | v: what the network predicts
   int base = 8;                     // UNet channels of the first level
   std::vector<int> mults = {1, 2};  // per level: channels = base · mult
   int emb = 32;                     // timestep and condition embedding width

@@ -242,6 +242,12 @@ TEST(Ddim, TimestepsRespacingAndExactStep) {
   EXPECT_NEAR(e(0, 3), 1, 1e-15);
   EXPECT_NEAR(e(1, 1), std::sin(7 * std::exp(-std::log(10000.0) / 3)), 1e-14);
   EXPECT_EQ(RespacedSteps(1000, 4), (std::vector<int>{999, 666, 333, 0}));
+  // The cosine schedule: ᾱ falls from ≈ 1 to ≈ 0, slower than the linear one at first.
+  DdpmSchedule cos = DdpmSchedule::Cosine(1000), lin(1000);
+  EXPECT_GT(cos.alpha_bar(0), 0.9999);
+  EXPECT_LT(cos.alpha_bar(999), 1e-4);
+  EXPECT_GT(cos.alpha_bar(300), lin.alpha_bar(300));
+  for (int t = 1; t < 1000; ++t) EXPECT_LT(cos.alpha_bar(t), cos.alpha_bar(t - 1));
   EXPECT_EQ(RespacedSteps(10, 50).size(), 10u);
   // With the true noise, one step to ᾱ = 1 returns x_0 exactly.
   DdpmSchedule s(1000);
@@ -280,6 +286,14 @@ TEST(Tfg, GuidanceFollowsItsFormulas) {
       }
     }
     EXPECT_LT((g.GuidedNoise(x, t, attrs, 2.5) - want).cwiseAbs().maxCoeff(), 1e-12) << TfgConditioningName(mode);
+    // With v-prediction the same combination of outputs is v̂, turned into ε̂.
+    TfgConfig vc = SmallTfg(mode);
+    vc.v_prediction = true, vc.cosine = true;
+    pipeline::Rng same(18);
+    Tfg<double> gv(vc, &same);  // the same weights: the schedule draws nothing
+    const double ab = gv.schedule().alpha_bar(t);
+    EXPECT_LT((gv.GuidedNoise(x, t, attrs, 2.5) - (std::sqrt(1 - ab) * x + std::sqrt(ab) * want)).cwiseAbs().maxCoeff(),
+              1e-12);
     // Composable training conditions are one-hot on a held attribute.
     std::vector<double> row(5);
     for (int k = 0; k < 20; ++k) {
