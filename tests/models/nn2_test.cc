@@ -24,26 +24,10 @@ using testing::GradCheckEntry;
 using testing::RandomMat;
 using M = Mat<double>;
 
-double Dot(const M& a, const M& b) { return (a.array() * b.array()).sum(); }
-
-// Generic: inputs xs, f(xs) -> y; back(r) fills dxs and parameter grads.
 template <typename Module>
 void Check(Module* m, std::vector<M*> xs, std::vector<M>* dxs, const std::function<M()>& fwd,
            const std::function<void(const M&)>& back, const char* what, testing::GradCheckOptions opt = {}) {
-  M y0 = fwd();
-  const M r = RandomMat(int(y0.rows()), int(y0.cols()), 77);
-  dxs->resize(xs.size());
-  std::vector<GradCheckEntry> entries;
-  for (size_t i = 0; i < xs.size(); ++i) entries.push_back({"x" + std::to_string(i), xs[i], &(*dxs)[i]});
-  for (auto* p : CollectParams<double>(m)) entries.push_back({p->name, &p->value, &p->grad});
-  auto rep = GradCheck(opt).Check(
-      entries, [&] { return Dot(fwd(), r); },
-      [&] {
-        ZeroGrad<double>(m);
-        back(r);
-      });
-  EXPECT_TRUE(rep.ok) << what << "\n" << rep.table;
-  EXPECT_GT(rep.checked, 20) << what;
+  testing::CheckModuleGradients(m, std::move(xs), dxs, fwd, back, what, opt);
 }
 
 TEST(GradCheck, BatchNorm2dTrainingAndFoldedInference) {

@@ -17,6 +17,8 @@
 #include <string>
 #include <vector>
 
+#include <gtest/gtest.h>
+
 #include "models/nn/tensor.h"
 
 namespace zsnav::testing {
@@ -122,6 +124,30 @@ inline Mat<double> RandomMat(int rows, int cols, uint64_t seed, double scale = 1
   Mat<double> m(rows, cols);
   for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = scale * r.Uniform(-1, 1);
   return m;
+}
+
+// A module's check: inputs xs, fwd() -> y; back(r) fills dxs (one per
+// input) and the module's parameter gradients from dL/dy = r. Every input
+// and parameter is checked; the test fails with the checker's table.
+template <typename Module>
+void CheckModuleGradients(Module* m, std::vector<Mat<double>*> xs, std::vector<Mat<double>>* dxs,
+                          const std::function<Mat<double>()>& fwd,
+                          const std::function<void(const Mat<double>&)>& back, const char* what,
+                          GradCheckOptions opt = {}) {
+  const Mat<double> y0 = fwd();
+  const Mat<double> r = RandomMat(int(y0.rows()), int(y0.cols()), 77);
+  dxs->resize(xs.size());
+  std::vector<GradCheckEntry> entries;
+  for (size_t i = 0; i < xs.size(); ++i) entries.push_back({"x" + std::to_string(i), xs[i], &(*dxs)[i]});
+  for (auto* p : models::CollectParams<double>(m)) entries.push_back({p->name, &p->value, &p->grad});
+  auto rep = GradCheck(opt).Check(
+      entries, [&] { return (fwd().array() * r.array()).sum(); },
+      [&] {
+        models::ZeroGrad<double>(m);
+        back(r);
+      });
+  EXPECT_TRUE(rep.ok) << what << "\n" << rep.table;
+  EXPECT_GT(rep.checked, 20) << what;
 }
 
 }  // namespace zsnav::testing
