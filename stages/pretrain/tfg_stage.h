@@ -35,8 +35,8 @@ struct TfgSettings {
   std::string mode = "composable";  // composable | joint (models/tfg/tfg.h)
   int diffusion_steps = 1000;       // T
   // Cosine and v: at 16², 2,000 steps, the linear-ε model drew noise (pixel
-  // std 72 against the crops' 29), v-prediction did not (25–27;
-  // docs/notebook/2026-12-22-unlabeled.md).
+  // std 71 on the unknown classes' images against the crops' 29), cosine v
+  // did not (25; docs/notebook/2026-12-22-unlabeled.md).
   std::string schedule = "cosine";  // linear (DDPM's β) | cosine (Nichol & Dhariwal's ᾱ)
   std::string prediction = "v";     // eps | v: what the network predicts
   int base = 8;                     // UNet channels of the first level
