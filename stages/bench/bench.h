@@ -43,7 +43,7 @@ pipeline::Status BenchTrain(const BenchTrainOptions& o);
 // and tfg_<mode>_sampled_images_per_s, then last tfg_train_steps_per_s.
 pipeline::Status BenchTfg(const std::string& profile, int threads, int reps);
 // The UOI's forward per state and class at the tiny, default and paper
-// sizes; prints uoi_<profile>_forward_ms, last uoi_forward_ms (paper).
-pipeline::Status BenchUoi(int threads, int reps);
+// sizes, one thread; prints uoi_<profile>_forward_ms, last uoi_forward_ms (paper).
+pipeline::Status BenchUoi(int reps);
 
 }  // namespace zsnav::stages

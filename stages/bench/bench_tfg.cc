@@ -3,7 +3,8 @@
 // training steps per second, the UNet's forward and backward apart, and
 // images sampled per second in both conditioning modes; the stage's time at
 // the profile's steps estimated from the measured rate. uoi: the UOI's
-// forward per state and class (N = 1, batches of 64) at each profile's sizes.
+// forward per state and class (N = 1, batches of 64) at each profile's sizes,
+// on the calling thread (nothing in the UOI splits a batch between threads).
 #include <cstdio>
 
 #include "models/nn/optim.h"
@@ -72,8 +73,7 @@ pipeline::Status BenchTfg(const std::string& profile, int threads, int reps) {
 
 namespace zsnav::stages {
 
-pipeline::Status BenchUoi(int threads, int reps) {
-  models::IntraOpThreads intra(threads);
+pipeline::Status BenchUoi(int reps) {
   double last = 0;
   for (const char* profile : {"tiny", "default", "paper"}) {
     auto cfg = data::WorldConfig::ForProfile("thor", profile);

@@ -508,7 +508,7 @@ int CmdBench(int argc, char** argv) {
   else if (what == "train")
     bt.model = model, bt.profile = profile, s = stages::BenchTrain(bt);
   else if (what == "uoi")
-    s = stages::BenchUoi(threads, 5);
+    s = stages::BenchUoi(5);
   else if (what == "tfg")
     s = stages::BenchTfg(vm["profile"].defaulted() ? "default" : profile, threads, 5);
   else if (what == "backbone")

@@ -3,7 +3,6 @@
 #include <cmath>
 
 #include "data/catalog/catalog.h"
-#include "models/nn/parallel.h"
 #include "stages/perception/perception_common.h"
 
 namespace zsnav::stages {
@@ -54,7 +53,6 @@ Status RunUoiBuffersStage(const std::string& dir, const data::WorldConfig& cfg, 
   models::Uoi<float>& net = *trained.value().net;
   const int F = net.config().feature;
   std::vector<float> cls(size_t(S) * U), ft(size_t(S) * U * F);
-  models::IntraOpThreads threads(trained.value().settings.threads);
   models::Mat<float> gen_rows(S, g.D), f, logit;
   for (int u = 0; u < U; ++u) {
     const int m = cols[size_t(u)];

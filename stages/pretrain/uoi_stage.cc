@@ -41,7 +41,7 @@ Status UoiSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("d_model", &d_model), f.Get("heads", &heads), f.Get("ffn", &ffn), f.Get("layers", &layers);
   f.Get("epochs", &epochs), f.Get("samples_per_epoch", &samples_per_epoch), f.Get("batch", &batch), f.Get("lr", &lr);
   f.Get("classes_per_sample", &classes_per_sample), f.Get("threshold", &threshold), f.Get("val_states", &val_states);
-  f.Get("random_map", &random_map), f.Get("threads", &threads), f.Get("ground_truth_cls", &ground_truth_cls);
+  f.Get("random_map", &random_map), f.Get("ground_truth_cls", &ground_truth_cls);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -60,8 +60,7 @@ Json UoiSettings::TrainJson() const {
           {"epochs", epochs},   {"samples_per_epoch", samples_per_epoch},
           {"batch", batch},     {"lr", lr},
           {"classes_per_sample", classes_per_sample}, {"threshold", threshold},
-          {"val_states", val_states}, {"random_map", random_map},
-          {"threads", threads}};
+          {"val_states", val_states}, {"random_map", random_map}};
 }
 
 bool UoiSettings::Validate(std::string* e) const {
@@ -77,7 +76,6 @@ bool UoiSettings::Validate(std::string* e) const {
   c.Range("classes_per_sample", classes_per_sample, 1, 16);
   c.Open("threshold", threshold, 0.0, 1.0);
   c.Range("val_states", val_states, 1, 1000000);
-  c.Range("threads", threads, 1, 256);
   if (c.ok && (d_model % heads != 0 || d_model % 4 != 0))
     c.Fail("d_model: expected a multiple of 4 and of heads (" + std::to_string(heads) + "), got " +
            std::to_string(d_model));
@@ -227,22 +225,29 @@ IsrFigures KindIsr(const std::vector<Pair>& pairs, const std::vector<float>& sco
 }
 
 
-Status LoadSplit(const std::string& dir, const data::WorldConfig& cfg, int split, int D, std::vector<SceneMaps>* out,
-                 pipeline::Provenance* p) {
+// The scenes of one split, loaded.
+Status LoadSplit(const std::string& dir, const data::WorldConfig& cfg, int split, int D, std::vector<SceneMaps>* out) {
   for (const auto& spec : data::ListScenes(cfg)) {
     if (spec.split != split) continue;
     auto s = LoadSceneMaps(dir, spec.name, D);
     if (!s.ok()) return s.status();
     out->push_back(std::move(s.value()));
-    if (p) {
-      WorldPaths w{dir};
-      auto fi = pipeline::CheckArtifact(FeaturesPath(dir, spec.name), "features", kFeaturesSchema);
-      auto gi = pipeline::CheckArtifact(w.graph(spec.name), "graph", kGraphSchema);
-      if (!fi.ok()) return fi.status();
-      if (!gi.ok()) return gi.status();
-      p->inputs["features/" + spec.name] = fi.value().fingerprint;
-      p->inputs["graph/" + spec.name] = gi.value().fingerprint;
-    }
+  }
+  return Status::Ok();
+}
+
+// The fingerprints of one split's features and graphs among p's inputs
+// (attributes only: an up-to-date stage reads no map).
+Status AddSplitInputs(const std::string& dir, const data::WorldConfig& cfg, int split, pipeline::Provenance* p) {
+  WorldPaths w{dir};
+  for (const auto& spec : data::ListScenes(cfg)) {
+    if (spec.split != split) continue;
+    auto fi = pipeline::CheckArtifact(FeaturesPath(dir, spec.name), "features", kFeaturesSchema);
+    auto gi = pipeline::CheckArtifact(w.graph(spec.name), "graph", kGraphSchema);
+    if (!fi.ok()) return fi.status();
+    if (!gi.ok()) return gi.status();
+    p->inputs["features/" + spec.name] = fi.value().fingerprint;
+    p->inputs["graph/" + spec.name] = gi.value().fingerprint;
   }
   return Status::Ok();
 }
@@ -303,11 +308,13 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   if (!det.ok()) return det.status();
   const int F = det.value().net.d, N = us.classes_per_sample;
   p.inputs["feature"] = std::to_string(F);
-  std::vector<SceneMaps> train, val;
-  ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg, 0, g.D, &train, &p));
-  ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg, 1, g.D, &val, &p));
+  ZSNAV_RETURN_IF_ERROR(AddSplitInputs(dir, cfg, 0, &p));
+  ZSNAV_RETURN_IF_ERROR(AddSplitInputs(dir, cfg, 1, &p));
   *skipped = !opt.force && pipeline::IsUpToDate(UoiPath(dir), p);
   if (*skipped) return Status::Ok();
+  std::vector<SceneMaps> train, val;
+  ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg, 0, g.D, &train));
+  ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg, 1, g.D, &val));
 
   // Strict zero-shot: training pairs are unknown classes of training scenes.
   const data::Catalog& cat = data::Catalog::Embedded();
@@ -322,8 +329,10 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
       if (cat.Kind(cfg.family, c) != data::TargetKind::kUnknown)
         return Status::DataError(dir + ": training scene " + train[si].name + " holds class '" + cat.cls(c).name +
                                  "', which is not unknown; the UOI trains on unknown classes only");
-      for (int st = 0; st < int(train[si].visible.size()); ++st)
-        (Visible(train[si], st, c) ? pos : neg).push_back(Pair{int(si), st, m, uint8_t(Visible(train[si], st, c))});
+      for (int st = 0; st < int(train[si].visible.size()); ++st) {
+        const bool seen = Visible(train[si], st, c);
+        (seen ? pos : neg).push_back(Pair{int(si), st, m, uint8_t(seen)});
+      }
     }
   if (pos.empty() || neg.empty())
     return Status::DataError(dir + ": the training scenes give " + std::to_string(pos.size()) + " positive and " +
@@ -334,7 +343,6 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   models::AdamOptions ao;
   ao.lr = us.lr, ao.eps = 1e-8, ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
-  models::IntraOpThreads threads(us.threads);
   const std::vector<Pair> measured = MeasuredPairs(val, g, cfg, us.val_states);
   std::vector<std::array<double, 7>> isr;
   std::vector<float> losses;
@@ -450,9 +458,8 @@ StatusOr<Json> EvaluateUoi(const std::string& dir, const std::string& split, con
   models::Uoi<float>& u = *trained.value().net;
   const int64_t kept = trained.value().kept_epoch;
   std::vector<SceneMaps> scenes;
-  ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg.value(), si, gen.value().D, &scenes, nullptr));
+  ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg.value(), si, gen.value().D, &scenes));
   const std::vector<Pair> pairs = MeasuredPairs(scenes, gen.value(), cfg.value(), us.val_states);
-  models::IntraOpThreads threads(us.threads);
   const std::vector<float> scores = Score(&u, scenes, gen.value(), pairs);
   const IsrFigures a = KindIsr(pairs, scores, gen.value(), 1, us.threshold);
   const IsrFigures b = KindIsr(pairs, scores, gen.value(), 2, us.threshold);
