@@ -17,6 +17,7 @@ add_library(zsnav_data STATIC
   render/mesh.cc
   render/renderer.cc
   store/frames.cc
+  store/class_prior.cc
   store/nav_data.cc
   store/object_buffers.cc
   store/uoi_buffers.cc

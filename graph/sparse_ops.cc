@@ -34,6 +34,25 @@ SpMat NormalizedAdjacency(const UGraph& g) {
   return a;
 }
 
+SpMat NormalizedFromDense(const DMat& adj, double drop, pipeline::Rng* rng) {
+  // NormalizedAdjacency of the same graph (tested equal), without
+  // building a Boost graph per step: this runs for every slot and step.
+  // The drop draws one Bernoulli per edge in (i < j) order, as DropEdges.
+  const int n = int(adj.rows());
+  DMat a = DMat::Identity(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j)
+      if (adj(i, j) != 0 && !(drop > 0 && rng->Bernoulli(drop))) a(i, j) = a(j, i) = 1;
+  const Eigen::Matrix<float, 1, Eigen::Dynamic> dinv = a.colwise().sum().cwiseSqrt().cwiseInverse();
+  std::vector<Eigen::Triplet<float>> t;
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j)
+      if (a(i, j) != 0) t.emplace_back(i, j, dinv(i) * dinv(j));
+  SpMat out(n, n);
+  out.setFromTriplets(t.begin(), t.end());
+  return out;
+}
+
 SpMat BlockDiagonal(const std::vector<SpMat>& blocks) {
   Eigen::Index n = 0;
   size_t nnz = 0;
@@ -223,6 +242,16 @@ DMat MaskFeatures(const DMat& x, double p, pipeline::Rng* rng) {
   for (Eigen::Index c = 0; c < x.cols(); ++c)
     if (rng->Bernoulli(p)) out.col(c).setZero();
   return out;
+}
+
+void Propagate(const SpMat& a, const DMat& x, DMat* y) {
+  const SpmmBackend b = ChooseBackend(int(a.rows()));
+  if (b == SpmmBackend::kEigenSparse) {
+    y->noalias() = a * x;
+    return;
+  }
+  Spmm s(a, b);
+  s.Apply(x, y);
 }
 
 }  // namespace zsnav::graph

@@ -30,6 +30,10 @@ using DMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajo
 
 // Â of g with self loops added (duplicate edges count once).
 SpMat NormalizedAdjacency(const UGraph& g);
+// Â = D^-1/2 (A + I) D^-1/2 of a 0/1 adjacency (NormalizedAdjacency
+// of the same graph, computed without one); with drop > 0 each edge is
+// first kept with probability 1 - drop, one draw per edge (i < j) in order.
+SpMat NormalizedFromDense(const DMat& adj, double drop = 0, pipeline::Rng* rng = nullptr);
 // diag(blocks...).
 SpMat BlockDiagonal(const std::vector<SpMat>& blocks);
 
@@ -60,6 +64,8 @@ class Spmm {
 
 // The backend measured fastest here for a graph of `nodes` nodes.
 SpmmBackend ChooseBackend(int nodes);
+// y = a x on ChooseBackend's backend (a one-off product: no Spmm kept).
+void Propagate(const SpMat& a, const DMat& x, DMat* y);
 
 // CCA-SSG augmentations: each edge kept with probability 1 - p (self loops
 // come back in NormalizedAdjacency); each feature column zeroed with

@@ -1,7 +1,9 @@
 add_library(zsnav_models STATIC
   baselines/baseline_nav.cc
   baselines/baseline_net.cc
+  baselines/savn_net.cc
   baselines/simple_agents.cc
+  baselines/sp_net.cc
   checkpoint.cc
   lwmcm/lwmcm_net.cc
   lwmcm/object_graph.cc

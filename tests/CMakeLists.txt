@@ -6,6 +6,7 @@ configure_file(support/test_paths.h.in ${CMAKE_CURRENT_BINARY_DIR}/test_paths.h 
 
 add_library(zsnav_test_support STATIC
   support/linear_nav.cc
+  support/nav_check.cc
   support/tiny_world.cc
 )
 target_include_directories(zsnav_test_support PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR})
@@ -34,6 +35,7 @@ zsnav_add_test(models/nn4 gradcheck)
 zsnav_add_test(models/detector gradcheck)
 zsnav_add_test(models/baseline gradcheck)
 zsnav_add_test(models/lwmcm gradcheck)
+zsnav_add_test(models/peers gradcheck)
 zsnav_add_test(models/float unit)
 zsnav_add_test(models/bf16 unit)
 zsnav_add_test(models/torchvision unit)
@@ -55,3 +57,4 @@ add_dependencies(stages_world_test zsnav)  # the CLI tests run the binary
 zsnav_add_test(stages/tfg e2e)
 zsnav_add_test(stages/uoi e2e)
 zsnav_add_test(stages/lwmcm e2e)
+zsnav_add_test(stages/peers e2e)

@@ -7,23 +7,18 @@ namespace zsnav::models {
 using pipeline::Json;
 using pipeline::Status;
 
-namespace {
+void LstmNavState::Export(std::map<std::string, Mat<float>>* out, const std::string& prefix) const {
+  (*out)[prefix + "h"] = h;
+  (*out)[prefix + "c"] = c;
+}
 
-struct BaselineState final : NavState {
-  Mat<float> h, c;  // (B, hidden)
-  int slots() const override { return int(h.rows()); }
-  std::unique_ptr<NavState> Clone() const override { return std::make_unique<BaselineState>(*this); }
-  void Export(std::map<std::string, Mat<float>>* out, const std::string& prefix) const override {
-    (*out)[prefix + "h"] = h;
-    (*out)[prefix + "c"] = c;
-  }
-  Status Import(const std::map<std::string, Mat<float>>& in, const std::string& prefix,
-                const std::string& where) override {
-    ZSNAV_RETURN_IF_ERROR(ImportStateMat(in, prefix, "h", where, &h));
-    ZSNAV_RETURN_IF_ERROR(ImportStateMat(in, prefix, "c", where, &c));
-    return Status::Ok();
-  }
-};
+Status LstmNavState::Import(const std::map<std::string, Mat<float>>& in, const std::string& prefix,
+                            const std::string& where) {
+  ZSNAV_RETURN_IF_ERROR(ImportStateMat(in, prefix, "h", where, &h));
+  return ImportStateMat(in, prefix, "c", where, &c);
+}
+
+namespace {
 
 struct BaselineRollout final : NavRollout {
   BaselineNet<float>::Rollout r;
@@ -43,12 +38,7 @@ Json BaselineSettingsFor(const std::string& profile) {
           {"act_emb", m.act_emb}, {"mix", m.mix},         {"hidden", m.hidden}};
 }
 
-NavShape BaselineNavNet::shape() const {
-  const BaselineConfig& c = net_.config();
-  NavShape s;
-  s.channels = c.channels, s.side = c.side, s.classes = c.classes, s.attributes = c.attributes, s.det_dim = c.det_dim;
-  return s;
-}
+NavShape BaselineNavNet::shape() const { return ShapeOf(net_.config()); }
 
 Status BaselineNavNet::SetGemm(const std::string& gemm) {
   if (gemm == "bf16" && !bf16::Supported())
@@ -72,14 +62,11 @@ double BaselineNavNet::TrainFlopsPerStep() const {
 }
 
 std::unique_ptr<NavState> BaselineNavNet::NewState(int B) const {
-  auto s = std::make_unique<BaselineState>();
-  s->h = Mat<float>::Zero(B, net_.config().hidden), s->c = s->h;
-  return s;
+  return std::make_unique<LstmNavState>(B, net_.config().hidden);
 }
 
 void BaselineNavNet::BeginEpisode(int slot, NavState* state) const {
-  auto* s = static_cast<BaselineState*>(state);
-  s->h.row(slot).setZero(), s->c.row(slot).setZero();
+  static_cast<LstmNavState*>(state)->Zero(slot);
 }
 
 std::unique_ptr<NavRollout> BaselineNavNet::NewRollout() const { return std::make_unique<BaselineRollout>(); }
@@ -91,7 +78,7 @@ void BaselineNavNet::Begin(int B, int T, NavRollout* r, const NavRollout* same_w
 
 void BaselineNavNet::Step(const NavObs& in, NavState* state, Mat<float>* logits, Mat<float>* values,
                           NavRollout* r) const {
-  auto* s = static_cast<BaselineState*>(state);
+  auto* s = static_cast<LstmNavState*>(state);
   net_.Step({in.maps, in.target, in.det, in.prev}, &s->h, &s->c, logits, values, &static_cast<BaselineRollout*>(r)->r);
 }
 

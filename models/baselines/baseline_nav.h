@@ -11,6 +11,19 @@
 
 namespace zsnav::models {
 
+// The slots' LSTM (h, c): the whole state of a net that adapts nothing
+// during an episode (the Baseline, SP).
+struct LstmNavState final : NavState {
+  Mat<float> h, c;  // (B, hidden)
+  LstmNavState(int B, int hidden) : h(Mat<float>::Zero(B, hidden)), c(Mat<float>::Zero(B, hidden)) {}
+  int slots() const override { return int(h.rows()); }
+  std::unique_ptr<NavState> Clone() const override { return std::make_unique<LstmNavState>(*this); }
+  void Export(std::map<std::string, Mat<float>>* out, const std::string& prefix) const override;
+  pipeline::Status Import(const std::map<std::string, Mat<float>>& in, const std::string& prefix,
+                          const std::string& where) override;
+  void Zero(int slot) { h.row(slot).setZero(), c.row(slot).setZero(); }
+};
+
 // Layer sizes at a profile: tiny a small LSTM (64); default LSTM 256;
 // paper SAVN's (64-channel embeddings, LSTM 512). JSON of the size fields.
 pipeline::Json BaselineSettingsFor(const std::string& profile);

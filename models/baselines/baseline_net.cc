@@ -10,6 +10,12 @@ pipeline::Json BaselineConfigToJson(const BaselineConfig& c) {
   return j;
 }
 
+NavShape ShapeOf(const BaselineConfig& c) {
+  NavShape s;
+  s.channels = c.channels, s.side = c.side, s.classes = c.classes, s.attributes = c.attributes, s.det_dim = c.det_dim;
+  return s;
+}
+
 pipeline::StatusOr<BaselineConfig> BaselineConfigFromJson(const pipeline::Json& j, const std::string& where) {
   BaselineConfig c;
   pipeline::JsonFields f(j, where);
@@ -85,7 +91,7 @@ void BaselineNet<S>::Step(const Input& in, Mat<S>* h, Mat<S>* c, Mat<S>* logits,
 
 template <typename S>
 void BaselineNet<S>::Backward(const Rollout& r, const Mat<S>& dlogits, const Mat<S>& dvalues,
-              const std::vector<std::vector<uint8_t>>& resets, Mat<S>* ddet) {
+              const std::vector<std::vector<uint8_t>>& resets, Mat<S>* ddet, const Mat<S>* dh_extra) {
   const int B = r.B, P = c_.cells(), T = r.steps;
   const Eigen::Index rows = Eigen::Index(T) * B, crows = rows * P;
   ZSNAV_CHECK(dlogits.rows() == rows && dvalues.rows() == rows) << "BaselineNet::Backward(): rollout rows";
@@ -96,6 +102,7 @@ void BaselineNet<S>::Backward(const Rollout& r, const Mat<S>& dlogits, const Mat
   critic.bias.grad.row(0) += dvalues.colwise().sum();
   Mat<S> dH = dlogits * actor.weight.Eff();
   dH.noalias() += dvalues * critic.weight.Eff();
+  if (dh_extra) dH += *dh_extra;
   std::vector<Mat<S>> dh(static_cast<size_t>(T)), dxs;
   for (int t = 0; t < T; ++t) dh[size_t(t)] = dH.middleRows(Eigen::Index(t) * B, B);
   Mat<S> dh0, dc0, zero = Mat<S>::Zero(B, c_.hidden);

@@ -52,6 +52,8 @@ struct BaselineConfig {
   int lstm_input() const { return mix * cells(); }
 };
 pipeline::Json BaselineConfigToJson(const BaselineConfig& c);
+// The world's observation sizes a policy of this config reads.
+NavShape ShapeOf(const BaselineConfig& c);
 // `where` names the source (a checkpoint's path) in errors.
 pipeline::StatusOr<BaselineConfig> BaselineConfigFromJson(const pipeline::Json& j, const std::string& where);
 
@@ -109,8 +111,11 @@ class BaselineNet {
   // (steps·B, 1); resets[t][n] = 1 where environment n began an episode at
   // step t. Accumulates into every parameter's gradient; with `ddet`, also
   // writes the gradient of the "detections" input (steps·B, det_input).
+  // `dh_extra` (steps·B, hidden), when given, is added to the gradient of
+  // the LSTM's outputs (heads outside this net: SAVN's adapted actor).
   void Backward(const Rollout& r, const Mat<S>& dlogits, const Mat<S>& dvalues,
-                const std::vector<std::vector<uint8_t>>& resets, Mat<S>* ddet = nullptr);
+                const std::vector<std::vector<uint8_t>>& resets, Mat<S>* ddet = nullptr,
+                const Mat<S>* dh_extra = nullptr);
 
   void VisitParameters(ParameterVisitor<S>* v, const std::string& prefix) {
     img.VisitParameters(v, Join(prefix, "image"));

@@ -209,12 +209,7 @@ LwmcmNet::LwmcmNet(const LwmcmConfig& c, pipeline::Rng* init)
       w_g_(c.dim(), c.gcn_out, init, /*bias=*/false),
       attr_(std::max(1, c.policy.attributes), c.dim(), init) {}
 
-NavShape LwmcmNet::shape() const {
-  const BaselineConfig& p = c_.policy;
-  NavShape s;
-  s.channels = p.channels, s.side = p.side, s.classes = p.classes, s.attributes = p.attributes, s.det_dim = p.det_dim;
-  return s;
-}
+NavShape LwmcmNet::shape() const { return ShapeOf(c_.policy); }
 
 void LwmcmNet::VisitParameters(ParameterVisitor<float>* v) {
   policy_.VisitParameters(v, "policy");
@@ -349,7 +344,7 @@ void LwmcmNet::Step(const NavObs& in, NavState* state, Mat<float>* logits, Mat<f
     vn.topRows(I) = fk, vn.row(I) = ftp;
     if (c_.mogl) {
       const Mat<float> adj = ObjectAdjacency(p, seen, in_view, cls1, c_.proximity);
-      blocks[size_t(n)] = NormalizedFromDense(adj);
+      blocks[size_t(n)] = graph::NormalizedFromDense(adj);
       sl.win_adj.push_back(adj), sl.win_v.push_back(vn);
       if (int(sl.win_adj.size()) > c_.cca_window) sl.win_adj.pop_front(), sl.win_v.pop_front();
       if (c_.l_cca) {
@@ -381,7 +376,7 @@ void LwmcmNet::Step(const NavObs& in, NavState* state, Mat<float>* logits, Mat<f
   if (c_.mogl) {
     R->a[size_t(t)] = graph::BlockDiagonal(blocks);
     Mat<float> pre;
-    Propagate(R->a[size_t(t)], xw, &pre);
+    graph::Propagate(R->a[size_t(t)], xw, &pre);
     const Mat<float> f = pre.cwiseMax(0.0f);
     rel = Eigen::Map<const Mat<float>>(f.data(), B, c_.relation_width());
     R->pre[size_t(t)] = std::move(pre);
@@ -415,7 +410,7 @@ void LwmcmNet::Backward(const NavRollout& r, const Mat<float>& dlogits, const Ma
       // Âᵀ = Â. One product per step over its B graphs: a stack of every
       // step's graphs measured slower (its build and product against these;
       // `zsnav bench nn`, docs/benchmarks.md).
-      Propagate(R.a[size_t(t)], dpre, &yt);
+      graph::Propagate(R.a[size_t(t)], dpre, &yt);
       y.middleRows(r0, n) = yt;
       vall.middleRows(r0, n) = R.v[size_t(t)];
     }

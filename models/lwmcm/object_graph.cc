@@ -37,35 +37,6 @@ Mat<float> ObjectAdjacency(const Mat<float>& p, const std::vector<uint8_t>& seen
   return a;
 }
 
-graph::SpMat NormalizedFromDense(const Mat<float>& adj, double drop, pipeline::Rng* rng) {
-  // graph::NormalizedAdjacency of the same graph (tested equal), without
-  // building a Boost graph per step: this runs for every slot and step.
-  // The drop draws one Bernoulli per edge in (i < j) order, as DropEdges.
-  const int n = int(adj.rows());
-  Mat<float> a = Mat<float>::Identity(n, n);
-  for (int i = 0; i < n; ++i)
-    for (int j = i + 1; j < n; ++j)
-      if (adj(i, j) != 0 && !(drop > 0 && rng->Bernoulli(drop))) a(i, j) = a(j, i) = 1;
-  const Vec<float> dinv = a.colwise().sum().cwiseSqrt().cwiseInverse();
-  std::vector<Eigen::Triplet<float>> t;
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j)
-      if (a(i, j) != 0) t.emplace_back(i, j, dinv(i) * dinv(j));
-  graph::SpMat out(n, n);
-  out.setFromTriplets(t.begin(), t.end());
-  return out;
-}
-
-void Propagate(const graph::SpMat& a, const Mat<float>& x, Mat<float>* y) {
-  const graph::SpmmBackend b = graph::ChooseBackend(int(a.rows()));
-  if (b == graph::SpmmBackend::kEigenSparse) {
-    y->noalias() = a * x;
-    return;
-  }
-  graph::Spmm s(a, b);
-  s.Apply(x, y);
-}
-
 CcaStep CcaSsgStep(const std::deque<Mat<float>>& graphs, const std::deque<Mat<float>>& feats,
                    const Mat<float>& w_g, double edge_drop, double feature_mask, double eta, pipeline::Rng* rng) {
   CcaStep out;
@@ -78,10 +49,10 @@ CcaStep CcaSsgStep(const std::deque<Mat<float>>& graphs, const std::deque<Mat<fl
   graph::SpMat aa, ab;
   auto view = [&](graph::SpMat* a, Mat<float>* vm, Mat<float>* z) {
     std::vector<graph::SpMat> blocks;
-    for (const auto& g : graphs) blocks.push_back(NormalizedFromDense(g, edge_drop, rng));
+    for (const auto& g : graphs) blocks.push_back(graph::NormalizedFromDense(g, edge_drop, rng));
     *a = graph::BlockDiagonal(blocks);
     *vm = graph::MaskFeatures(v, feature_mask, rng);
-    Propagate(*a, Mat<float>(*vm * w_g.transpose()), z);
+    graph::Propagate(*a, Mat<float>(*vm * w_g.transpose()), z);
   };
   view(&aa, &va, &za);
   view(&ab, &vb, &zb);
@@ -93,8 +64,8 @@ CcaStep CcaSsgStep(const std::deque<Mat<float>>& graphs, const std::deque<Mat<fl
   Mat<float> dza, dzb;
   out.loss = CcaSsgLoss(za, zb, eta, &dza, &dzb);
   Mat<float> ya, yb;  // Âᵀ dZ (Â symmetric)
-  Propagate(aa, dza, &ya);
-  Propagate(ab, dzb, &yb);
+  graph::Propagate(aa, dza, &ya);
+  graph::Propagate(ab, dzb, &yb);
   out.grad = ya.transpose() * va;
   out.grad.noalias() += yb.transpose() * vb;
   out.taken = true;

@@ -34,14 +34,6 @@ void EgocentricPosition(const float* now, const float* then, float* p6);
 Mat<float> ObjectAdjacency(const Mat<float>& p, const std::vector<uint8_t>& seen, const std::vector<uint8_t>& in_view,
                            bool target_in_view, double proximity);
 
-// Â = D^-1/2 (A + I) D^-1/2 of a 0/1 adjacency (graph::NormalizedAdjacency
-// of the same graph, computed without one); with drop > 0 each edge is
-// first kept with probability 1 - drop, one draw per edge (i < j) in order.
-graph::SpMat NormalizedFromDense(const Mat<float>& adj, double drop = 0, pipeline::Rng* rng = nullptr);
-
-// y = Â x on the backend measured fastest for Â's size (graph::ChooseBackend).
-void Propagate(const graph::SpMat& a, const Mat<float>& x, Mat<float>* y);
-
 struct CcaStep {
   bool taken = false;  // false when a view has a constant column (nothing to standardise)
   double loss = 0;

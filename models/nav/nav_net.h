@@ -65,6 +65,10 @@ struct NavShape {
 struct NavNeeds {
   bool uoi = false;   // NavObs::uoi: the UOI buffers (the world is loaded with them)
   bool pose = false;  // NavObs::pose
+  // The training scenes' class co-visibility (data/store/class_prior.h),
+  // given to the registry's make() as settings["prior"]: {"classes",
+  // "attributes", "seen", "co"}; the net keeps it in its config.
+  bool class_prior = false;
 };
 
 // One step's observations of B slots; each pointer is borrowed for the call.

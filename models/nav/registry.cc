@@ -4,6 +4,8 @@
 #include <mutex>
 
 #include "models/baselines/baseline_nav.h"
+#include "models/baselines/savn_net.h"
+#include "models/baselines/sp_net.h"
 #include "models/lwmcm/lwmcm_net.h"
 
 namespace zsnav::models {
@@ -49,6 +51,10 @@ std::deque<NavNetEntry>& Entries() {
        BaselineSettingsFor, MakeBaselineNavNet, LoadBaselineNavNet},
       {"lwmcm", "the paper's LWMCM: MCFM and MOGL (GCN, CCA-SSG) meta-learned per episode, the done reminder",
        LwmcmSettingsFor, MakeLwmcmNavNet, LoadLwmcmNavNet, {/*uoi=*/true, /*pose=*/true}, "known+unknown"},
+      {"sp", "SP (Yang et al. 2018): a GCN over the training scenes' class co-visibility prior joins the Baseline",
+       SpSettingsFor, MakeSpNavNet, LoadSpNavNet, {/*uoi=*/false, /*pose=*/false, /*class_prior=*/true}},
+      {"savn", "SAVN (Wortsman et al. 2019): a learned TCN loss adapts the actor during each episode (second order)",
+       SavnSettingsFor, MakeSavnNavNet, LoadSavnNavNet},
   };
   return entries;
 }

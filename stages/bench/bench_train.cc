@@ -199,7 +199,7 @@ Status BenchTrain(const BenchTrainOptions& opt) {
   std::printf("train_steps_per_s_per_gemm_gflops: %.1f\n", r.steps_per_s / gemm);
   // The matrix products of one environment step (NavNet::TrainFlopsPerStep).
   pipeline::Rng init(1);
-  auto net = models::FindNavNet(opt.model)->make(s.net, w.shape(), &init, "bench");
+  auto net = MakeNavNet(*models::FindNavNet(opt.model), s.net, w, &init, "bench");
   if (!net.ok()) return net.status();
   if (const double flop = net.value()->TrainFlopsPerStep(); flop > 0) {
     const double achieved = flop * r.steps_per_s / 1e9;

@@ -4,6 +4,7 @@
 #include <cstring>
 
 #include "data/catalog/catalog.h"
+#include "data/store/class_prior.h"
 #include "pipeline/artifact.h"
 #include "stages/perception/perception_common.h"
 #include "stages/perception/perception_stages.h"
@@ -13,6 +14,7 @@
 
 namespace zsnav::stages {
 
+using pipeline::Json;
 using pipeline::Status;
 
 pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s) {
@@ -330,6 +332,25 @@ Status ObsBatch::Fill(NavReader* reader, const NavWorld& world, int n, int scene
     for (int k = 0; k < 4; ++k) pose(n, k) = p[k];
   }
   return Status::Ok();
+}
+
+pipeline::StatusOr<std::unique_ptr<models::NavNet>> MakeNavNet(const models::NavNetEntry& entry, Json settings,
+                                                               const NavWorld& world, pipeline::Rng* init,
+                                                               const std::string& where) {
+  if (entry.needs.class_prior && settings.is_object()) {
+    if (settings.contains("prior"))
+      return Status::InvalidArgument(where + ": 'prior' is the training scenes' co-visibility, not a setting");
+    auto p = data::BuildClassPrior(world.scenes);
+    if (!p.ok()) return p.status().WithContext(world.dir);
+    Json attrs = Json::array();
+    for (int c : p.value().classes) {
+      const std::vector<float>& t = world.Target(c);
+      attrs.push_back(std::vector<float>(t.end() - world.attributes, t.end()));
+    }
+    settings["prior"] = {{"classes", p.value().classes}, {"attributes", attrs}, {"seen", p.value().seen},
+                         {"co", p.value().co}};
+  }
+  return entry.make(settings, world.shape(), init, where);
 }
 
 }  // namespace zsnav::stages

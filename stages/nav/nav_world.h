@@ -23,6 +23,7 @@
 #include "data/store/object_buffers.h"
 #include "data/store/uoi_buffers.h"
 #include "models/nav/nav_net.h"
+#include "models/nav/registry.h"
 #include "pipeline/status.h"
 
 namespace zsnav::stages {
@@ -112,6 +113,13 @@ struct ObsBatch {
   pipeline::Status Fill(NavReader* reader, const NavWorld& world, int n, int scene, int state, int target_class,
                         int prev_action);
 };
+
+// A fresh net of `entry` for this world: `settings` plus what the entry's
+// needs ask of the world (the class prior of its scenes, which must all be
+// training scenes).
+pipeline::StatusOr<std::unique_ptr<models::NavNet>> MakeNavNet(const models::NavNetEntry& entry,
+                                                               pipeline::Json settings, const NavWorld& world,
+                                                               pipeline::Rng* init, const std::string& where);
 
 // Loads the graphs of `names` (scenes of the world) and, where perceive[i],
 // their features and object buffers, refusing files made from another

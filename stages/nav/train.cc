@@ -64,7 +64,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   sh.s = s;
   sh.opt = &opt;
   pipeline::Rng init(pipeline::SplitSeed(opt.seed, s.model + "-init", 0));
-  auto net = entry->make(s.net, world.shape(), &init, "train settings: net");
+  auto net = MakeNavNet(*entry, s.net, world, &init, "train settings: net");
   if (!net.ok()) return net.status();
   sh.net = std::move(net.value());
   ZSNAV_RETURN_IF_ERROR(sh.net->SetGemm(s.gemm));

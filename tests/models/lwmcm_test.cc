@@ -291,7 +291,7 @@ TEST(Lwmcm, EgocentricPositionsAndObjectGraphByHand) {
   EXPECT_EQ(ObjectAdjacency(pos, {1, 1, 1, 0}, {1, 1, 0, 0}, true, 4.0)(0, 2), 1);
   EXPECT_EQ(ObjectAdjacency(pos, {1, 1, 1, 0}, {1, 1, 0, 0}, false, 1.5).col(4).sum(), 0);
   // Â: node 3 alone keeps its self loop (1); node 0 has degree 3 with its loop.
-  const graph::SpMat n = NormalizedFromDense(want);
+  const graph::SpMat n = graph::NormalizedFromDense(want);
   EXPECT_NEAR(n.coeff(3, 3), 1, 1e-6);
   EXPECT_NEAR(n.coeff(0, 1), 1.0 / 3, 1e-6);
 }
@@ -305,11 +305,11 @@ TEST(Lwmcm, NormalizedFromDenseEqualsTheBoostGraphReference) {
     for (int i = 0; i < n; ++i)
       for (int j = i + 1; j < n; ++j)
         if (rng.Bernoulli(0.3)) adj(i, j) = adj(j, i) = 1, boost::add_edge(size_t(i), size_t(j), g);
-    const F fast = F(NormalizedFromDense(adj)), slow = F(graph::NormalizedAdjacency(g));
+    const F fast = F(graph::NormalizedFromDense(adj)), slow = F(graph::NormalizedAdjacency(g));
     EXPECT_LT((fast - slow).cwiseAbs().maxCoeff(), 1e-6) << "trial " << trial;
     // With a drop: the same draws as graph::DropEdges over the same edges.
     pipeline::Rng r1(trial), r2(trial);
-    const F dropped = F(NormalizedFromDense(adj, 0.4, &r1));
+    const F dropped = F(graph::NormalizedFromDense(adj, 0.4, &r1));
     const F ref = F(graph::NormalizedAdjacency(graph::DropEdges(g, 0.4, &r2)));
     EXPECT_LT((dropped - ref).cwiseAbs().maxCoeff(), 1e-6) << "trial " << trial;
   }
