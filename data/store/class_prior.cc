@@ -29,6 +29,19 @@ pipeline::StatusOr<ClassPrior> BuildClassPrior(const std::vector<NavData>& scene
   p.co.assign(n, std::vector<int64_t>(n, 0));
   std::vector<int> in_view;
   for (const NavData& d : scenes) {
+    if (d.visible_offsets.size() != size_t(d.num_states()) + 1 ||
+        size_t(d.visible_offsets.back()) != d.visible_instances.size())
+      return pipeline::Status::DataError("class prior: scene " + d.scene + ": visible_offsets: expected " +
+                                         std::to_string(d.num_states() + 1) + " offsets ending at " +
+                                         std::to_string(d.visible_instances.size()) + ", got " +
+                                         std::to_string(d.visible_offsets.size()));
+    for (int32_t inst : d.visible_instances)
+      if (inst < 0 || size_t(inst) >= d.instance_class.size())
+        return pipeline::Status::DataError("class prior: scene " + d.scene + ": visible instance " +
+                                           std::to_string(inst) + " outside instance_class (" +
+                                           std::to_string(d.instance_class.size()) + ")");
+  }
+  for (const NavData& d : scenes) {
     for (int s = 0; s < d.num_states(); ++s) {
       in_view.clear();
       for (int32_t v = d.visible_offsets[size_t(s)]; v < d.visible_offsets[size_t(s) + 1]; ++v) {

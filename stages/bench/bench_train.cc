@@ -1,6 +1,7 @@
 // `zsnav bench train`: A3C training throughput at a profile's model size on
 // paper-size rooms, with random maps and detections (the network's cost
 // does not depend on their values), held in memory or streamed from HDF5.
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 
@@ -112,6 +113,32 @@ Status BenchTrain(const BenchTrainOptions& opt) {
     for (int a = 0; a < w.attributes; ++a) tu[size_t(w.classes + 1 + a)] = cat.cls(unknown).Has(a) ? 1.0f : 0.0f;
     w.target[size_t(unknown)] = tu;
     w.uoi_dim = det_dim;
+  }
+  if (entry && entry->needs.class_prior) {
+    // SP's prior: every known and unknown class a target of the room (the
+    // same goal cell), one instance each, each state seeing three of them.
+    const std::vector<int32_t> dist = room.dist;
+    const std::vector<int8_t> opt_a = room.optimal_action;
+    room.instance_class = {-1};
+    for (auto kind : {data::TargetKind::kKnown, data::TargetKind::kUnknown})
+      for (int c : cat.Targets("thor", kind)) {
+        room.instance_class.push_back(c);
+        if (room.TargetRow(c) >= 0) continue;
+        room.targets.insert(room.targets.end(), {c, int32_t(kind)});
+        room.dist.insert(room.dist.end(), dist.begin(), dist.end());
+        room.optimal_action.insert(room.optimal_action.end(), opt_a.begin(), opt_a.end());
+        std::vector<float> t(size_t(w.target_dim()), 0.0f);
+        const auto at = std::find(w.known.begin(), w.known.end(), c);
+        t[size_t(at != w.known.end() ? at - w.known.begin() : w.classes)] = 1.0f;
+        for (int a = 0; a < w.attributes; ++a) t[size_t(w.classes + 1 + a)] = cat.cls(c).Has(a) ? 1.0f : 0.0f;
+        w.target[size_t(c)] = t;
+      }
+    const int n = int(room.instance_class.size()) - 1;
+    room.visible_offsets = {0}, room.visible_instances.clear();
+    for (int st = 0; st < S; ++st) {
+      for (int k = 0; k < 3; ++k) room.visible_instances.push_back(1 + (st * 7 + k * 5) % n);
+      room.visible_offsets.push_back(int32_t(room.visible_instances.size()));
+    }
   }
   if (w.streamed) std::filesystem::create_directories(opt.tmp);
   double write_s = 0;
