@@ -1,4 +1,5 @@
 add_library(zsnav_models STATIC
+  baselines/adaptive_actor.cc
   baselines/baseline_nav.cc
   baselines/baseline_net.cc
   baselines/savn_net.cc

@@ -240,7 +240,7 @@ TEST(Savn, AdaptsDuringAnEpisodeAndResumesIdentically) {
   EXPECT_EQ(inner, 1) << "an inner step after the first 2 steps";
   const auto stats = net->TakeStats(s.get());
   ASSERT_EQ(stats.size(), 2u);
-  EXPECT_EQ(stats[0].name, "learned_loss");
+  EXPECT_EQ(stats[0].name, "inner_loss");
   EXPECT_EQ(stats[0].count, 2) << "one inner step per slot";
   EXPECT_GT(stats[0].sum, 0.0);
   const auto ps = NavParams(net.get());

@@ -56,7 +56,7 @@ TEST_P(PeersStageTest, TrainsOnKnownTargetsResumesIsSelectedAndEvaluated) {
   if (model == "savn") {
     const auto& last = curve.value().back();
     ASSERT_EQ(last.extra.size(), 2u);
-    EXPECT_EQ(last.extra[0].first, "learned_loss");
+    EXPECT_EQ(last.extra[0].first, "inner_loss");
     EXPECT_GT(last.extra[1].second, 0) << "no inner step";
   }
   std::string md;
