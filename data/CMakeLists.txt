@@ -14,6 +14,7 @@ add_library(zsnav_data STATIC
   ${ZSNAV_CATALOG_CC}
   env/episode_sampler.cc
   env/offline_env.cc
+  env/reward_shaping.cc
   render/mesh.cc
   render/renderer.cc
   store/frames.cc

@@ -2,6 +2,7 @@ add_library(zsnav_models STATIC
   baselines/adaptive_actor.cc
   baselines/baseline_nav.cc
   baselines/baseline_net.cc
+  baselines/gman_net.cc
   baselines/savn_net.cc
   baselines/simple_agents.cc
   baselines/sp_net.cc

@@ -1,5 +1,6 @@
 #include "data/env/offline_env.h"
 
+#include "data/env/reward_shaping.h"
 #include "pipeline/check.h"
 
 namespace zsnav::data {
@@ -32,6 +33,7 @@ StepResult OfflineEnv::Step(int action) {
   ZSNAV_DCHECK(!done_);
   ZSNAV_DCHECK(action >= 0 && action <= 5);
   StepResult r;
+  const int prev = state_;
   ++steps_;
   r.reward = kStepPenalty;
   if (action == 5) {
@@ -46,6 +48,7 @@ StepResult OfflineEnv::Step(int action) {
   if (steps_ >= ep_.max_steps) r.done = true;
   r.state = state_;
   done_ = r.done;
+  if (shaping_) r.reward = shaping_->Reward(scene(), ep_, prev, action, r);
   return r;
 }
 

@@ -23,6 +23,8 @@ struct StepResult {
   bool moved = false;  // false: the action failed (collision, impossible look)
 };
 
+class RewardShaping;  // reward_shaping.h
+
 class OfflineEnv {
  public:
   // Borrows the scenes: they must outlive the environment.
@@ -33,6 +35,8 @@ class OfflineEnv {
   // Resumes an episode at `state` after `steps` actions (checkpoints).
   void Restore(const Episode& ep, int state, int steps);
   StepResult Step(int action);
+  // Training's reward shaping (borrowed; null: the default reward).
+  void SetShaping(const RewardShaping* shaping) { shaping_ = shaping; }
 
   int state() const { return state_; }
   int steps() const { return steps_; }
@@ -46,6 +50,7 @@ class OfflineEnv {
 
  private:
   const std::vector<NavData>* scenes_;
+  const RewardShaping* shaping_ = nullptr;
   Episode ep_;
   const int32_t* next_ = nullptr;
   const int32_t* dist_ = nullptr;

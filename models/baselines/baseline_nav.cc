@@ -87,6 +87,20 @@ void BaselineNavNet::Backward(const NavRollout& r, const Mat<float>& dlogits, co
   net_.Backward(static_cast<const BaselineRollout&>(r).r, dlogits, dvalues, resets);
 }
 
+pipeline::StatusOr<Json> WithPolicyShape(const Json& settings, const NavShape& shape, const std::string& model,
+                                        const std::string& where) {
+  if (!settings.is_object() || !settings.contains("policy") || !settings["policy"].is_object())
+    return Status::InvalidArgument(where + ": " + model + " settings: expected an object with a 'policy' object, got " +
+                                   settings.dump());
+  for (const char* k : {"channels", "side", "classes", "attributes", "det_dim", "det_width"})
+    if (settings["policy"].contains(k))
+      return Status::InvalidArgument(where + ": " + model + " settings: policy." + k +
+                                     " is the world's observation size, not a setting");
+  Json full = settings;
+  full["policy"].update(shape.ToJson());
+  return full;
+}
+
 pipeline::StatusOr<std::unique_ptr<NavNet>> MakeBaselineNavNet(const Json& settings, const NavShape& shape,
                                                               pipeline::Rng* init, const std::string& where) {
   if (!settings.is_object())

@@ -58,6 +58,22 @@ class BaselineNavNet final : public NavNet {
   BaselineNet<float> net_;
 };
 
+// For a model whose settings hold the Baseline's sizes as a "policy"
+// object: the settings with the world's observation sizes filled into it
+// (refused when the settings name them).
+pipeline::StatusOr<pipeline::Json> WithPolicyShape(const pipeline::Json& settings, const NavShape& shape,
+                                                   const std::string& model, const std::string& where);
+
+// A registry make() / load() from a config parser and a net's constructor.
+template <typename Net, typename Parse>
+pipeline::StatusOr<std::unique_ptr<NavNet>> BuildNavNet(const pipeline::Json& config, const std::string& where,
+                                                        Parse parse, pipeline::Rng* init = nullptr) {
+  auto c = parse(config, where);
+  if (!c.ok()) return c.status();
+  pipeline::Rng unset(0);  // load(): the caller reads the weights
+  return std::unique_ptr<NavNet>(new Net(c.value(), init ? init : &unset));
+}
+
 // The registry's entry points (registry.cc).
 pipeline::StatusOr<std::unique_ptr<NavNet>> MakeBaselineNavNet(const pipeline::Json& settings, const NavShape& shape,
                                                               pipeline::Rng* init, const std::string& where);

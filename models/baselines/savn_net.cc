@@ -168,26 +168,14 @@ double SavnNet::InnerLoss(const Mat<double>& /*target*/, const Mat<double>& h, c
 }
 
 pipeline::StatusOr<std::unique_ptr<NavNet>> MakeSavnNavNet(const Json& settings, const NavShape& shape,
-                                                          pipeline::Rng* init, const std::string& where) {
-  if (!settings.is_object() || !settings.contains("policy") || !settings["policy"].is_object())
-    return Status::InvalidArgument(where + ": savn settings: expected an object with a 'policy' object, got " +
-                                   settings.dump());
-  for (const char* k : {"channels", "side", "classes", "attributes", "det_dim", "det_width"})
-    if (settings["policy"].contains(k))
-      return Status::InvalidArgument(where + ": savn settings: policy." + k +
-                                     " is the world's observation size, not a setting");
-  Json full = settings;
-  full["policy"].update(shape.ToJson());
-  auto c = SavnConfigFromJson(full, where);
-  if (!c.ok()) return c.status();
-  return std::unique_ptr<NavNet>(new SavnNet(c.value(), init));
+                                                           pipeline::Rng* init, const std::string& where) {
+  auto full = WithPolicyShape(settings, shape, "savn", where);
+  if (!full.ok()) return full.status();
+  return BuildNavNet<SavnNet>(full.value(), where, SavnConfigFromJson, init);
 }
 
 pipeline::StatusOr<std::unique_ptr<NavNet>> LoadSavnNavNet(const Json& model_config, const std::string& where) {
-  auto c = SavnConfigFromJson(model_config, where);
-  if (!c.ok()) return c.status();
-  pipeline::Rng rng(0);
-  return std::unique_ptr<NavNet>(new SavnNet(c.value(), &rng));
+  return BuildNavNet<SavnNet>(model_config, where, SavnConfigFromJson);
 }
 
 }  // namespace zsnav::models

@@ -225,27 +225,14 @@ void SpNet::Backward(const NavRollout& r, const Mat<float>& dlogits, const Mat<f
 }
 
 pipeline::StatusOr<std::unique_ptr<NavNet>> MakeSpNavNet(const Json& settings, const NavShape& shape,
-                                                        pipeline::Rng* init, const std::string& where) {
-  if (!settings.is_object() || !settings.contains("policy") || !settings["policy"].is_object())
-    return Status::InvalidArgument(where + ": sp settings: expected an object with a 'policy' object, got " +
-                                   settings.dump());
-  for (const char* k : {"channels", "side", "classes", "attributes", "det_dim", "det_width"})
-    if (settings["policy"].contains(k))
-      return Status::InvalidArgument(where + ": sp settings: policy." + k +
-                                     " is the world's observation size, not a setting");
-  if (shape.det_dim < 1) return Status::InvalidArgument(where + ": sp needs a world with a detector (det_dim 0)");
-  Json full = settings;
-  full["policy"].update(shape.ToJson());
-  auto c = SpConfigFromJson(full, where);
-  if (!c.ok()) return c.status();
-  return std::unique_ptr<NavNet>(new SpNet(c.value(), init));
+                                                         pipeline::Rng* init, const std::string& where) {
+  auto full = WithPolicyShape(settings, shape, "sp", where);
+  if (!full.ok()) return full.status();
+  return BuildNavNet<SpNet>(full.value(), where, SpConfigFromJson, init);
 }
 
 pipeline::StatusOr<std::unique_ptr<NavNet>> LoadSpNavNet(const Json& model_config, const std::string& where) {
-  auto c = SpConfigFromJson(model_config, where);
-  if (!c.ok()) return c.status();
-  pipeline::Rng rng(0);
-  return std::unique_ptr<NavNet>(new SpNet(c.value(), &rng));
+  return BuildNavNet<SpNet>(model_config, where, SpConfigFromJson);
 }
 
 }  // namespace zsnav::models

@@ -476,28 +476,14 @@ void LwmcmNet::Adapted(const NavState& state, int slot, std::vector<Mat<float>>*
 }
 
 pipeline::StatusOr<std::unique_ptr<NavNet>> MakeLwmcmNavNet(const Json& settings, const NavShape& shape,
-                                                           pipeline::Rng* init, const std::string& where) {
-  if (!settings.is_object() || !settings.contains("policy") || !settings["policy"].is_object())
-    return Status::InvalidArgument(where + ": lwmcm settings: expected an object with a 'policy' object, got " +
-                                   settings.dump());
-  for (const char* k : {"channels", "side", "classes", "attributes", "det_dim", "det_width"})
-    if (settings["policy"].contains(k))
-      return Status::InvalidArgument(where + ": lwmcm settings: policy." + k +
-                                     " is the world's observation size, not a setting");
-  if (shape.det_dim < 1)
-    return Status::InvalidArgument(where + ": lwmcm needs a world with a detector (det_dim 0)");
-  Json full = settings;
-  full["policy"].update(shape.ToJson());
-  auto c = LwmcmConfigFromJson(full, where);
-  if (!c.ok()) return c.status();
-  return std::unique_ptr<NavNet>(new LwmcmNet(c.value(), init));
+                                                            pipeline::Rng* init, const std::string& where) {
+  auto full = WithPolicyShape(settings, shape, "lwmcm", where);
+  if (!full.ok()) return full.status();
+  return BuildNavNet<LwmcmNet>(full.value(), where, LwmcmConfigFromJson, init);
 }
 
 pipeline::StatusOr<std::unique_ptr<NavNet>> LoadLwmcmNavNet(const Json& model_config, const std::string& where) {
-  auto c = LwmcmConfigFromJson(model_config, where);
-  if (!c.ok()) return c.status();
-  pipeline::Rng rng(0);
-  return std::unique_ptr<NavNet>(new LwmcmNet(c.value(), &rng));
+  return BuildNavNet<LwmcmNet>(model_config, where, LwmcmConfigFromJson);
 }
 
 }  // namespace zsnav::models

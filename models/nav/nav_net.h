@@ -71,6 +71,16 @@ struct NavNeeds {
   bool class_prior = false;
 };
 
+// What a model pretrains on before its first update (GMAN's generator and
+// critic), from the training scenes only: per sample a frame's backbone map
+// mean-pooled over its cells and the attribute vector of a KNOWN class in
+// view there.
+struct NavPretrainData {
+  Mat<float> features;    // (N, channels)
+  Mat<float> attributes;  // (N, attributes)
+  std::vector<int> classes;  // (N) catalog ids
+};
+
 // One step's observations of B slots; each pointer is borrowed for the call.
 struct NavObs {
   const Mat<float>* maps = nullptr;    // (B, map_dim) channel-major

@@ -4,6 +4,7 @@
 #include <mutex>
 
 #include "models/baselines/baseline_nav.h"
+#include "models/baselines/gman_net.h"
 #include "models/baselines/savn_net.h"
 #include "models/baselines/sp_net.h"
 #include "models/lwmcm/lwmcm_net.h"
@@ -55,6 +56,8 @@ std::deque<NavNetEntry>& Entries() {
        SpSettingsFor, MakeSpNavNet, LoadSpNavNet, {/*uoi=*/false, /*pose=*/false, /*class_prior=*/true}},
       {"savn", "SAVN (Wortsman et al. 2019): a learned TCN loss adapts the actor during each episode (second order)",
        SavnSettingsFor, MakeSavnNavNet, LoadSavnNavNet},
+      {"gman", "GMAN (Zhang et al. 2022): a frozen attribute-to-feature generator and critic, SAVN's inner loop on the critic's loss",
+       GmanSettingsFor, MakeGmanNavNet, LoadGmanNavNet, {}, "known", "gman", PretrainGmanNavNet},
   };
   return entries;
 }

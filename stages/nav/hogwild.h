@@ -5,6 +5,8 @@
 // them; run_files.cc saves and restores them.
 #pragma once
 
+#include "data/env/reward_shaping.h"
+
 #include <atomic>
 #include <condition_variable>
 #include <memory>
@@ -52,6 +54,7 @@ struct Shared {
   TrainSettings s;
   const TrainOptions* opt = nullptr;  // borrowed
   std::unique_ptr<models::NavNet> net;  // the shared weights
+  std::unique_ptr<data::RewardShaping> shaping;  // the model's training reward (null: the default)
   std::vector<models::Param<float>*> params;
   std::unique_ptr<models::SharedAdam<float>> adam;
   std::atomic<int64_t> steps{0}, episodes{0}, updates{0};

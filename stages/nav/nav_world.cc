@@ -353,4 +353,43 @@ pipeline::StatusOr<std::unique_ptr<models::NavNet>> MakeNavNet(const models::Nav
   return entry.make(settings, world.shape(), init, where);
 }
 
+models::NavPretrainData KnownClassFrames(const NavWorld& world) {
+  models::NavPretrainData out;
+  std::vector<std::vector<float>> feats, attrs;
+  NavReader reader(&world);
+  std::vector<float> map(size_t(world.channels) * size_t(world.side * world.side));
+  const int P = world.side * world.side;
+  for (size_t k = 0; k < world.scenes.size(); ++k) {
+    if (!world.perceived(int(k))) continue;
+    const data::NavData& d = world.scenes[k];
+    for (int s = 0; s < d.num_states(); ++s) {
+      std::vector<int> classes;
+      for (int32_t v = d.visible15_offsets[size_t(s)]; v < d.visible15_offsets[size_t(s) + 1]; ++v) {
+        const int c = d.instance_class[size_t(d.visible15_instances[size_t(v)])];
+        if (c >= 0 && world.IsKnown(c) && std::find(classes.begin(), classes.end(), c) == classes.end())
+          classes.push_back(c);
+      }
+      if (classes.empty() || !reader.FillMap(int(k), s, map.data()).ok()) continue;
+      std::vector<float> pooled(size_t(world.channels));
+      for (int ch = 0; ch < world.channels; ++ch) {
+        double sum = 0;
+        for (int p = 0; p < P; ++p) sum += map[size_t(ch * P + p)];
+        pooled[size_t(ch)] = float(sum / P);
+      }
+      for (int c : classes) {
+        const std::vector<float>& t = world.Target(c);
+        feats.push_back(pooled), attrs.emplace_back(t.end() - world.attributes, t.end());
+        out.classes.push_back(c);
+      }
+    }
+  }
+  out.features.resize(Eigen::Index(feats.size()), world.channels);
+  out.attributes.resize(Eigen::Index(attrs.size()), world.attributes);
+  for (size_t i = 0; i < feats.size(); ++i) {
+    out.features.row(Eigen::Index(i)) = Eigen::Map<const models::Vec<float>>(feats[i].data(), world.channels);
+    out.attributes.row(Eigen::Index(i)) = Eigen::Map<const models::Vec<float>>(attrs[i].data(), world.attributes);
+  }
+  return out;
+}
+
 }  // namespace zsnav::stages

@@ -121,6 +121,11 @@ pipeline::StatusOr<std::unique_ptr<models::NavNet>> MakeNavNet(const models::Nav
                                                                pipeline::Json settings, const NavWorld& world,
                                                                pipeline::Rng* init, const std::string& where);
 
+// GMAN's pretraining frames (NavPretrainData): every state of the world's
+// perceived scenes with an instance of a KNOWN class in view at the success
+// distance (visible15), one sample per such class, its map mean-pooled.
+models::NavPretrainData KnownClassFrames(const NavWorld& world);
+
 // Loads the graphs of `names` (scenes of the world) and, where perceive[i],
 // their features and object buffers, refusing files made from another
 // backbone or detector than the world's; with_uoi also their UOI buffers.

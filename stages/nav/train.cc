@@ -59,6 +59,10 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
                                      ": scene, target or kind not allowed in training");
   }
   const models::NavNetEntry* entry = models::FindNavNet(s.model);
+  // A run of other perception is refused or moved aside (then not resumed).
+  if (!opt.out.empty() && pipeline::FileExists(opt.out))
+    ZSNAV_RETURN_IF_ERROR(CheckRunPerception(opt.out, world, opt.restart_stale, opt.quiet));
+  const bool resume = !opt.out.empty() && pipeline::FileExists(opt.out);
   Shared sh;
   sh.world = &world;
   sh.s = s;
@@ -68,6 +72,22 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   if (!net.ok()) return net.status();
   sh.net = std::move(net.value());
   ZSNAV_RETURN_IF_ERROR(sh.net->SetGemm(s.gemm));
+  if (entry->pretrain && !resume) {  // a resumed run reads what it pretrained from its checkpoint
+    const double t0 = NowSeconds();
+    std::string log;
+    ZSNAV_RETURN_IF_ERROR(entry->pretrain(sh.net.get(), KnownClassFrames(world),
+                                          pipeline::SplitSeed(opt.seed, s.model + "-pretrain", 0), &log));
+    if (!opt.quiet) std::fprintf(stderr, "[train] %s (%.1f s)\n", log.c_str(), NowSeconds() - t0);
+  }
+  {
+    std::vector<std::vector<float>> attrs(world.target.size());
+    for (size_t c = 0; c < world.target.size(); ++c)
+      if (world.target[c].size() == size_t(world.target_dim()))
+        attrs[c].assign(world.target[c].end() - world.attributes, world.target[c].end());
+    auto shaping = data::MakeRewardShaping(entry->reward, std::move(attrs), kinds);
+    if (!shaping.ok()) return shaping.status();
+    sh.shaping = std::move(shaping.value());
+  }
   sh.params = models::NavParams(sh.net.get());
   models::AdamOptions ao;
   ao.lr = s.lr;
@@ -78,7 +98,10 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
     w->id = k;
     w->net = sh.net->Clone();
     w->params = models::NavParams(w->net.get());
-    for (int n = 0; n < s.envs; ++n) w->envs.emplace_back(&world.scenes);
+    for (int n = 0; n < s.envs; ++n) {
+      w->envs.emplace_back(&world.scenes);
+      w->envs.back().SetShaping(sh.shaping.get());
+    }
     w->reader = std::make_unique<NavReader>(&world);
     w->prev.assign(size_t(s.envs), -1);
     w->returns.assign(size_t(s.envs), 0.0f);
@@ -96,10 +119,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   const Json run = RunJson(sh, opt.workers);
   std::vector<CurveRow> curve;
   report->start_step = 0;
-  // A run of other perception is refused or moved aside (then not resumed).
-  if (!opt.out.empty() && pipeline::FileExists(opt.out))
-    ZSNAV_RETURN_IF_ERROR(CheckRunPerception(opt.out, world, opt.restart_stale, opt.quiet));
-  if (!opt.out.empty() && pipeline::FileExists(opt.out)) {
+  if (resume) {
     ZSNAV_RETURN_IF_ERROR(ResumeRun(opt.out, &sh, &workers, run));
     report->start_step = sh.steps.load();
     auto rows = ReadCurves(CurvesCsv(opt.out));

@@ -4,9 +4,13 @@
 // rebuilds the same net. SAVN: its learned loss and inner loss against
 // finite differences, its whole rollout with inner steps inside (the
 // second-order path, the only one that reaches φ), adaptation at
-// evaluation, a state exported mid-episode continuing identically.
+// evaluation, a state exported mid-episode continuing identically. GMAN:
+// WGAN-GP's critic loss (its gradient penalty included) and generator loss,
+// its inner loss, its rollout through the inner steps with G and D frozen,
+// and its pretraining making G's features depend on the attributes.
 #include <gtest/gtest.h>
 
+#include "models/baselines/gman_net.h"
 #include "models/baselines/savn_net.h"
 #include "models/baselines/sp_net.h"
 #include "models/nav/registry.h"
@@ -265,6 +269,109 @@ TEST(Savn, AdaptsDuringAnEpisodeAndResumesIdentically) {
   EXPECT_EQ(inner, 2) << "at most inner_max inner steps";
   ex["w0/slots"].resize(2, 3);
   EXPECT_FALSE(s2->Import(ex, "w0/", "ckpt.h5").ok());
+}
+
+TEST(GradCheck, GmanWganGpLosses) {
+  pipeline::Rng rng(3);
+  GmanGan<double> gan(3, 4, 5, 6, &rng);
+  const Mat<double> real = RandomMat(7, 4, 21), fake = RandomMat(7, 4, 22), a = RandomMat(7, 3, 23);
+  Mat<double> alpha = RandomMat(7, 1, 24).cwiseAbs();
+  const Mat<double> z = RandomMat(7, 3, 25);
+  for (const bool critic : {true, false}) {
+    std::vector<Param<double>*> ps;
+    LambdaVisitor<double> v([&](Param<double>* p) { ps.push_back(p); });
+    if (critic) {
+      gan.VisitCritic(&v, "critic");
+    } else {
+      gan.VisitGenerator(&v, "generator");
+    }
+    std::vector<Mat<double>> grads(ps.size());
+    std::vector<testing::GradCheckEntry> entries;
+    for (size_t k = 0; k < ps.size(); ++k) entries.push_back({ps[k]->name + std::to_string(k), &ps[k]->value, &grads[k]});
+    auto loss = [&] {
+      GmanGan<double> g = gan;
+      return critic ? g.CriticLoss(real, fake, a, alpha, 10.0) : g.GeneratorLoss(z, a);
+    };
+    auto grad = [&] {
+      for (auto* p : ps) p->ZeroGrad();
+      if (critic) {
+        gan.CriticLoss(real, fake, a, alpha, 10.0);
+      } else {
+        gan.GeneratorLoss(z, a);
+      }
+      for (size_t k = 0; k < ps.size(); ++k) grads[k] = ps[k]->grad;
+    };
+    testing::GradCheckOptions o;
+    o.eps = 1e-6, o.tolerance = 1e-5;
+    const auto rep = testing::GradCheck(o).Check(entries, loss, grad);
+    EXPECT_TRUE(rep.ok) << (critic ? "critic" : "generator") << "\n" << rep.table;
+    EXPECT_GT(rep.checked, 40);
+  }
+}
+
+pipeline::Json GmanSettings(pipeline::Json over = pipeline::Json::object()) {
+  pipeline::Json j = GmanSettingsFor("tiny");
+  j["policy"] = kPolicy;
+  j["inner_every"] = 2, j["inner_max"] = 2, j["inner_lr"] = 0.5, j["gen_hidden"] = 4, j["critic_hidden"] = 4;
+  j["gan_steps"] = 300, j["gan_batch"] = 16, j["gan_lr"] = 3e-3;
+  return MergeSettings(j, over);
+}
+
+std::unique_ptr<GmanNet> MakeGman() {
+  pipeline::Rng rng(4);
+  auto n = MakeGmanNavNet(GmanSettings(), Shape(), &rng, "test");
+  EXPECT_TRUE(n.ok()) << n.status().ToString();
+  return std::unique_ptr<GmanNet>(static_cast<GmanNet*>(n.take().release()));
+}
+
+TEST(GradCheck, GmanRolloutThroughItsInnerStepsWithGAndDFrozen) {
+  auto net = MakeGman();
+  const auto d = testing::MakeNavRollout(Shape(), 7);
+  testing::GradCheckOptions o;
+  o.eps = 1e-2, o.tolerance = 5e-3, o.abs_floor = 2e-4, o.max_elements = 40;
+  const auto rep = testing::CheckNavRollout(net.get(), d, o, nullptr, {"generator.", "critic."});
+  EXPECT_TRUE(rep.ok) << rep.table;
+  EXPECT_GT(rep.checked, 150);
+  std::unique_ptr<NavState> st;
+  auto r = net->NewRollout();
+  Mat<float> lo, va;
+  testing::RunNavRollout(*net, d, r.get(), &lo, &va, &st);
+  const auto stats = net->TakeStats(st.get());
+  EXPECT_GT(stats[0].count, 0) << "no inner step: the check shows nothing of it";
+}
+
+TEST(Gman, PretrainingLearnsAFeaturePerAttributeVector) {
+  // Two known classes with distinct attributes and distinct feature
+  // clusters: after WGAN-GP, G(0, a) of each lies nearer its own cluster.
+  pipeline::Rng init(4);
+  auto made = MakeGmanNavNet(GmanSettings({{"gen_hidden", 16}, {"critic_hidden", 16}, {"gan_steps", 1000}, {"gan_lr", 1e-3}}),
+                             Shape(), &init, "test");
+  ASSERT_TRUE(made.ok());
+  auto* net = static_cast<GmanNet*>(made.value().get());
+  NavPretrainData data;
+  const int N = 400, C = Shape().channels;
+  data.features.resize(N, C), data.attributes = Mat<float>::Zero(N, kA);
+  pipeline::Rng rng(8);
+  for (int i = 0; i < N; ++i) {
+    const int c = i % 2;
+    data.attributes(i, c) = 1;
+    for (int k = 0; k < C; ++k) data.features(i, k) = float((k == c ? 2.0 : 0.0) + 0.1 * rng.Normal());
+    data.classes.push_back(c);
+  }
+  auto rep = net->PretrainGan(data, 5);
+  ASSERT_TRUE(rep.ok()) << rep.status().ToString();
+  Mat<float> a = Mat<float>::Zero(2, kA);
+  a(0, 0) = 1, a(1, 1) = 1;
+  const Mat<float> x = net->Imagine(a);
+  EXPECT_GT(x(0, 0) - x(0, 1), 0.5f) << x;
+  EXPECT_GT(x(1, 1) - x(1, 0), 0.5f) << x;
+  // The same seed, the same generator.
+  pipeline::Rng init2(4);
+  auto again = MakeGmanNavNet(GmanSettings({{"gen_hidden", 16}, {"critic_hidden", 16}, {"gan_steps", 1000}, {"gan_lr", 1e-3}}),
+                              Shape(), &init2, "test");
+  auto* g2 = static_cast<GmanNet*>(again.value().get());
+  ASSERT_TRUE(g2->PretrainGan(data, 5).ok());
+  EXPECT_EQ(g2->Imagine(a), x);
 }
 
 }  // namespace

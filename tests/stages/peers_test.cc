@@ -3,11 +3,15 @@
 // checkpoint to the same weights (one worker), is selected on val and
 // evaluated on test; SP's prior holds the training scenes' known and
 // unknown classes and never an unseen one (a scene of another split is
-// refused); SAVN's curves carry its inner loss.
+// refused); SAVN's and GMAN's curves carry their inner loss; GMAN's
+// generator and critic do not move in training; the default reward is
+// unchanged and GMAN's shaping gives what its rule says.
 #include <gtest/gtest.h>
 
 #include "data/catalog/catalog.h"
+#include "data/env/reward_shaping.h"
 #include "data/store/class_prior.h"
+#include "models/nav/nav_net.h"
 #include "stages/eval/evaluate.h"
 #include "stages/nav/curves.h"
 #include "stages/nav/run_files.h"
@@ -53,7 +57,20 @@ TEST_P(PeersStageTest, TrainsOnKnownTargetsResumesIsSelectedAndEvaluated) {
   auto curve = ReadCurves(dir + "/a.h5.curves.csv");
   ASSERT_TRUE(curve.ok()) << curve.status().ToString();
   ASSERT_FALSE(curve.value().empty());
-  if (model == "savn") {
+  if (model == "gman") {  // G and D frozen: the same at the first checkpoint and the last
+    auto first = LoadModel(dir + "/b.h5.snapshots/step_000000000800.h5");
+    ASSERT_TRUE(first.ok()) << first.status().ToString();
+    const auto pf = first.value().Params();
+    std::vector<models::Param<float>*> named = models::NavParams(b.value().net.get());
+    int frozen = 0;
+    for (size_t i = 0; i < named.size(); ++i)
+      if (named[i]->name.rfind("generator.", 0) == 0 || named[i]->name.rfind("critic.", 0) == 0) {
+        EXPECT_TRUE(pf[i] == pb[i]) << named[i]->name << " moved in training";
+        frozen += 1;
+      }
+    EXPECT_EQ(frozen, 8);
+  }
+  if (model == "savn" || model == "gman") {
     const auto& last = curve.value().back();
     ASSERT_EQ(last.extra.size(), 2u);
     EXPECT_EQ(last.extra[0].first, "inner_loss");
@@ -72,7 +89,57 @@ TEST_P(PeersStageTest, TrainsOnKnownTargetsResumesIsSelectedAndEvaluated) {
   EXPECT_EQ(again.value()["rows"], ev.value()["rows"]);
 }
 
-INSTANTIATE_TEST_SUITE_P(Peers, PeersStageTest, ::testing::Values("sp", "savn"));
+INSTANTIATE_TEST_SUITE_P(Peers, PeersStageTest, ::testing::Values("sp", "savn", "gman"));
+
+TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
+  ASSERT_TRUE(train.ok());
+  const NavWorld& w = train.value();
+  const data::NavData& d = w.scenes[0];
+  const int target = d.targets[0];
+  data::Episode ep;
+  ep.scene = 0, ep.target_class = target, ep.kind = d.targets[1], ep.max_steps = 100;
+  // A start two moves from success, following the shortest path.
+  const int row = d.TargetRow(target);
+  const size_t S = size_t(d.num_states());
+  for (int s = 0; s < d.num_states(); ++s)
+    if (d.dist[size_t(row) * S + size_t(s)] == 2) {
+      ep.start = s;
+      break;
+    }
+  std::vector<std::vector<float>> attrs(w.target.size());
+  for (size_t c = 0; c < w.target.size(); ++c)
+    if (!w.target[c].empty()) attrs[c].assign(w.target[c].end() - w.attributes, w.target[c].end());
+  auto gman = data::MakeRewardShaping("gman", attrs, {0});
+  ASSERT_TRUE(gman.ok());
+  auto none = data::MakeRewardShaping("", attrs, {0});
+  ASSERT_TRUE(none.ok());
+  EXPECT_EQ(none.value(), nullptr);
+  EXPECT_FALSE(data::MakeRewardShaping("dist", attrs, {0}).ok());
+  data::OfflineEnv plain(&w.scenes), shaped(&w.scenes);
+  shaped.SetShaping(gman.value().get());
+  plain.Reset(ep), shaped.Reset(ep);
+  auto dist = [&](int s) {
+    double best = 1e9;
+    for (size_t i = 1; i < d.instance_class.size(); ++i)
+      if (d.instance_class[i] == target)
+        best = std::min(best, std::hypot(d.X(s) - d.instance_position[3 * i], d.Z(s) - d.instance_position[3 * i + 2]));
+    return best;
+  };
+  for (int k = 0; k < 2; ++k) {
+    const int prev = plain.state(), a = plain.OptimalAction();
+    const data::StepResult p = plain.Step(a), q = shaped.Step(a);
+    EXPECT_EQ(p.reward, data::kStepPenalty) << "the default reward changed";
+    EXPECT_EQ(p.state, q.state);
+    EXPECT_NEAR(q.reward, data::kStepPenalty + std::max(0.1 * (dist(prev) - dist(p.state)), 0.0), 1e-5);
+  }
+  const data::StepResult p = plain.Step(5), q = shaped.Step(5);
+  ASSERT_TRUE(p.success);
+  EXPECT_EQ(p.reward, data::kStepPenalty + data::kSuccessReward);
+  EXPECT_NEAR(q.reward, data::kSuccessReward, 1e-5) << "the target itself is in view: similarity 1";
+  EXPECT_DOUBLE_EQ(data::AttributeJaccard({1, 0, 0, 1}, {1, 1, 0, 0}), 0.5);
+}
 
 TEST(SpPrior, HoldsTrainingClassesOnlyAndRefusesOtherSplits) {
   ZSNAV_SKIP_WITHOUT_OSMESA();

@@ -64,14 +64,21 @@ void RunNavRollout(const models::NavNet& net, const NavRolloutData& d, models::N
 }
 
 GradCheckReport CheckNavRollout(models::NavNet* net, const NavRolloutData& d, const GradCheckOptions& o,
-                                const std::function<double(models::NavState*)>& extra) {
+                                const std::function<double(models::NavState*)>& extra,
+                                const std::vector<std::string>& frozen) {
   const int T = int(d.maps.size());
   const Mat<double> rl = RandomMat(T * d.B, models::kNumActions, 4), rv = RandomMat(T * d.B, 1, 5);
   std::vector<models::Param<float>*> ps = models::NavParams(net);
   std::vector<Mat<double>> val(ps.size()), grad(ps.size());
   for (size_t k = 0; k < ps.size(); ++k) val[k] = ps[k]->value.cast<double>();
   std::vector<GradCheckEntry> entries;
-  for (size_t k = 0; k < ps.size(); ++k) entries.push_back({ps[k]->name, &val[k], &grad[k]});
+  auto is_frozen = [&](const std::string& name) {
+    for (const auto& f : frozen)
+      if (name.rfind(f, 0) == 0) return true;
+    return false;
+  };
+  for (size_t k = 0; k < ps.size(); ++k)
+    if (!is_frozen(ps[k]->name)) entries.push_back({ps[k]->name, &val[k], &grad[k]});
   auto r = net->NewRollout();
   auto loss = [&] {
     for (size_t k = 0; k < ps.size(); ++k) ps[k]->value = val[k].cast<float>();
@@ -89,7 +96,13 @@ GradCheckReport CheckNavRollout(models::NavNet* net, const NavRolloutData& d, co
     net->Backward(*r, rl.cast<float>(), rv.cast<float>(), d.resets);
     for (size_t k = 0; k < ps.size(); ++k) grad[k] = ps[k]->grad.cast<double>();
   };
-  return GradCheck(o).Check(entries, loss, grads);
+  GradCheckReport rep = GradCheck(o).Check(entries, loss, grads);
+  for (size_t k = 0; k < ps.size(); ++k)
+    if (is_frozen(ps[k]->name) && grad[k].cwiseAbs().maxCoeff() != 0) {
+      rep.ok = false;
+      rep.table += ps[k]->name + ": frozen, but got a gradient\n";
+    }
+  return rep;
 }
 
 }  // namespace zsnav::testing

@@ -30,10 +30,12 @@ void RunNavRollout(const models::NavNet& net, const NavRolloutData& d, models::N
                    models::Mat<float>* logits, models::Mat<float>* values,
                    std::unique_ptr<models::NavState>* state_out = nullptr);
 
-// Every parameter of `net` against finite differences of
-// J = <rl, logits> + <rv, values> + extra(final state) (extra: a net's own
-// outer losses, may be null). Returns the report; `checked` entries.
+// Every parameter of `net` (but those whose name starts with one of
+// `frozen`: they must get no gradient at all) against finite differences
+// of J = <rl, logits> + <rv, values> + extra(final state) (extra: a net's
+// own outer losses, may be null). Returns the report.
 GradCheckReport CheckNavRollout(models::NavNet* net, const NavRolloutData& d, const GradCheckOptions& o,
-                                const std::function<double(models::NavState*)>& extra = nullptr);
+                                const std::function<double(models::NavState*)>& extra = nullptr,
+                                const std::vector<std::string>& frozen = {});
 
 }  // namespace zsnav::testing

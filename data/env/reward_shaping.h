@@ -1,0 +1,40 @@
+// Reward shaping the environment applies during an agent's training (the
+// default reward, offline_env.h, otherwise; evaluation never shapes).
+//
+// "gman" (sx-zhang/GMAN episodes/basic_episode.py): a move earns the step
+// penalty plus 0.1 × the decrease of the straight-line distance to the
+// nearest target instance (never negative); Done earns 5 × the best
+// attribute similarity between the target class and a target-class object
+// in view (5 on a success, where the target is in view), or a tenth of it
+// on a failed Done. Similarity is GMAN's Jaccard: the fraction of attribute
+// positions on which the two classes agree (both 0 counts as agreement).
+// Objects considered: the scene's targets of the kinds being trained.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "data/env/offline_env.h"
+#include "pipeline/status.h"
+
+namespace zsnav::data {
+
+class RewardShaping {
+ public:
+  virtual ~RewardShaping() = default;
+  // The reward of the step from `prev` by `action` that gave `r` (whose
+  // reward field holds the default reward).
+  virtual float Reward(const NavData& scene, const Episode& ep, int prev, int action, const StepResult& r) const = 0;
+};
+
+// By name ("" gives null: the default reward). `attributes[c]`: class c's
+// attribute vector (empty for non-targets); `kinds`: the trained kinds.
+pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::string& name,
+                                                                     std::vector<std::vector<float>> attributes,
+                                                                     std::vector<int> kinds);
+
+// GMAN's similarity of two attribute vectors (the header's rule).
+double AttributeJaccard(const std::vector<float>& a, const std::vector<float>& b);
+
+}  // namespace zsnav::data
