@@ -1,5 +1,6 @@
 #include "models/baselines/gman_net.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "models/baselines/baseline_nav.h"
@@ -274,6 +275,24 @@ pipeline::StatusOr<GanReport> GmanNet::PretrainGan(const NavPretrainData& data, 
   }
   for (auto* p : gp) p->ZeroGrad();
   for (auto* p : dp) p->ZeroGrad();
+  std::vector<int> ids;
+  for (int c : data.classes)
+    if (std::find(ids.begin(), ids.end(), c) == ids.end()) ids.push_back(c);
+  Mat<float> mean = Mat<float>::Zero(Eigen::Index(ids.size()), C), attr(Eigen::Index(ids.size()), A);
+  std::vector<int> count(ids.size(), 0);
+  for (Eigen::Index i = 0; i < N && i < Eigen::Index(data.classes.size()); ++i) {
+    const size_t k = size_t(std::find(ids.begin(), ids.end(), data.classes[size_t(i)]) - ids.begin());
+    mean.row(Eigen::Index(k)) += data.features.row(i), attr.row(Eigen::Index(k)) = data.attributes.row(i);
+    count[k] += 1;
+  }
+  for (size_t k = 0; k < ids.size(); ++k) mean.row(Eigen::Index(k)) /= float(count[k]);
+  const Mat<float> imagined = Imagine(attr);
+  rep.classes = int(ids.size());
+  for (Eigen::Index k = 0; k < imagined.rows(); ++k) {
+    Eigen::Index best = 0;
+    (mean.rowwise() - imagined.row(k)).rowwise().squaredNorm().minCoeff(&best);
+    rep.nearest_own += best == k;
+  }
   if (!std::isfinite(rep.critic_loss) || !std::isfinite(rep.generator_loss))
     return Status::Internal("gman pretraining diverged (non-finite WGAN-GP losses)");
   return rep;
@@ -287,7 +306,9 @@ Status PretrainGmanNavNet(NavNet* net, const NavPretrainData& data, uint64_t see
   if (log)
     *log = "gman: WGAN-GP on " + std::to_string(r.value().samples) + " known-class frames, " +
            std::to_string(g->config().gan_steps) + " generator steps: critic loss " +
-           std::to_string(r.value().critic_loss) + ", generator loss " + std::to_string(r.value().generator_loss);
+           std::to_string(r.value().critic_loss) + ", generator loss " + std::to_string(r.value().generator_loss) +
+           "; G(0, a) nearest its own class's mean frame feature for " + std::to_string(r.value().nearest_own) + " of " +
+           std::to_string(r.value().classes) + " classes";
   return Status::Ok();
 }
 

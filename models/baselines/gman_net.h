@@ -75,7 +75,10 @@ pipeline::Json GmanSettingsFor(const std::string& profile);
 
 struct GanReport {
   double critic_loss = 0, generator_loss = 0;  // means over the last tenth of the steps
-  int samples = 0;
+  int samples = 0, classes = 0;
+  // Of the classes, those whose G(0, a) lies nearest their own frames' mean
+  // feature (among every class's mean): does G tell the classes apart?
+  int nearest_own = 0;
 };
 
 class GmanNet final : public AdaptiveActorNet {

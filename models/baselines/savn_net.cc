@@ -111,7 +111,11 @@ template float InnerLoss(LearnedLoss<float>*, const Mat<float>&, const Mat<float
 template double InnerLoss(LearnedLoss<double>*, const Mat<double>&, const Mat<double>&, const Mat<double>&,
                           Mat<double>*, Mat<double>*, Mat<double>*);
 
-Json SavnNet::ConfigJson() const { return SavnConfigToJson(static_cast<const SavnConfig&>(a_)); }
+Json SavnNet::ConfigJson() const {
+  SavnConfig c;
+  static_cast<AdaptiveConfig&>(c) = a_;
+  return SavnConfigToJson(c);
+}
 
 Json SavnConfigToJson(const SavnConfig& c) {
   Json j = Json::object();

@@ -360,6 +360,8 @@ TEST(Gman, PretrainingLearnsAFeaturePerAttributeVector) {
   }
   auto rep = net->PretrainGan(data, 5);
   ASSERT_TRUE(rep.ok()) << rep.status().ToString();
+  EXPECT_EQ(rep.value().classes, 2);
+  EXPECT_EQ(rep.value().nearest_own, 2);
   Mat<float> a = Mat<float>::Zero(2, kA);
   a(0, 0) = 1, a(1, 1) = 1;
   const Mat<float> x = net->Imagine(a);
