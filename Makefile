@@ -11,7 +11,7 @@ WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 
-.PHONY: deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
+.PHONY: table2 table3 paper-table deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
@@ -36,7 +36,8 @@ smoke: build
 
 # The staged world: `zsnav plan` writes one make target per scene and stage,
 # so `make -j2 world` builds independent scenes in parallel and resumes.
-world-plan: build
+# SKIP_BUILD=1: use the binary as it is (tests that run make while others run).
+world-plan: $(if $(SKIP_BUILD),,build)
 	@$(ZSNAV) plan --family $(FAMILY) --profile $(PROFILE) --seed $(SEED) --out $(WORLD)
 
 # Each stage in turn over all its scenes (make -j over the scenes), with
@@ -78,6 +79,49 @@ demo: pretrain
 	@echo
 	@echo "files: $(WORLD)/ (world, perception, pretraining), $(CKPT) and $(LWMCM) with their .best.h5," \
 	  "curves (.curves.png), $(WORLD)/eval_*_test.json"
+
+# The paper's Tables 2 (thor) and 3 (robothor): Random (3 evaluation seeds)
+# and every agent trained with TABLE_SEEDS at the profile's budget, each
+# selected on val and evaluated once on test, then `zsnav table` (mean ± std
+# over seeds, 95% bootstrap CI over episodes, the paper's numbers beside) to
+# $(WORLD)/tables/NAME.md and .json. Resumable: an evaluation that exists
+# is not redone (remove $(WORLD)/runs/ to redo).
+TABLE_SEEDS  ?= 1 2 3
+TABLE_AGENTS ?= baseline sp savn gman lwmcm
+TRAIN_FLAGS  ?=# e.g. --steps 60000 for a quick look (the tables' test)
+RUNS          = $(WORLD)/runs
+label_baseline := Baseline
+label_sp       := SP
+label_savn     := SAVN
+label_gman     := GMAN
+label_lwmcm    := LWMCM
+empty :=
+space := $(empty) $(empty)
+comma := ,
+define agent_seed_rule
+$(RUNS)/$(1)_s$(2).test.json: | pretrain
+	@mkdir -p $(RUNS)
+	@$(ZSNAV) train --world $(WORLD) --model $(1) --seed $(2) --out $(RUNS)/$(1)_s$(2).h5 --quiet --restart-stale \
+	  $(TRAIN_FLAGS) > /dev/null
+	@$(ZSNAV) select --world $(WORLD) --checkpoints $(RUNS)/$(1)_s$(2).h5 --out $(RUNS)/$(1)_s$(2).select.json > /dev/null
+	@$(ZSNAV) evaluate --world $(WORLD) --agent $(1) --checkpoint $(RUNS)/$(1)_s$(2).h5.best.h5 --split test \
+	  --seeds 1 --out $$@ > /dev/null
+	@echo "[table] $(1) seed $(2): $$@"
+endef
+$(foreach a,$(TABLE_AGENTS),$(foreach s,$(TABLE_SEEDS),$(eval $(call agent_seed_rule,$(a),$(s)))))
+$(RUNS)/random.test.json: | pretrain
+	@mkdir -p $(RUNS)
+	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $@ > /dev/null
+TABLE_FILES = $(RUNS)/random.test.json $(foreach a,$(TABLE_AGENTS),$(foreach s,$(TABLE_SEEDS),$(RUNS)/$(a)_s$(s).test.json))
+table-rows  = --row Random=$(RUNS)/random.test.json \
+  $(foreach a,$(TABLE_AGENTS),--row $(label_$(a))=$(subst $(space),$(comma),$(strip $(foreach s,$(TABLE_SEEDS),$(RUNS)/$(a)_s$(s).test.json))))
+paper-table: $(TABLE_FILES)
+	@mkdir -p $(WORLD)/tables
+	@$(ZSNAV) table --name $(TABLE) $(table-rows) --out $(WORLD)/tables/$(TABLE)
+table2:
+	@$(MAKE) --no-print-directory paper-table FAMILY=thor TABLE=table2
+table3:
+	@$(MAKE) --no-print-directory paper-table FAMILY=robothor TABLE=table3
 
 bench: build
 	$(ZSNAV) bench render --family thor --size 300

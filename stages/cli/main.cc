@@ -23,6 +23,7 @@
 #include "pipeline/progress.h"
 #include "stages/bench/bench.h"
 #include "stages/eval/evaluate.h"
+#include "stages/eval/tables.h"
 #include "stages/formats/ai2thor.h"
 #include "stages/nav/train.h"
 #include "stages/perception/perception_stages.h"
@@ -47,6 +48,7 @@ const char* kUsage =
     "  train     A3C training of a navigation agent (--model) on a world's training scenes (resumable)\n"
     "  select    evaluate every saved checkpoint of a run on val and name the best\n"
     "  evaluate  SR/SPL of an agent (random, oracle or a trained model) on a world's val or test episodes\n"
+    "  table     a table of evaluations (rows of training seeds): mean ± std, 95% bootstrap CI, the paper's numbers\n"
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
     "  catalog   print the class splits and attributes of the embedded catalog\n"
@@ -351,6 +353,32 @@ int CmdSelect(int argc, char** argv) {
   return 0;
 }
 
+int CmdTable(int argc, char** argv) {
+  po::options_description d("zsnav table");
+  stages::TableOptions o;
+  std::vector<std::string> rows;
+  d.add_options()("help,h", "show this help")(
+      "name", po::value<std::string>(&o.name)->required(),
+      "the table's name (table2, table3: the paper's numbers are printed beside)")(
+      "row", po::value<std::vector<std::string>>(&rows)->required(),
+      "LABEL=EVAL.json[,EVAL.json...]: one evaluation file per training seed; repeat per row")(
+      "resamples", po::value<int>(&o.resamples)->default_value(1000), "bootstrap resamples over episodes")(
+      "out", po::value<std::string>(&o.out), "write OUT.md and OUT.json");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  for (const auto& r : rows) {
+    auto spec = stages::ParseTableRow(r);
+    if (!spec.ok()) return Fail(spec.status());
+    o.rows.push_back(spec.value());
+  }
+  std::string md;
+  auto j = stages::MakeTable(o, &md);
+  if (!j.ok()) return Fail(j.status());
+  std::printf("%s", md.c_str());
+  return 0;
+}
+
 int CmdEvaluateTfg(int argc, char** argv) {
   po::options_description d("zsnav evaluate-tfg");
   stages::TfgEvalOptions o;
@@ -551,6 +579,7 @@ int main(int argc, char** argv) {
   if (cmd == "evaluate") return CmdEvaluate(argc - 1, argv + 1);
   if (cmd == "train") return CmdTrain(argc - 1, argv + 1);
   if (cmd == "select") return CmdSelect(argc - 1, argv + 1);
+  if (cmd == "table") return CmdTable(argc - 1, argv + 1);
   if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);
   if (cmd == "evaluate-tfg") return CmdEvaluateTfg(argc - 1, argv + 1);
   if (cmd == "evaluate-uoi") return CmdEvaluateUoi(argc - 1, argv + 1);

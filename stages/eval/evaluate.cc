@@ -169,7 +169,8 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data:
   return l;
 }
 
-Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std::vector<MetricRow>& rows) {
+Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std::vector<MetricRow>& rows,
+               const std::vector<std::vector<EpisodeResult>>& results) {
   Json j;
   j["agent"] = opt.agent;
   j["split"] = opt.split;
@@ -187,6 +188,17 @@ Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std:
                          {"sr_std", r.sr_std},
                          {"spl_std", r.spl_std},
                          {"episodes", r.episodes}});
+  // Every episode's outcome, for intervals over episodes (zsnav table):
+  // kind and L* per episode, length and success per seed and episode.
+  Json ep = {{"kind", Json::array()}, {"lstar", Json::array()}, {"length", Json::array()}, {"success", Json::array()}};
+  if (!results.empty())
+    for (const EpisodeResult& e : results[0]) ep["kind"].push_back(e.kind), ep["lstar"].push_back(e.lstar);
+  for (const auto& seed : results) {
+    Json len = Json::array(), ok = Json::array();
+    for (const EpisodeResult& e : seed) len.push_back(e.length), ok.push_back(e.success ? 1 : 0);
+    ep["length"].push_back(len), ep["success"].push_back(ok);
+  }
+  j["episode_results"] = ep;
   return j;
 }
 
@@ -209,14 +221,14 @@ pipeline::StatusOr<std::unique_ptr<models::Agent>> MakeAgent(const EvalOptions& 
   return agent;
 }
 
-pipeline::StatusOr<std::vector<MetricRow>> EvaluateLoaded(const Loaded& l, const EvalOptions& opt) {
+pipeline::StatusOr<std::vector<std::vector<EpisodeResult>>> EvaluateLoaded(const Loaded& l, const EvalOptions& opt) {
   if (opt.seeds < 1) return pipeline::Status::InvalidArgument("Evaluate(): --seeds: expected >= 1");
   auto agent = MakeAgent(opt, l.world);
   if (!agent.ok()) return agent.status();
   std::vector<std::vector<EpisodeResult>> results;
   for (int s = 0; s < opt.seeds; ++s)
     results.push_back(RunEpisodes(l.world.scenes, l.list, agent.value().get(), uint64_t(s)));
-  return Aggregate(results);
+  return results;
 }
 }  // namespace
 
@@ -227,11 +239,12 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
   auto l = LoadForEvaluation(opt.world, cfg.value(), opt.split, IsLearnedAgent(opt.agent), opt.obs,
                              entry && entry->needs.uoi);
   if (!l.ok()) return l.status();
-  auto rows = EvaluateLoaded(l.value(), opt);
-  if (!rows.ok()) return rows.status();
-  Json j = ResultJson(opt, cfg.value(), rows.value());
+  auto results = EvaluateLoaded(l.value(), opt);
+  if (!results.ok()) return results.status();
+  const std::vector<MetricRow> rows = Aggregate(results.value());
+  Json j = ResultJson(opt, cfg.value(), rows, results.value());
   if (!opt.out.empty()) ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(opt.out, j.dump(2) + "\n"));
-  if (markdown) *markdown = MarkdownTable(opt.agent, rows.value());
+  if (markdown) *markdown = MarkdownTable(opt.agent, rows);
   return j;
 }
 
@@ -268,10 +281,11 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
   for (const auto& path : snaps) {
     EvalOptions o;
     o.world = world, o.agent = first.value().model, o.split = "val", o.seeds = 1, o.checkpoint = path;
-    auto rows = EvaluateLoaded(l.value(), o);
-    if (!rows.ok()) return rows.status();
+    auto results = EvaluateLoaded(l.value(), o);
+    if (!results.ok()) return results.status();
+    const std::vector<MetricRow> rows = Aggregate(results.value());
     const MetricRow* all = nullptr;
-    for (const auto& r : rows.value())
+    for (const auto& r : rows)
       if (r.kind == "all" && r.bucket == "L>=1") all = &r;
     if (!all) return pipeline::Status::DataError(world + ": no val episodes");
     auto m = LoadModel(path);

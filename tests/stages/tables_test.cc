@@ -1,0 +1,84 @@
+// The paper's tables as make targets, end to end on the pretrained tiny
+// world: `make paper-table TABLE=table2` trains every agent with two
+// seeds (60k steps each: the chain, not the figures), selects, evaluates on test and writes tables/table2.md and .json
+// (mean ± std over seeds, a 95% bootstrap interval over episodes that holds
+// the mean, the paper's numbers beside); a second run redoes nothing. And
+// `zsnav table`'s refusals name the file and the field.
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+
+#include <fstream>
+
+#include "pipeline/artifact.h"
+#include "stages/eval/tables.h"
+#include "test_paths.h"
+#include "tests/support/osmesa_skip.h"
+#include "tests/support/tiny_world.h"
+
+namespace zsnav::stages {
+namespace {
+
+int64_t MTime(const std::string& p) {
+  struct stat st {};
+  return stat(p.c_str(), &st) == 0 ? int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec : -1;
+}
+
+TEST(Tables, Table2TargetEndToEndOnTheTinyWorld) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  const std::string dir = testing::FreshDir("table2_tiny") + "/world";
+  ASSERT_EQ(std::system(("cp -r '" + testing::PretrainedTinyWorld() + "' '" + dir + "'").c_str()), 0);
+  const std::string make = "make --no-print-directory -C '" + std::string(ZSNAV_SOURCE_DIR) +
+                           "' paper-table TABLE=table2 PROFILE=tiny SKIP_BUILD=1 TABLE_SEEDS='1 2' TRAIN_FLAGS='--steps 60000' WORLD='" + dir +
+                           "' ZSNAV='" + ZSNAV_BINARY + "' > '" + dir + "/../make.log' 2>&1";
+  ASSERT_EQ(std::system(make.c_str()), 0) << testing::ReadBytes(dir + "/../make.log");
+  std::ifstream in(dir + "/tables/table2.json");
+  ASSERT_TRUE(in.good());
+  pipeline::Json t;
+  in >> t;
+  EXPECT_NE(testing::ReadBytes(dir + "/tables/table2.md").find("| Baseline | known |"), std::string::npos);
+  std::map<std::string, int> kinds;
+  for (const auto& r : t["rows"]) {
+    kinds[r["label"].get<std::string>()] += 1;
+    const double sr = r["sr"], lo = r["sr_ci95"][0], hi = r["sr_ci95"][1];
+    EXPECT_LE(lo, sr + 1e-9) << r.dump();
+    EXPECT_GE(hi, sr - 1e-9) << r.dump();
+    if (r["label"] != "Random") {
+      EXPECT_EQ(r["seeds"], 2) << r.dump();
+      EXPECT_EQ(r["spread_over"], "training seeds");
+    }
+    if (r["label"] == "Baseline" && r["kind"] == "known") {
+      EXPECT_DOUBLE_EQ(r["paper"]["sr"].get<double>(), 52.20);
+    }
+    if (r["kind"] == "all") {
+      EXPECT_FALSE(r.contains("paper"));  // the paper reports no "all"
+    }
+  }
+  for (const char* label : {"Random", "Baseline", "SP", "SAVN", "GMAN", "LWMCM"}) EXPECT_EQ(kinds[label], 4) << label;
+  // Nothing is redone.
+  const int64_t before = MTime(dir + "/runs/sp_s1.test.json");
+  ASSERT_GT(before, 0);
+  ASSERT_EQ(std::system(make.c_str()), 0) << testing::ReadBytes(dir + "/../make.log");
+  EXPECT_EQ(MTime(dir + "/runs/sp_s1.test.json"), before);
+  EXPECT_EQ(testing::ReadBytes(dir + "/../make.log").find("[table] sp seed 1"), std::string::npos);
+}
+
+TEST(Tables, RefusalsNameTheFileAndTheField) {
+  const std::string dir = testing::FreshDir("table_refusals");
+  ASSERT_TRUE(pipeline::WriteFileAtomic(dir + "/old.json", R"({"rows": []})").ok());
+  TableOptions o;
+  o.name = "table2";
+  o.rows = {{"Baseline", {dir + "/old.json"}}};
+  auto r = MakeTable(o, nullptr);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find(dir + "/old.json: field episode_results missing"), std::string::npos)
+      << r.status().ToString();
+  EXPECT_FALSE(ParseTableRow("Baseline").ok());
+  auto row = ParseTableRow("SP=a.json,b.json");
+  ASSERT_TRUE(row.ok());
+  EXPECT_EQ(row.value().files.size(), 2u);
+  EXPECT_TRUE(PaperNumbers("table3", "GMAN", "unknown").is_null());  // the paper has none
+  EXPECT_DOUBLE_EQ(PaperNumbers("table3", "GMAN", "unseen")["sr"].get<double>(), 27.67);
+}
+
+}  // namespace
+}  // namespace zsnav::stages
