@@ -62,6 +62,7 @@ pretrain: perception
 # Baseline and LWMCM trained with the profile's budget (each resumes if
 # interrupted), each one's best checkpoint on val, then test once.
 CKPT  ?= $(WORLD)/baseline.h5
+PAPER_TABLE = $(if $(filter robothor,$(FAMILY)),table3,table2)
 LWMCM ?= $(WORLD)/lwmcm.h5
 demo: pretrain
 	@$(ZSNAV) train --world $(WORLD) --model baseline --out $(CKPT) --quiet --restart-stale
@@ -76,6 +77,11 @@ demo: pretrain
 	  --out $(WORLD)/eval_lwmcm_test.json | tail -n +3
 	@$(ZSNAV) evaluate --world $(WORLD) --agent oracle --split test --seeds 1 --out $(WORLD)/eval_oracle_test.json \
 	  | tail -n +3
+	@echo
+	@echo "Beside the paper's $(PAPER_TABLE) (one training seed here; make $(PAPER_TABLE) for three and every agent):"
+	@mkdir -p $(WORLD)/tables
+	@$(ZSNAV) table --name $(PAPER_TABLE) --row Random=$(WORLD)/eval_random_test.json \
+	  --row Baseline=$(WORLD)/eval_baseline_test.json --row LWMCM=$(WORLD)/eval_lwmcm_test.json --out $(WORLD)/tables/demo
 	@echo
 	@echo "files: $(WORLD)/ (world, perception, pretraining), $(CKPT) and $(LWMCM) with their .best.h5," \
 	  "curves (.curves.png), $(WORLD)/eval_*_test.json"
