@@ -95,6 +95,9 @@ demo: pretrain
 TABLE_SEEDS  ?= 1 2 3
 TABLE_AGENTS ?= baseline sp savn gman lwmcm
 TRAIN_FLAGS  ?=# e.g. --steps 60000 for a quick look (the tables' test)
+# What runs before any training: the world's stages (checking them takes a
+# minute at tiny even when all is up to date; TABLE_PREREQ= skips that).
+TABLE_PREREQ ?= pretrain
 RUNS          = $(WORLD)/runs
 label_baseline := Baseline
 label_sp       := SP
@@ -105,7 +108,7 @@ empty :=
 space := $(empty) $(empty)
 comma := ,
 define agent_seed_rule
-$(RUNS)/$(1)_s$(2).test.json: | pretrain
+$(RUNS)/$(1)_s$(2).test.json: | $(TABLE_PREREQ)
 	@mkdir -p $(RUNS)
 	@$(ZSNAV) train --world $(WORLD) --model $(1) --seed $(2) --out $(RUNS)/$(1)_s$(2).h5 --quiet --restart-stale \
 	  $(TRAIN_FLAGS) > /dev/null
@@ -115,7 +118,7 @@ $(RUNS)/$(1)_s$(2).test.json: | pretrain
 	@echo "[table] $(1) seed $(2): $$@"
 endef
 $(foreach a,$(TABLE_AGENTS),$(foreach s,$(TABLE_SEEDS),$(eval $(call agent_seed_rule,$(a),$(s)))))
-$(RUNS)/random.test.json: | pretrain
+$(RUNS)/random.test.json: | $(TABLE_PREREQ)
 	@mkdir -p $(RUNS)
 	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $@ > /dev/null
 TABLE_FILES = $(RUNS)/random.test.json $(foreach a,$(TABLE_AGENTS),$(foreach s,$(TABLE_SEEDS),$(RUNS)/$(a)_s$(s).test.json))

@@ -35,7 +35,7 @@ class GmanShaping final : public RewardShaping {
  private:
   static double Distance(const NavData& d, int cls, int s) {
     double best = std::numeric_limits<double>::infinity();
-    for (size_t i = 1; i < d.instance_class.size(); ++i)
+    for (size_t i = 1; i < d.instance_class.size() && 3 * i + 2 < d.instance_position.size(); ++i)
       if (d.instance_class[i] == cls) {
         const double dx = d.X(s) - d.instance_position[3 * i], dz = d.Z(s) - d.instance_position[3 * i + 2];
         best = std::min(best, std::sqrt(dx * dx + dz * dz));
@@ -44,6 +44,7 @@ class GmanShaping final : public RewardShaping {
   }
   double BestSimilarity(const NavData& d, int target, int s) const {
     double best = 0;
+    if (d.visible15_offsets.size() != size_t(d.num_states()) + 1) return best;
     for (int32_t v = d.visible15_offsets[size_t(s)]; v < d.visible15_offsets[size_t(s) + 1]; ++v) {
       const int cls = d.instance_class[size_t(d.visible15_instances[size_t(v)])];
       const int row = cls >= 0 ? d.TargetRow(cls) : -1;

@@ -114,9 +114,10 @@ Status BenchTrain(const BenchTrainOptions& opt) {
     w.target[size_t(unknown)] = tu;
     w.uoi_dim = det_dim;
   }
-  if (entry && entry->needs.class_prior) {
-    // SP's prior: every known and unknown class a target of the room (the
-    // same goal cell), one instance each, each state seeing three of them.
+  if (entry && (entry->needs.class_prior || entry->pretrain || !entry->reward.empty())) {
+    // SP's prior, GMAN's known-class frames and reward: every known and
+    // unknown class a target of the room (the same goal cell), one
+    // instance each, each state seeing three of them.
     const std::vector<int32_t> dist = room.dist;
     const std::vector<int8_t> opt_a = room.optimal_action;
     room.instance_class = {-1};
@@ -139,6 +140,8 @@ Status BenchTrain(const BenchTrainOptions& opt) {
       for (int k = 0; k < 3; ++k) room.visible_instances.push_back(1 + (st * 7 + k * 5) % n);
       room.visible_offsets.push_back(int32_t(room.visible_instances.size()));
     }
+    room.visible15_offsets = room.visible_offsets, room.visible15_instances = room.visible_instances;
+    room.instance_position.assign(room.instance_class.size() * 3, 0.0f);
   }
   if (w.streamed) std::filesystem::create_directories(opt.tmp);
   double write_s = 0;

@@ -362,6 +362,7 @@ models::NavPretrainData KnownClassFrames(const NavWorld& world) {
   for (size_t k = 0; k < world.scenes.size(); ++k) {
     if (!world.perceived(int(k))) continue;
     const data::NavData& d = world.scenes[k];
+    if (d.visible15_offsets.size() != size_t(d.num_states()) + 1) continue;  // no visibility lists
     for (int s = 0; s < d.num_states(); ++s) {
       std::vector<int> classes;
       for (int32_t v = d.visible15_offsets[size_t(s)]; v < d.visible15_offsets[size_t(s) + 1]; ++v) {

@@ -54,10 +54,11 @@ TEST(Tables, Table2TargetEndToEndOnTheTinyWorld) {
     }
   }
   for (const char* label : {"Random", "Baseline", "SP", "SAVN", "GMAN", "LWMCM"}) EXPECT_EQ(kinds[label], 4) << label;
-  // Nothing is redone.
+  // Nothing is redone (the world's stages, checked above, not again).
   const int64_t before = MTime(dir + "/runs/sp_s1.test.json");
   ASSERT_GT(before, 0);
-  ASSERT_EQ(std::system(make.c_str()), 0) << testing::ReadBytes(dir + "/../make.log");
+  const std::string again = make.substr(0, make.find(" > ")) + " TABLE_PREREQ= > '" + dir + "/../make.log' 2>&1";
+  ASSERT_EQ(std::system(again.c_str()), 0) << testing::ReadBytes(dir + "/../make.log");
   EXPECT_EQ(MTime(dir + "/runs/sp_s1.test.json"), before);
   EXPECT_EQ(testing::ReadBytes(dir + "/../make.log").find("[table] sp seed 1"), std::string::npos);
 }
