@@ -11,7 +11,7 @@ WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 
-.PHONY: table2 table3 paper-table deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
+.PHONY: table2 table3 table4 table5 supp3 paper-table deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
@@ -86,49 +86,74 @@ demo: pretrain
 	@echo "files: $(WORLD)/ (world, perception, pretraining), $(CKPT) and $(LWMCM) with their .best.h5," \
 	  "curves (.curves.png), $(WORLD)/eval_*_test.json"
 
-# The paper's Tables 2 (thor) and 3 (robothor): Random (3 evaluation seeds)
-# and every agent trained with TABLE_SEEDS at the profile's budget, each
-# selected on val and evaluated once on test, then `zsnav table` (mean ± std
-# over seeds, 95% bootstrap CI over episodes, the paper's numbers beside) to
-# $(WORLD)/tables/NAME.md and .json. Resumable: an evaluation that exists
-# is not redone (remove $(WORLD)/runs/ to redo).
+# The paper's tables: Tables 2 (thor) and 3 (robothor) of Random and every
+# agent, Table 4 (each LWMCM component added in turn), Table 5 (its losses
+# and meta-learning removed one at a time), supplementary Table 3 (L ≥ 5).
+# Each row is trained with TABLE_SEEDS at the profile's budget, selected on
+# val and evaluated once on test; `zsnav table` writes
+# $(WORLD)/tables/NAME.md and .json (mean ± std over seeds, a 95% bootstrap
+# interval over episodes, the paper's numbers beside). Resumable: a row's
+# evaluation that exists is not redone (remove $(WORLD)/runs/ to redo).
 TABLE_SEEDS  ?= 1 2 3
-TABLE_AGENTS ?= baseline sp savn gman lwmcm
 TRAIN_FLAGS  ?=# e.g. --steps 60000 for a quick look (the tables' test)
 # What runs before any training: the world's stages (checking them takes a
 # minute at tiny even when all is up to date; TABLE_PREREQ= skips that).
 TABLE_PREREQ ?= pretrain
 RUNS          = $(WORLD)/runs
-label_baseline := Baseline
-label_sp       := SP
-label_savn     := SAVN
-label_gman     := GMAN
-label_lwmcm    := LWMCM
+# A row: its model, its train settings (`zsnav train --config`), its label.
+row_baseline     := baseline|{}|Baseline
+row_sp           := sp|{}|SP
+row_savn         := savn|{}|SAVN
+row_gman         := gman|{}|GMAN
+row_lwmcm        := lwmcm|{}|LWMCM
+row_uot          := baseline|{"targets": "known+unknown"}|+UOT
+row_tfg_uoi      := lwmcm|{"net": {"mcfm": false, "mogl": false}}|+TFG+UOI
+row_mcfm         := lwmcm|{"net": {"mogl": false}}|+MCFM
+row_no_lmcfm     := lwmcm|{"net": {"l_mcfm": false}}|No L_mcfm
+row_no_lcca      := lwmcm|{"net": {"l_cca": false}}|No L_cca
+row_no_meta_mcfm := lwmcm|{"net": {"meta_mcfm": false}}|MCFM no meta
+row_no_meta_mogl := lwmcm|{"net": {"meta_mogl": false}}|MOGL no meta
+table2_rows := baseline sp savn gman lwmcm
+table3_rows := baseline sp savn gman lwmcm
+table4_rows := baseline uot tfg_uoi mcfm lwmcm
+table5_rows := no_lmcfm no_lcca no_meta_mcfm no_meta_mogl lwmcm
+supp3_rows  := lwmcm
+table2_random := 1
+table3_random := 1
+supp3_buckets := 1 5
+row-field = $(word $(2),$(subst |, ,$(subst $(space),@,$(row_$(1)))))
+row-model = $(call row-field,$(1),1)
+row-config = $(subst @, ,$(call row-field,$(1),2))
+row-label = $(subst @, ,$(call row-field,$(1),3))
 empty :=
 space := $(empty) $(empty)
 comma := ,
-define agent_seed_rule
+define row_seed_rule
 $(RUNS)/$(1)_s$(2).test.json: | $(TABLE_PREREQ)
 	@mkdir -p $(RUNS)
-	@$(ZSNAV) train --world $(WORLD) --model $(1) --seed $(2) --out $(RUNS)/$(1)_s$(2).h5 --quiet --restart-stale \
-	  $(TRAIN_FLAGS) > /dev/null
+	@echo '$(call row-config,$(1))' > $(RUNS)/$(1).config.json
+	@$(ZSNAV) train --world $(WORLD) --model $(call row-model,$(1)) --config $(RUNS)/$(1).config.json --seed $(2) \
+	  --out $(RUNS)/$(1)_s$(2).h5 --quiet --restart-stale $(TRAIN_FLAGS) > /dev/null
 	@$(ZSNAV) select --world $(WORLD) --checkpoints $(RUNS)/$(1)_s$(2).h5 --out $(RUNS)/$(1)_s$(2).select.json > /dev/null
-	@$(ZSNAV) evaluate --world $(WORLD) --agent $(1) --checkpoint $(RUNS)/$(1)_s$(2).h5.best.h5 --split test \
-	  --seeds 1 --out $$@ > /dev/null
+	@$(ZSNAV) evaluate --world $(WORLD) --agent $(call row-model,$(1)) --checkpoint $(RUNS)/$(1)_s$(2).h5.best.h5 \
+	  --split test --seeds 1 --out $$@ > /dev/null
 	@echo "[table] $(1) seed $(2): $$@"
 endef
-$(foreach a,$(TABLE_AGENTS),$(foreach s,$(TABLE_SEEDS),$(eval $(call agent_seed_rule,$(a),$(s)))))
+$(foreach r,baseline sp savn gman lwmcm uot tfg_uoi mcfm no_lmcfm no_lcca no_meta_mcfm no_meta_mogl,\
+  $(foreach s,$(TABLE_SEEDS),$(eval $(call row_seed_rule,$(r),$(s)))))
 $(RUNS)/random.test.json: | $(TABLE_PREREQ)
 	@mkdir -p $(RUNS)
 	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $@ > /dev/null
-TABLE_FILES = $(RUNS)/random.test.json $(foreach a,$(TABLE_AGENTS),$(foreach s,$(TABLE_SEEDS),$(RUNS)/$(a)_s$(s).test.json))
-table-rows  = --row Random=$(RUNS)/random.test.json \
-  $(foreach a,$(TABLE_AGENTS),--row $(label_$(a))=$(subst $(space),$(comma),$(strip $(foreach s,$(TABLE_SEEDS),$(RUNS)/$(a)_s$(s).test.json))))
+TABLE_FILES = $(if $($(TABLE)_random),$(RUNS)/random.test.json) \
+  $(foreach r,$($(TABLE)_rows),$(foreach s,$(TABLE_SEEDS),$(RUNS)/$(r)_s$(s).test.json))
+table-rows  = $(if $($(TABLE)_random),--row Random=$(RUNS)/random.test.json) \
+  $(foreach r,$($(TABLE)_rows),--row '$(call row-label,$(r))=$(subst $(space),$(comma),$(strip \
+    $(foreach s,$(TABLE_SEEDS),$(RUNS)/$(r)_s$(s).test.json)))')
 paper-table: $(TABLE_FILES)
 	@mkdir -p $(WORLD)/tables
-	@$(ZSNAV) table --name $(TABLE) $(table-rows) --out $(WORLD)/tables/$(TABLE)
-table2:
-	@$(MAKE) --no-print-directory paper-table FAMILY=thor TABLE=table2
+	@$(ZSNAV) table --name $(TABLE) $(table-rows) --buckets $(or $($(TABLE)_buckets),1) --out $(WORLD)/tables/$(TABLE)
+table2 table4 table5 supp3:
+	@$(MAKE) --no-print-directory paper-table FAMILY=thor TABLE=$@
 table3:
 	@$(MAKE) --no-print-directory paper-table FAMILY=robothor TABLE=table3
 

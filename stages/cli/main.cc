@@ -363,6 +363,7 @@ int CmdTable(int argc, char** argv) {
       "row", po::value<std::vector<std::string>>(&rows)->required(),
       "LABEL=EVAL.json[,EVAL.json...]: one evaluation file per training seed; repeat per row")(
       "resamples", po::value<int>(&o.resamples)->default_value(1000), "bootstrap resamples over episodes")(
+      "buckets", po::value<std::vector<int>>(&o.buckets)->multitoken(), "L >= b rows (default 1; supp3: 1 5)")(
       "out", po::value<std::string>(&o.out), "write OUT.md and OUT.json");
   po::variables_map vm;
   int code = 0;

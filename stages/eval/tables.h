@@ -4,6 +4,7 @@
 // evaluation seeds), per target kind SR and SPL at L ≥ 1:
 //   mean ± std      over the files (training seeds), or over a single
 //                   file's evaluation seeds
+// per L ≥ bucket (1; supp3 also 5):
 //   95% interval    a bootstrap over episodes: 1,000 resamples of the
 //                   episode list (the same resample for every seed), the
 //                   2.5th and 97.5th percentiles of the rows' mean
@@ -30,6 +31,7 @@ struct TableOptions {
   std::string out;    // OUT.md, OUT.json
   std::vector<TableRowSpec> rows;
   int resamples = 1000;
+  std::vector<int> buckets = {1};  // L ≥ b rows (supp3: 1 and 5)
 };
 
 // "Label=file1,file2,..." (what --row takes).
@@ -39,6 +41,7 @@ pipeline::StatusOr<TableRowSpec> ParseTableRow(const std::string& s);
 pipeline::StatusOr<pipeline::Json> MakeTable(const TableOptions& opt, std::string* markdown);
 // The paper's number of `label` in table `name` for a kind: {sr, sr_std,
 // spl, spl_std}; null when the paper has none.
-pipeline::Json PaperNumbers(const std::string& name, const std::string& label, const std::string& kind);
+pipeline::Json PaperNumbers(const std::string& name, const std::string& label, const std::string& kind,
+                            int min_lstar = 1);
 
 }  // namespace zsnav::stages
