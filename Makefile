@@ -151,7 +151,8 @@ table-rows  = $(if $($(TABLE)_random),--row Random=$(RUNS)/random.test.json) \
     $(foreach s,$(TABLE_SEEDS),$(RUNS)/$(r)_s$(s).test.json)))')
 paper-table: $(TABLE_FILES)
 	@mkdir -p $(WORLD)/tables
-	@$(ZSNAV) table --name $(TABLE) $(table-rows) --buckets $(or $($(TABLE)_buckets),1) --out $(WORLD)/tables/$(TABLE)
+	@$(ZSNAV) table --name $(TABLE) $(table-rows) --buckets $(or $($(TABLE)_buckets),1) --out $(WORLD)/tables/$(TABLE) \
+	  --curves $(WORLD)/tables/$(TABLE)_curves.png
 table2 table4 table5 supp3:
 	@$(MAKE) --no-print-directory paper-table FAMILY=thor TABLE=$@
 table3:

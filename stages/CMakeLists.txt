@@ -8,6 +8,7 @@ add_library(zsnav_stages STATIC
   eval/tables.cc
   nav/agent.cc
   nav/curves.cc
+  nav/plot.cc
   nav/nav_world.cc
   nav/rollout.cc
   nav/run_files.cc

@@ -364,6 +364,7 @@ int CmdTable(int argc, char** argv) {
       "LABEL=EVAL.json[,EVAL.json...]: one evaluation file per training seed; repeat per row")(
       "resamples", po::value<int>(&o.resamples)->default_value(1000), "bootstrap resamples over episodes")(
       "buckets", po::value<std::vector<int>>(&o.buckets)->multitoken(), "L >= b rows (default 1; supp3: 1 5)")(
+      "curves", po::value<std::string>(&o.curves), "also plot every row's and seed's training success rate (PNG)")(
       "out", po::value<std::string>(&o.out), "write OUT.md and OUT.json");
   po::variables_map vm;
   int code = 0;

@@ -8,6 +8,8 @@
 
 #include "pipeline/artifact.h"
 #include "pipeline/rng.h"
+#include "stages/nav/curves.h"
+#include "stages/nav/plot.h"
 
 namespace zsnav::stages {
 
@@ -62,6 +64,7 @@ const PaperRow kPaper[] = {
 // One evaluation file's episodes: kind and L* per episode, success and
 // SPL per seed and episode.
 struct EvalFile {
+  std::string checkpoint;  // "" for Random
   std::vector<std::string> kind;
   std::vector<int> lstar;
   std::vector<std::vector<double>> success, spl;
@@ -79,6 +82,7 @@ pipeline::StatusOr<EvalFile> ReadEval(const std::string& path) {
   if (!j.contains("episode_results"))
     return Status::DataError(path + ": field episode_results missing (evaluated by an older zsnav: evaluate again)");
   EvalFile f;
+  if (j.contains("checkpoint") && j["checkpoint"].is_string()) f.checkpoint = j["checkpoint"].get<std::string>();
   try {
     const Json& e = j["episode_results"];
     const auto kinds = e.at("kind").get<std::vector<int>>(), lstar = e.at("lstar").get<std::vector<int>>();
@@ -228,6 +232,27 @@ pipeline::StatusOr<Json> MakeTable(const TableOptions& opt, std::string* markdow
             " | " + (paper.is_null() ? std::string("–") : Fmt(Mean(sr) - paper["sr"].get<double>())) + " |\n";
       out["rows"].push_back(r);
     }
+  }
+  if (!opt.curves.empty()) {
+    Panel p{opt.name + ": training success rate of every row and seed (window means)", "environment steps",
+            "success rate (%)", {}};
+    for (size_t ri = 0; ri < opt.rows.size(); ++ri)
+      for (size_t k = 0; k < opt.rows[ri].files.size(); ++k) {
+        const TableRowSpec& row = opt.rows[ri];
+        auto f = ReadEval(row.files[k]);
+        if (!f.ok() || f.value().checkpoint.empty()) continue;
+        std::string run = f.value().checkpoint;
+        for (const std::string suffix : {".best.h5"})
+          if (run.size() > suffix.size() && run.compare(run.size() - suffix.size(), suffix.size(), suffix) == 0)
+            run.resize(run.size() - suffix.size());
+        auto rows = ReadCurves(run + ".curves.csv");
+        if (!rows.ok()) continue;  // a run without curves (an imported checkpoint) is left out
+        Series s{row.label + (row.files.size() > 1 ? " s" + std::to_string(k + 1) : ""), {}, {}, int(ri), int(k)};
+        for (const CurveRow& r : rows.value()) s.x.push_back(double(r.step)), s.y.push_back(r.success);
+        p.series.push_back(std::move(s));
+      }
+    ZSNAV_RETURN_IF_ERROR(WritePanels(opt.curves, {p}, 1100, 520));
+    out["curves"] = opt.curves;
   }
   if (!opt.out.empty()) {
     ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(opt.out + ".json", out.dump(2) + "\n"));

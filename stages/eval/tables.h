@@ -32,6 +32,9 @@ struct TableOptions {
   std::vector<TableRowSpec> rows;
   int resamples = 1000;
   std::vector<int> buckets = {1};  // L ≥ b rows (supp3: 1 and 5)
+  // With a path: the training success rate of every row's seeds on one
+  // plot (each evaluation's checkpoint names its run's curves CSV).
+  std::string curves;
 };
 
 // "Label=file1,file2,..." (what --row takes).

@@ -7,43 +7,13 @@
 #include <fstream>
 #include <functional>
 #include <sstream>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "pipeline/json_config.h"
+#include "stages/nav/plot.h"
 
 namespace zsnav::stages {
 
 using pipeline::Status;
-
-namespace {
-
-void Plot(cv::Mat* img, cv::Rect box, const std::vector<CurveRow>& rows,
-          const std::function<double(const CurveRow&)>& field, const std::string& name, cv::Scalar color) {
-  cv::rectangle(*img, box, cv::Scalar(180, 180, 180), 1);
-  double lo = 1e300, hi = -1e300;
-  for (const auto& r : rows)  // a non-finite value (a diverged loss) is left out of the plot
-    if (std::isfinite(field(r))) lo = std::min(lo, field(r)), hi = std::max(hi, field(r));
-  if (lo > hi) lo = 0, hi = 1;
-  if (rows.empty()) lo = 0, hi = 1;
-  if (hi - lo < 1e-9) hi = lo + 1;
-  const double x0 = rows.empty() ? 0 : double(rows.front().step), x1 = rows.empty() ? 1 : double(rows.back().step);
-  std::vector<cv::Point> pts;
-  for (const auto& r : rows) {
-    if (!std::isfinite(field(r))) continue;
-    const double fx = x1 > x0 ? (double(r.step) - x0) / (x1 - x0) : 0.5;
-    const double fy = (field(r) - lo) / (hi - lo);
-    pts.emplace_back(box.x + 6 + int(fx * (box.width - 12)), box.y + box.height - 6 - int(fy * (box.height - 24)));
-  }
-  if (pts.size() > 1) cv::polylines(*img, pts, false, color, 2, cv::LINE_AA);
-  if (pts.size() == 1) cv::circle(*img, pts[0], 3, color, -1);
-  char label[160];
-  std::snprintf(label, sizeof(label), "%s  [%.3g, %.3g]   steps %.3g .. %.3g", name.c_str(), lo, hi, x0, x1);
-  cv::putText(*img, label, {box.x + 8, box.y + 16}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(40, 40, 40), 1,
-              cv::LINE_AA);
-}
-
-}  // namespace
 
 Status WriteCurves(const std::string& csv, const std::string& png, const std::vector<CurveRow>& rows) {
   std::string text = "step,episodes,reward,success_rate,episode_length,seconds,a3c_loss";
@@ -62,25 +32,23 @@ Status WriteCurves(const std::string& csv, const std::string& png, const std::ve
     text += "\n";
   }
   ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(csv, text));
-  struct Panel {
-    std::string name;
-    std::function<double(const CurveRow&)> f;
-  };
-  std::vector<Panel> panels = {{"mean episode reward", [](const CurveRow& r) { return r.reward; }},
-                               {"success rate (%)", [](const CurveRow& r) { return r.success; }},
-                               {"episode length", [](const CurveRow& r) { return r.length; }},
-                               {"A3C loss", [](const CurveRow& r) { return r.a3c_loss; }}};
+  // One panel a figure against environment steps.
+  std::vector<std::pair<std::string, std::function<double(const CurveRow&)>>> figs = {
+      {"mean episode reward", [](const CurveRow& r) { return r.reward; }},
+      {"success rate (%)", [](const CurveRow& r) { return r.success; }},
+      {"episode length (steps)", [](const CurveRow& r) { return r.length; }},
+      {"A3C loss", [](const CurveRow& r) { return r.a3c_loss; }}};
   if (!rows.empty())
     for (size_t k = 0; k < rows.back().extra.size(); ++k)
-      panels.push_back({rows.back().extra[k].first,
-                        [k](const CurveRow& r) { return k < r.extra.size() ? r.extra[k].second : 0.0; }});
-  const cv::Scalar colors[] = {{200, 80, 20}, {30, 150, 30}, {30, 30, 200}, {120, 40, 160}};
-  cv::Mat img(int(panels.size()) * 235 + 15, 960, CV_8UC3, cv::Scalar(255, 255, 255));
-  for (size_t k = 0; k < panels.size(); ++k)
-    Plot(&img, {20, 10 + int(k) * 235, 920, 225}, rows, panels[k].f, panels[k].name, colors[k % 4]);
-  const std::string partial = png + ".partial.png";
-  if (!cv::imwrite(partial, img)) return Status::IoError("cannot write " + partial);
-  if (std::rename(partial.c_str(), png.c_str()) != 0) return Status::IoError("cannot rename to " + png);
+      figs.push_back({rows.back().extra[k].first,
+                      [k](const CurveRow& r) { return k < r.extra.size() ? r.extra[k].second : 0.0; }});
+  std::vector<Panel> panels;
+  for (const auto& [name, f] : figs) {
+    Series s{"this run", {}, {}};
+    for (const auto& r : rows) s.x.push_back(double(r.step)), s.y.push_back(f(r));
+    panels.push_back({name + " over training (window means)", "environment steps", name, {s}});
+  }
+  ZSNAV_RETURN_IF_ERROR(WritePanels(png, panels, 960, 260));
   return Status::Ok();
 }
 

@@ -11,6 +11,7 @@
 
 #include "pipeline/artifact.h"
 #include "stages/eval/tables.h"
+#include "stages/nav/plot.h"
 #include "test_paths.h"
 #include "tests/support/osmesa_skip.h"
 #include "tests/support/tiny_world.h"
@@ -54,6 +55,7 @@ TEST(Tables, Table2TargetEndToEndOnTheTinyWorld) {
     }
   }
   for (const char* label : {"Random", "Baseline", "SP", "SAVN", "GMAN", "LWMCM"}) EXPECT_EQ(kinds[label], 4) << label;
+  EXPECT_GT(testing::ReadBytes(dir + "/tables/table2_curves.png").size(), 1000u) << "no learning-curve plot";
   // Nothing is redone (the world's stages, checked above, not again).
   const int64_t before = MTime(dir + "/runs/sp_s1.test.json");
   ASSERT_GT(before, 0);
@@ -79,6 +81,19 @@ TEST(Tables, RefusalsNameTheFileAndTheField) {
   EXPECT_EQ(row.value().files.size(), 2u);
   EXPECT_TRUE(PaperNumbers("table3", "GMAN", "unknown").is_null());  // the paper has none
   EXPECT_DOUBLE_EQ(PaperNumbers("table3", "GMAN", "unseen")["sr"].get<double>(), 27.67);
+}
+
+TEST(Plot, TicksAreRoundAndCoverTheRange) {
+  EXPECT_EQ(Ticks(0, 100), (std::vector<double>{0, 20, 40, 60, 80, 100}));
+  EXPECT_EQ(Ticks(0.3, 2.1), (std::vector<double>{0.5, 1, 1.5, 2}));
+  const auto t = Ticks(3040, 2000160, 6);
+  ASSERT_FALSE(t.empty());
+  EXPECT_EQ(t.front(), 500000);
+  EXPECT_EQ(t.back(), 2000000);
+  const std::string png = testing::FreshDir("plot") + "/p.png";
+  Panel p{"a title", "steps", "value", {{"a", {0, 1, 2}, {1, NAN, 3}}, {"b", {0, 2}, {2, 2}}}};
+  ASSERT_TRUE(WritePanels(png, {p, p}).ok());
+  EXPECT_GT(testing::ReadBytes(png).size(), 1000u);
 }
 
 }  // namespace
