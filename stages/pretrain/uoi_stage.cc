@@ -4,8 +4,6 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "data/catalog/catalog.h"
 #include "data/store/nav_data.h"
@@ -14,6 +12,7 @@
 #include "models/nn/optim.h"
 #include "pipeline/settings_check.h"
 #include "stages/perception/detector_stage.h"
+#include "stages/nav/plot.h"
 #include "stages/perception/perception_common.h"
 #include "stages/pretrain/tfg_stage.h"
 
@@ -252,35 +251,20 @@ Status AddSplitInputs(const std::string& dir, const data::WorldConfig& cfg, int 
   return Status::Ok();
 }
 
-// The ISR curves: AP (thick), precision and recall (thin) per epoch, unknown blue, unseen red.
+// The ISR curves per epoch: AP, precision and recall on val, unknown and
+// unseen classes (the paper's supplementary figure).
 Status WriteIsrPlot(const std::string& png, const std::vector<std::array<double, 7>>& rows) {
-  cv::Mat img(400, 640, CV_8UC3, cv::Scalar(255, 255, 255));
-  const cv::Rect box(50, 20, 570, 330);
-  cv::rectangle(img, box, cv::Scalar(180, 180, 180), 1);
-  const int E = int(rows.size());
-  auto pt = [&](int e, double v) {
-    return cv::Point(box.x + (E > 1 ? e * box.width / (E - 1) : box.width / 2), box.y + int((1 - v) * box.height));
-  };
-  const cv::Scalar colours[2] = {cv::Scalar(200, 80, 20), cv::Scalar(30, 30, 200)};
+  Panel p{"UOI pretraining: identified success rate per epoch (val)", "epoch", "precision / recall / AP", {}};
+  const char* kinds[2] = {"unknown", "unseen"};
+  const char* figs[3] = {"AP", "precision", "recall"};
+  const int col[3] = {2, 0, 1};  // AP first, then precision, recall (the rows hold P, R, AP)
   for (int kind = 0; kind < 2; ++kind)
     for (int f = 0; f < 3; ++f) {
-      std::vector<cv::Point> pts;
-      for (int e = 0; e < E; ++e) pts.push_back(pt(e, rows[size_t(e)][size_t(1 + 3 * kind + f)]));
-      if (pts.size() > 1) cv::polylines(img, pts, false, colours[kind], f == 2 ? 3 : 1, cv::LINE_AA);
-      for (const auto& q : pts) cv::circle(img, q, f == 2 ? 4 : 2, colours[kind], -1);
+      Series s{std::string(kinds[kind]) + " " + figs[f], {}, {}, kind * 2, f};
+      for (const auto& r : rows) s.x.push_back(r[0]), s.y.push_back(r[size_t(1 + 3 * kind + col[f])]);
+      p.series.push_back(std::move(s));
     }
-  for (double v : {0.0, 0.5, 1.0})
-    cv::putText(img, cv::format("%.1f", v), {box.x - 34, pt(0, v).y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.42,
-                cv::Scalar(40, 40, 40), 1, cv::LINE_AA);
-  for (int e = 0; e < E; ++e)
-    cv::putText(img, std::to_string(int(rows[size_t(e)][0])), {pt(e, 0).x - 4, box.y + box.height + 16},
-                cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(40, 40, 40), 1, cv::LINE_AA);
-  cv::putText(img, "val ISR per epoch: AP (thick), precision and recall (thin); unknown blue, unseen red",
-              {20, 380}, cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(40, 40, 40), 1, cv::LINE_AA);
-  const std::string partial = png + ".partial.png";
-  if (!cv::imwrite(partial, img)) return Status::IoError("cannot write " + partial);
-  if (std::rename(partial.c_str(), png.c_str()) != 0) return Status::IoError("cannot rename " + partial);
-  return Status::Ok();
+  return WritePanels(png, {p}, 760, 420);
 }
 
 models::UoiConfig ModelConfig(const UoiSettings& us, const GeneratedMaps& g, int feature) {
