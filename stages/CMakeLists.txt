@@ -5,6 +5,7 @@ add_library(zsnav_stages STATIC
   bench/bench_tfg.cc
   bench/bench_train.cc
   eval/evaluate.cc
+  eval/draw.cc
   eval/tables.cc
   nav/agent.cc
   nav/curves.cc

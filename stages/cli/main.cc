@@ -23,6 +23,7 @@
 #include "pipeline/progress.h"
 #include "stages/bench/bench.h"
 #include "stages/eval/evaluate.h"
+#include "stages/eval/draw.h"
 #include "stages/eval/tables.h"
 #include "stages/formats/ai2thor.h"
 #include "stages/nav/train.h"
@@ -48,6 +49,7 @@ const char* kUsage =
     "  train     A3C training of a navigation agent (--model) on a world's training scenes (resumable)\n"
     "  select    evaluate every saved checkpoint of a run on val and name the best\n"
     "  evaluate  SR/SPL of an agent (random, oracle or a trained model) on a world's val or test episodes\n"
+    "  draw      a top-down map of an evaluated episode's trajectory (--trajectories from evaluate)\n"
     "  table     a table of evaluations (rows of training seeds): mean ± std, 95% bootstrap CI, the paper's numbers\n"
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
@@ -261,7 +263,9 @@ int CmdEvaluate(int argc, char** argv) {
       "split", po::value<std::string>(&o.split)->default_value("test"), "val | test | train (episodes drawn on the training scenes)")(
       "seeds", po::value<int>(&o.seeds)->default_value(3), "evaluation seeds (mean ± std over them)")(
       "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto | memory | stream (read per step from the HDF5 files)")(
-      "out", po::value<std::string>(&o.out), "write the result JSON here");
+      "out", po::value<std::string>(&o.out), "write the result JSON here")(
+      "trajectories", po::value<std::string>(&o.trajectories),
+      "write every episode's states, actions and outcome here (JSON; zsnav draw reads it)");
   po::variables_map vm;
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code)) return code;
@@ -350,6 +354,24 @@ int CmdSelect(int argc, char** argv) {
     if (!ws.ok()) return Fail(ws);
   }
   std::printf("%s", md.c_str());
+  return 0;
+}
+
+int CmdDraw(int argc, char** argv) {
+  po::options_description d("zsnav draw");
+  stages::DrawOptions o;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
+      "trajectories", po::value<std::vector<std::string>>(&o.trajectories)->required()->multitoken(),
+      "zsnav evaluate --trajectories files: one panel each, side by side")(
+      "episode", po::value<int>(&o.episode)->default_value(0), "the episode's index in the evaluation")(
+      "seed", po::value<int>(&o.seed)->default_value(0), "the evaluation seed's run")(
+      "out", po::value<std::string>(&o.out)->required(), "the PNG");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  Status s = stages::DrawEpisode(o);
+  if (!s.ok()) return Fail(s);
+  std::printf("%s\n", o.out.c_str());
   return 0;
 }
 
@@ -582,6 +604,7 @@ int main(int argc, char** argv) {
   if (cmd == "train") return CmdTrain(argc - 1, argv + 1);
   if (cmd == "select") return CmdSelect(argc - 1, argv + 1);
   if (cmd == "table") return CmdTable(argc - 1, argv + 1);
+  if (cmd == "draw") return CmdDraw(argc - 1, argv + 1);
   if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);
   if (cmd == "evaluate-tfg") return CmdEvaluateTfg(argc - 1, argv + 1);
   if (cmd == "evaluate-uoi") return CmdEvaluateUoi(argc - 1, argv + 1);

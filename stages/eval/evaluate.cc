@@ -77,11 +77,14 @@ std::vector<EpisodeResult> RunEpisodes(const std::vector<data::NavData>& scenes,
     r.lstar = ep.lstar;
     models::AgentInput in;
     data::StepResult sr;
+    r.states.push_back(env.state());
     while (!env.done()) {
       in.step = env.steps();
       in.scene = ep.scene, in.state = env.state(), in.target_class = ep.target_class;
       in.optimal_action = agent->needs_oracle() ? env.OptimalAction() : -1;
-      sr = env.Step(agent->Act(in));
+      const int a = agent->Act(in);
+      sr = env.Step(a);
+      r.actions.push_back(int8_t(a)), r.states.push_back(env.state());
     }
     r.length = env.steps();
     r.success = sr.success;
@@ -244,6 +247,25 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
   const std::vector<MetricRow> rows = Aggregate(results.value());
   Json j = ResultJson(opt, cfg.value(), rows, results.value());
   if (!opt.out.empty()) ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(opt.out, j.dump(2) + "\n"));
+  if (!opt.trajectories.empty()) {
+    Json t = {{"world", opt.world}, {"agent", opt.agent}, {"split", opt.split}, {"episodes", Json::array()}};
+    if (!opt.checkpoint.empty()) t["checkpoint"] = opt.checkpoint;
+    const Loaded& L = l.value();
+    for (size_t i = 0; i < L.list.size(); ++i) {
+      const data::Episode& e = L.list[i];
+      Json runs = Json::array();
+      for (const auto& seed : results.value())
+        runs.push_back({{"states", seed[i].states}, {"actions", seed[i].actions}, {"success", seed[i].success}});
+      t["episodes"].push_back({{"index", i},
+                               {"scene", L.world.names[size_t(e.scene)]},
+                               {"target_class", e.target_class},
+                               {"kind", kKindNames[e.kind]},
+                               {"start", e.start},
+                               {"lstar", e.lstar},
+                               {"seeds", runs}});
+    }
+    ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(opt.trajectories, t.dump() + "\n"));
+  }
   if (markdown) *markdown = MarkdownTable(opt.agent, rows);
   return j;
 }

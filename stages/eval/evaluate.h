@@ -19,6 +19,8 @@ struct EpisodeResult {
   int lstar = 0;
   int length = 0;  // actions taken, Done included
   bool success = false;
+  std::vector<int32_t> states;  // the states visited, the start first (length + 1)
+  std::vector<int8_t> actions;  // the actions taken (length)
 };
 
 // One row of the table.
@@ -48,6 +50,9 @@ struct EvalOptions {
   std::string checkpoint;  // a learned agent's trained model
   int seeds = 3;
   std::string obs = "auto";  // observations of a learned agent: auto | memory | stream
+  // With a path: every episode's states, actions and outcome per seed
+  // (JSON; `zsnav draw` reads it).
+  std::string trajectories;
 };
 
 // Loads the world's episodes and graphs, evaluates, writes the JSON

@@ -9,13 +9,13 @@ namespace zsnav::stages {
 namespace {
 
 TEST(Metrics, SplAndAggregationByKindAndBucket) {
-  EpisodeResult ok{0, 5, 10, true}, fail{0, 3, 100, false}, perfect{1, 2, 2, true};
+  EpisodeResult ok{0, 5, 10, true, {}, {}}, fail{0, 3, 100, false, {}, {}}, perfect{1, 2, 2, true, {}, {}};
   EXPECT_DOUBLE_EQ(EpisodeSpl(ok), 0.5);
   EXPECT_DOUBLE_EQ(EpisodeSpl(fail), 0.0);
   EXPECT_DOUBLE_EQ(EpisodeSpl(perfect), 1.0);
-  EXPECT_DOUBLE_EQ(EpisodeSpl({0, 6, 4, true}), 1.0);  // shorter than L*: capped
+  EXPECT_DOUBLE_EQ(EpisodeSpl({0, 6, 4, true, {}, {}}), 1.0);  // shorter than L*: capped
   // Two seeds over the same three episodes; seed 1 fails the first.
-  EpisodeResult ok_failed{0, 5, 100, false};
+  EpisodeResult ok_failed{0, 5, 100, false, {}, {}};
   std::vector<std::vector<EpisodeResult>> r = {{ok, fail, perfect}, {ok_failed, fail, perfect}};
   auto rows = Aggregate(r);
   ASSERT_EQ(rows.size(), 8u);

@@ -3,13 +3,16 @@
 // seeds (60k steps each: the chain, not the figures), selects, evaluates on test and writes tables/table2.md and .json
 // (mean ± std over seeds, a 95% bootstrap interval over episodes that holds
 // the mean, the paper's numbers beside); a second run redoes nothing. And
-// `zsnav table`'s refusals name the file and the field.
+// `zsnav table`'s refusals name the file and the field; evaluation records
+// trajectories that `zsnav draw` maps; plots' ticks are round.
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 
 #include <fstream>
 
 #include "pipeline/artifact.h"
+#include "stages/eval/draw.h"
+#include "stages/eval/evaluate.h"
 #include "stages/eval/tables.h"
 #include "stages/nav/plot.h"
 #include "test_paths.h"
@@ -81,6 +84,34 @@ TEST(Tables, RefusalsNameTheFileAndTheField) {
   EXPECT_EQ(row.value().files.size(), 2u);
   EXPECT_TRUE(PaperNumbers("table3", "GMAN", "unknown").is_null());  // the paper has none
   EXPECT_DOUBLE_EQ(PaperNumbers("table3", "GMAN", "unseen")["sr"].get<double>(), 27.67);
+}
+
+TEST(Draw, TrajectoriesAreRecordedAndDrawn) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  const std::string dir = testing::FreshDir("draw");
+  EvalOptions e;
+  e.world = testing::TinyWorld(), e.agent = "random", e.split = "test", e.seeds = 2, e.out = dir + "/r.json";
+  e.trajectories = dir + "/t.json";
+  ASSERT_TRUE(Evaluate(e, nullptr).ok());
+  std::ifstream in(e.trajectories);
+  pipeline::Json t;
+  in >> t;
+  ASSERT_FALSE(t["episodes"].empty());
+  for (const auto& ep : t["episodes"]) {
+    ASSERT_EQ(ep["seeds"].size(), 2u);
+    for (const auto& run : ep["seeds"]) {
+      EXPECT_EQ(run["states"].size(), run["actions"].size() + 1);
+      EXPECT_EQ(run["states"][0], ep["start"]);
+    }
+  }
+  DrawOptions d;
+  d.world = e.world, d.trajectories = {e.trajectories, e.trajectories}, d.episode = 1, d.seed = 1, d.out = dir + "/e.png";
+  ASSERT_TRUE(DrawEpisode(d).ok());
+  EXPECT_GT(testing::ReadBytes(d.out).size(), 1000u);
+  d.episode = int(t["episodes"].size());
+  auto bad = DrawEpisode(d);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find(e.trajectories + ": --episode"), std::string::npos) << bad.ToString();
 }
 
 TEST(Plot, TicksAreRoundAndCoverTheRange) {

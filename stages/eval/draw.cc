@@ -1,0 +1,118 @@
+#include "stages/eval/draw.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "data/catalog/catalog.h"
+#include "data/store/nav_data.h"
+#include "pipeline/json_config.h"
+#include "stages/world/render_context.h"
+#include "stages/world/world_stages.h"
+
+namespace zsnav::stages {
+
+using pipeline::Json;
+using pipeline::Status;
+
+namespace {
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+constexpr int kPanel = 560, kHeader = 56;
+
+void Label(cv::Mat* img, const std::string& s, cv::Point at, double scale, cv::Scalar c = {30, 30, 30}) {
+  cv::putText(*img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, c, 1, cv::LINE_AA);
+}
+
+Status DrawPanel(const std::string& world, const std::string& file, int index, int seed, cv::Mat* img, int x_off) {
+  std::ifstream in(file);
+  if (!in) return Status::NotFound(file + ": cannot open (zsnav evaluate --trajectories FILE)");
+  Json t;
+  try {
+    in >> t;
+  } catch (const std::exception& e) {
+    return Status::DataError(file + ": not JSON: " + e.what());
+  }
+  if (!t.contains("episodes") || !t["episodes"].is_array() || index < 0 || index >= int(t["episodes"].size()))
+    return Status::InvalidArgument(file + ": --episode " + std::to_string(index) + ": expected 0.." +
+                                   std::to_string(t.contains("episodes") ? int(t["episodes"].size()) - 1 : -1));
+  const Json& e = t["episodes"][size_t(index)];
+  if (seed < 0 || seed >= int(e["seeds"].size()))
+    return Status::InvalidArgument(file + ": --seed " + std::to_string(seed) + ": the file holds " +
+                                   std::to_string(e["seeds"].size()) + " seeds");
+  const std::string scene = e["scene"];
+  const int target = e["target_class"];
+  std::string fp;
+  auto sc = LoadSceneArtifact(world, scene, &fp);
+  if (!sc.ok()) return sc.status();
+  auto gf = pipeline::H5File::Open(WorldPaths{world}.graph(scene));
+  if (!gf.ok()) return gf.status();
+  auto nd = data::ReadNavData(gf.value());
+  if (!nd.ok()) return nd.status();
+  const data::Scene& s = sc.value();
+  const data::NavData& d = nd.value();
+  const std::vector<int> states = e["seeds"][size_t(seed)]["states"].get<std::vector<int>>();
+  for (int st : states)
+    if (st < 0 || st >= d.num_states())
+      return Status::DataError(file + ": episode " + std::to_string(index) + ": state " + std::to_string(st) +
+                               " outside " + scene + "'s " + std::to_string(d.num_states()));
+  const bool success = e["seeds"][size_t(seed)]["success"];
+  const data::Catalog& cat = data::Catalog::Embedded();
+  const double bw = s.bounds.x1 - s.bounds.x0, bh = s.bounds.z1 - s.bounds.z0;
+  const int H = img->rows;
+  const double px = std::min((kPanel - 40) / std::max(bw, 0.1), (H - kHeader - 30) / std::max(bh, 0.1));
+  auto P = [&](double x, double z) {
+    return cv::Point(x_off + 20 + int((x - s.bounds.x0) * px), kHeader + 10 + int((s.bounds.z1 - z) * px));
+  };
+  auto R = [&](const data::Box2& b) { return cv::Rect(P(b.x0, b.z1), P(b.x1, b.z0)); };
+  for (const auto& r : s.rooms) cv::rectangle(*img, R(r.rect), cv::Scalar(238, 238, 238), cv::FILLED);
+  for (const auto& w : s.walls)
+    cv::rectangle(*img, R(w.rect), w.kind == 1 ? cv::Scalar(120, 170, 210) : cv::Scalar(70, 70, 70), cv::FILLED);
+  for (const auto& o : s.instances) {
+    const bool is_target = o.class_id == target;
+    cv::rectangle(*img, R(o.footprint()), is_target ? cv::Scalar(0, 140, 255) : cv::Scalar(165, 165, 165),
+                  is_target ? 3 : 1);
+    if (is_target) Label(img, cat.cls(o.class_id).name, P(o.footprint().x0, o.footprint().z1) + cv::Point(0, -4), 0.4,
+                         cv::Scalar(0, 110, 220));
+  }
+  const cv::Scalar path = success ? cv::Scalar(40, 160, 40) : cv::Scalar(40, 40, 210);
+  std::vector<cv::Point> pts;
+  for (int st : states) pts.push_back(P(d.X(st), d.Z(st)));
+  cv::polylines(*img, pts, false, path, 2, cv::LINE_AA);
+  for (int st : states) {  // heading: yaw 0 faces +z, 90 faces +x
+    const double yaw = d.Rotation(st) * kDeg;
+    cv::arrowedLine(*img, P(d.X(st), d.Z(st)), P(d.X(st) + 0.18 * std::sin(yaw), d.Z(st) + 0.18 * std::cos(yaw)), path,
+                    1, cv::LINE_AA, 0, 0.4);
+  }
+  cv::circle(*img, pts.front(), 6, cv::Scalar(200, 90, 20), cv::FILLED);
+  cv::circle(*img, pts.back(), 7, cv::Scalar(20, 20, 20), 2);
+  const std::string agent = t.value("agent", std::string("?"));
+  char head[256];
+  std::snprintf(head, sizeof(head), "%s: %s in %d steps (L* %d)", agent.c_str(), success ? "success" : "failure",
+                int(states.size()) - 1, int(e["lstar"]));
+  Label(img, head, {x_off + 20, 22}, 0.55, path);
+  std::snprintf(head, sizeof(head), "episode %d, %s, target %s (%s); start blue, end ringed", index, scene.c_str(),
+                cat.cls(target).name.c_str(), std::string(e["kind"]).c_str());
+  Label(img, head, {x_off + 20, 44}, 0.42);
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status DrawEpisode(const DrawOptions& opt) {
+  if (opt.trajectories.empty()) return Status::InvalidArgument("zsnav draw: no --trajectories file");
+  if (opt.out.empty()) return Status::InvalidArgument("zsnav draw: --out PNG expected");
+  cv::Mat img(kPanel + kHeader, kPanel * int(opt.trajectories.size()), CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t k = 0; k < opt.trajectories.size(); ++k)
+    ZSNAV_RETURN_IF_ERROR(DrawPanel(opt.world, opt.trajectories[k], opt.episode, opt.seed, &img, int(k) * kPanel));
+  const std::string partial = opt.out + ".partial.png";
+  if (!cv::imwrite(partial, img)) return Status::IoError("cannot write " + partial);
+  if (std::rename(partial.c_str(), opt.out.c_str()) != 0) return Status::IoError("cannot rename to " + opt.out);
+  return Status::Ok();
+}
+
+}  // namespace zsnav::stages
