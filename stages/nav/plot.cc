@@ -9,7 +9,7 @@
 
 namespace zsnav::stages {
 
-std::vector<double> Ticks(double lo, double hi, int n) {
+std::vector<double> Ticks(double lo, double hi, int n, bool integer) {
   if (!(hi > lo)) hi = lo + 1;
   const double raw = (hi - lo) / std::max(1, n);
   const double mag = std::pow(10.0, std::floor(std::log10(raw)));
@@ -19,6 +19,7 @@ std::vector<double> Ticks(double lo, double hi, int n) {
       step = m * mag;
       break;
     }
+  if (integer) step = std::max(step, 1.0);
   std::vector<double> t;
   for (double v = std::ceil(lo / step) * step; v <= hi + 1e-9 * step; v += step) t.push_back(std::fabs(v) < 1e-12 * step ? 0 : v);
   return t;
@@ -70,7 +71,10 @@ void DrawPanel(cv::Mat* img, cv::Rect box, const Panel& p) {
     cv::line(*img, {plot.x - 4, Y(t)}, {plot.x, Y(t)}, cv::Scalar(60, 60, 60), 1);
     Text(img, Num(t), {box.x + 8, Y(t) + 4});
   }
-  for (double t : Ticks(x0, x1, 6)) {
+  bool whole = true;
+  for (const Series& se : p.series)
+    for (double v : se.x) whole = whole && std::isfinite(v) && v == std::floor(v);
+  for (double t : Ticks(x0, x1, 6, whole)) {
     cv::line(*img, {X(t), plot.y + plot.height}, {X(t), plot.y + plot.height + 4}, cv::Scalar(60, 60, 60), 1);
     Text(img, Num(t), {X(t) - 12, plot.y + plot.height + 18});
   }

@@ -30,7 +30,8 @@ void DrawPanel(cv::Mat* img, cv::Rect box, const Panel& p);
 // Panels stacked vertically, `height` pixels each, written atomically.
 pipeline::Status WritePanels(const std::string& png, const std::vector<Panel>& panels, int width = 960,
                              int height = 300);
-// Round tick values covering [lo, hi] (about `n` of them).
-std::vector<double> Ticks(double lo, double hi, int n = 5);
+// Round tick values covering [lo, hi] (about `n` of them; whole numbers
+// only when `integer`, as epochs are).
+std::vector<double> Ticks(double lo, double hi, int n = 5, bool integer = false);
 
 }  // namespace zsnav::stages

@@ -117,6 +117,7 @@ TEST(Draw, TrajectoriesAreRecordedAndDrawn) {
 TEST(Plot, TicksAreRoundAndCoverTheRange) {
   EXPECT_EQ(Ticks(0, 100), (std::vector<double>{0, 20, 40, 60, 80, 100}));
   EXPECT_EQ(Ticks(0.3, 2.1), (std::vector<double>{0.5, 1, 1.5, 2}));
+  EXPECT_EQ(Ticks(1, 3, 6, /*integer=*/true), (std::vector<double>{1, 2, 3}));
   const auto t = Ticks(3040, 2000160, 6);
   ASSERT_FALSE(t.empty());
   EXPECT_EQ(t.front(), 500000);
