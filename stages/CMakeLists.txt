@@ -40,5 +40,5 @@ add_library(zsnav_stages STATIC
 target_include_directories(zsnav_stages PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(zsnav_stages PUBLIC zsnav_data zsnav_graph zsnav_models zsnav_pipeline PRIVATE zsnav_opencv)
 
-add_executable(zsnav cli/main.cc cli/tally.cc)
+add_executable(zsnav cli/main.cc cli/cli_common.cc cli/eval_commands.cc cli/tally.cc)
 target_link_libraries(zsnav PRIVATE zsnav_stages Boost::program_options)

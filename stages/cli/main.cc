@@ -11,9 +11,10 @@
 
 #include "data/catalog/catalog.h"
 #include "data/world/world_config.h"
+#include "stages/cli/cli_common.h"
+#include "stages/cli/eval_commands.h"
 #include "stages/cli/tally.h"
 #include "stages/pretrain/crops_stage.h"
-#include "stages/pretrain/tfg_eval.h"
 #include "stages/pretrain/tfg_stage.h"
 #include "stages/pretrain/uoi_buffers_stage.h"
 #include "stages/pretrain/uoi_stage.h"
@@ -22,66 +23,16 @@
 #include "pipeline/settings_check.h"
 #include "pipeline/progress.h"
 #include "stages/bench/bench.h"
-#include "stages/eval/evaluate.h"
-#include "stages/eval/draw.h"
-#include "stages/eval/tables.h"
 #include "stages/formats/ai2thor.h"
 #include "stages/nav/train.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/world/world_stages.h"
 
-namespace po = boost::program_options;
 using namespace zsnav;
+using namespace zsnav::cli;
 using pipeline::Status;
 
 namespace {
-
-const char* kUsage =
-    "usage: zsnav <command> [options]   (zsnav <command> --help)\n"
-    "  world     build a world: scenes, render, graph, episodes (resumable)\n"
-    "  plan      write world.json and world.mk (make -j2 -f DIR/world.mk all)\n"
-    "  stage     run one stage: scenes|render|graph|features|buffers|uoi-buffers --scene NAME, or\n"
-    "            episodes|backbone|detector|crops|tfg|tfg-generate|uoi\n"
-    "  perception  backbone and detector pretrained on known classes, feature maps and object buffers\n"
-    "  evaluate-detector  mAP@0.5 per known class of the detector on val (--world DIR)\n"
-    "  evaluate-tfg  do generated images of unlabeled classes look like their class to the backbone? (--world DIR)\n"
-    "  evaluate-uoi  precision, recall and AP of the unlabeled object identifier (--world DIR --split val|test)\n"
-    "  train     A3C training of a navigation agent (--model) on a world's training scenes (resumable)\n"
-    "  select    evaluate every saved checkpoint of a run on val and name the best\n"
-    "  evaluate  SR/SPL of an agent (random, oracle or a trained model) on a world's val or test episodes\n"
-    "  draw      a top-down map of an evaluated episode's trajectory (--trajectories from evaluate)\n"
-    "  table     a table of evaluations (rows of training seeds): mean ± std, 95% bootstrap CI, the paper's numbers\n"
-    "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
-    "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"
-    "  catalog   print the class splits and attributes of the embedded catalog\n"
-    "  bench     render | env | nn | backbone | train | tfg | uoi: throughput figures\n"
-    "  tally     one progress line per stage of a world.mk run (make demo)\n";
-
-int Fail(const Status& s) {
-  std::fprintf(stderr, "zsnav: %s\n", s.ToString().c_str());
-  return 2;
-}
-
-// Parses argv after the subcommand; returns false (and prints) on --help or error.
-bool Parse(int argc, char** argv, const po::options_description& desc, po::variables_map* vm, int* code,
-           const po::positional_options_description* pos = nullptr) {
-  try {
-    auto parser = po::command_line_parser(argc, argv).options(desc);
-    if (pos) parser.positional(*pos);
-    po::store(parser.run(), *vm);
-    po::notify(*vm);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "zsnav: %s\n%s", e.what(), kUsage);
-    *code = 1;
-    return false;
-  }
-  if (vm->count("help")) {
-    std::cout << desc;
-    *code = 0;
-    return false;
-  }
-  return true;
-}
 
 // The world config from --family/--profile/--seed and an optional --config.
 pipeline::StatusOr<data::WorldConfig> WorldFromFlags(const po::variables_map& vm) {
@@ -253,29 +204,6 @@ int CmdStage(int argc, char** argv) {
   return 0;
 }
 
-int CmdEvaluate(int argc, char** argv) {
-  po::options_description d("zsnav evaluate");
-  stages::EvalOptions o;
-  const std::string agents = "random | oracle | " + models::NavNetNames();
-  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
-      "agent", po::value<std::string>(&o.agent)->default_value("random"), agents.c_str())(
-      "checkpoint", po::value<std::string>(&o.checkpoint), "a learned agent's checkpoint (zsnav train --out)")(
-      "split", po::value<std::string>(&o.split)->default_value("test"), "val | test | train (episodes drawn on the training scenes)")(
-      "seeds", po::value<int>(&o.seeds)->default_value(3), "evaluation seeds (mean ± std over them)")(
-      "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto | memory | stream (read per step from the HDF5 files)")(
-      "out", po::value<std::string>(&o.out), "write the result JSON here")(
-      "trajectories", po::value<std::string>(&o.trajectories),
-      "write every episode's states, actions and outcome here (JSON; zsnav draw reads it)");
-  po::variables_map vm;
-  int code = 0;
-  if (!Parse(argc, argv, d, &vm, &code)) return code;
-  std::string md;
-  auto r = stages::Evaluate(o, &md);
-  if (!r.ok()) return Fail(r.status());
-  std::printf("%s", md.c_str());
-  return 0;
-}
-
 // Copies a flag the user gave into an optional override (unset otherwise).
 template <typename T>
 void Override(const po::variables_map& vm, const char* name, std::optional<T>* out) {
@@ -333,132 +261,6 @@ int CmdTrain(int argc, char** argv) {
               "last window: reward %.3f, SR %.1f%%, length %.1f\npeak_rss_mb: %.0f\n",
               o.out.c_str(), (long long)r.steps, (long long)(r.steps - r.start_step), r.seconds, (long long)r.episodes,
               r.gemm.c_str(), r.steps_per_s, last.reward, last.success, last.length, r.peak_rss_kb / 1024.0);
-  return 0;
-}
-
-int CmdSelect(int argc, char** argv) {
-  po::options_description d("zsnav select");
-  std::string world, ckpt, out, obs;
-  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
-      "checkpoints", po::value<std::string>(&ckpt)->required(), "the run's checkpoint path (zsnav train --out)")(
-      "obs", po::value<std::string>(&obs)->default_value("auto"), "observations: auto | memory | stream")(
-      "out", po::value<std::string>(&out), "write the result JSON here");
-  po::variables_map vm;
-  int code = 0;
-  if (!Parse(argc, argv, d, &vm, &code)) return code;
-  std::string md;
-  auto j = stages::SelectCheckpoint(world, ckpt, &md, obs);
-  if (!j.ok()) return Fail(j.status());
-  if (!out.empty()) {
-    Status ws = pipeline::WriteFileAtomic(out, j.value().dump(2) + "\n");
-    if (!ws.ok()) return Fail(ws);
-  }
-  std::printf("%s", md.c_str());
-  return 0;
-}
-
-int CmdDraw(int argc, char** argv) {
-  po::options_description d("zsnav draw");
-  stages::DrawOptions o;
-  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
-      "trajectories", po::value<std::vector<std::string>>(&o.trajectories)->required()->multitoken(),
-      "zsnav evaluate --trajectories files: one panel each, side by side")(
-      "episode", po::value<int>(&o.episode)->default_value(0), "the episode's index in the evaluation")(
-      "seed", po::value<int>(&o.seed)->default_value(0), "the evaluation seed's run")(
-      "out", po::value<std::string>(&o.out)->required(), "the PNG");
-  po::variables_map vm;
-  int code = 0;
-  if (!Parse(argc, argv, d, &vm, &code)) return code;
-  Status s = stages::DrawEpisode(o);
-  if (!s.ok()) return Fail(s);
-  std::printf("%s\n", o.out.c_str());
-  return 0;
-}
-
-int CmdTable(int argc, char** argv) {
-  po::options_description d("zsnav table");
-  stages::TableOptions o;
-  std::vector<std::string> rows;
-  d.add_options()("help,h", "show this help")(
-      "name", po::value<std::string>(&o.name)->required(),
-      "the table's name (table2, table3: the paper's numbers are printed beside)")(
-      "row", po::value<std::vector<std::string>>(&rows)->required(),
-      "LABEL=EVAL.json[,EVAL.json...]: one evaluation file per training seed; repeat per row")(
-      "resamples", po::value<int>(&o.resamples)->default_value(1000), "bootstrap resamples over episodes")(
-      "buckets", po::value<std::vector<int>>(&o.buckets)->multitoken(), "L >= b rows (default 1; supp3: 1 5)")(
-      "curves", po::value<std::string>(&o.curves), "also plot every row's and seed's training success rate (PNG)")(
-      "out", po::value<std::string>(&o.out), "write OUT.md and OUT.json");
-  po::variables_map vm;
-  int code = 0;
-  if (!Parse(argc, argv, d, &vm, &code)) return code;
-  for (const auto& r : rows) {
-    auto spec = stages::ParseTableRow(r);
-    if (!spec.ok()) return Fail(spec.status());
-    o.rows.push_back(spec.value());
-  }
-  std::string md;
-  auto j = stages::MakeTable(o, &md);
-  if (!j.ok()) return Fail(j.status());
-  std::printf("%s", md.c_str());
-  return 0;
-}
-
-int CmdEvaluateTfg(int argc, char** argv) {
-  po::options_description d("zsnav evaluate-tfg");
-  stages::TfgEvalOptions o;
-  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
-      "out", po::value<std::string>(&o.out), "write the result JSON here");
-  po::variables_map vm;
-  int code = 0;
-  if (!Parse(argc, argv, d, &vm, &code)) return code;
-  std::string report;
-  auto r = stages::EvaluateTfg(o, &report);
-  if (!r.ok()) return Fail(r.status());
-  std::printf("%s", report.c_str());
-  return 0;
-}
-
-int CmdEvaluateUoi(int argc, char** argv) {
-  po::options_description d("zsnav evaluate-uoi");
-  std::string world, split, out;
-  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
-      "split", po::value<std::string>(&split)->default_value("val"), "val | test")(
-      "out", po::value<std::string>(&out), "write the result JSON here");
-  po::variables_map vm;
-  int code = 0;
-  if (!Parse(argc, argv, d, &vm, &code)) return code;
-  std::string report;
-  auto r = stages::EvaluateUoi(world, split, out, &report);
-  if (!r.ok()) return Fail(r.status());
-  std::printf("%s", report.c_str());
-  return 0;
-}
-
-int CmdEvaluateDetector(int argc, char** argv) {
-  po::options_description d("zsnav evaluate-detector");
-  std::string world, split, out;
-  int max_states = 0;
-  double iou = 0.5;
-  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
-      "split", po::value<std::string>(&split)->default_value("val"), "train | val | test")(
-      "max-states", po::value<int>(&max_states)->default_value(0), "states per scene (0: all)")(
-      "iou", po::value<double>(&iou)->default_value(0.5), "IoU of a true positive, in (0, 1]")(
-      "out", po::value<std::string>(&out), "write the result JSON here");
-  po::variables_map vm;
-  int code = 0;
-  if (!Parse(argc, argv, d, &vm, &code)) return code;
-  const int si = data::SplitIndex(split);
-  if (si < 0) return Fail(Status::InvalidArgument("--split: expected train|val|test, got '" + split + "'"));
-  auto cfg = stages::LoadWorld(world);
-  if (!cfg.ok()) return Fail(cfg.status());
-  if (Status s = stages::CheckIou(iou, "--iou"); !s.ok()) return Fail(s);
-  auto e = stages::EvaluateDetector(world, cfg.value(), si, max_states, iou);
-  if (!e.ok()) return Fail(e.status());
-  if (!out.empty()) {
-    Status ws = pipeline::WriteFileAtomic(out, stages::DetectorEvaluationJson(e.value()) + "\n");
-    if (!ws.ok()) return Fail(ws);
-  }
-  std::printf("%s", stages::DetectorEvaluationMarkdown(e.value()).c_str());
   return 0;
 }
 
