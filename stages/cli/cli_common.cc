@@ -38,15 +38,15 @@ bool Parse(int argc, char** argv, const po::options_description& desc, po::varia
     auto parser = po::command_line_parser(argc, argv).options(desc);
     if (pos) parser.positional(*pos);
     po::store(parser.run(), *vm);
+    if (vm->count("help")) {  // before notify(): --help needs none of the required flags
+      std::cout << desc;
+      *code = 0;
+      return false;
+    }
     po::notify(*vm);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "zsnav: %s\n%s", e.what(), kUsage);
     *code = 1;
-    return false;
-  }
-  if (vm->count("help")) {
-    std::cout << desc;
-    *code = 0;
     return false;
   }
   return true;

@@ -114,6 +114,14 @@ TEST(Draw, TrajectoriesAreRecordedAndDrawn) {
   EXPECT_NE(bad.message().find(e.trajectories + ": --episode"), std::string::npos) << bad.ToString();
 }
 
+TEST(Tables, HelpNeedsNoneOfTheRequiredFlags) {
+  const std::string out = testing::FreshDir("table_help") + "/help.txt";
+  ASSERT_EQ(std::system(("'" + std::string(ZSNAV_BINARY) + "' table --help > '" + out + "' 2>&1").c_str()), 0)
+      << testing::ReadBytes(out);
+  EXPECT_NE(testing::ReadBytes(out).find("--row"), std::string::npos);
+  EXPECT_NE(std::system(("'" + std::string(ZSNAV_BINARY) + "' table > /dev/null 2>&1").c_str()), 0);
+}
+
 TEST(Plot, TicksAreRoundAndCoverTheRange) {
   EXPECT_EQ(Ticks(0, 100), (std::vector<double>{0, 20, 40, 60, 80, 100}));
   EXPECT_EQ(Ticks(0.3, 2.1), (std::vector<double>{0.5, 1, 1.5, 2}));
