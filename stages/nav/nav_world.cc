@@ -334,6 +334,18 @@ Status ObsBatch::Fill(NavReader* reader, const NavWorld& world, int n, int scene
   return Status::Ok();
 }
 
+std::vector<float> NavWorld::Attributes(int class_id) const {
+  const std::vector<float>& t = target[size_t(class_id)];
+  if (t.size() != size_t(target_dim())) return {};
+  return std::vector<float>(t.end() - attributes, t.end());
+}
+
+std::vector<std::vector<float>> NavWorld::AllAttributes() const {
+  std::vector<std::vector<float>> out;
+  for (size_t c = 0; c < target.size(); ++c) out.push_back(Attributes(int(c)));
+  return out;
+}
+
 pipeline::StatusOr<std::unique_ptr<models::NavNet>> MakeNavNet(const models::NavNetEntry& entry, Json settings,
                                                                const NavWorld& world, pipeline::Rng* init,
                                                                const std::string& where) {
@@ -343,10 +355,7 @@ pipeline::StatusOr<std::unique_ptr<models::NavNet>> MakeNavNet(const models::Nav
     auto p = data::BuildClassPrior(world.scenes);
     if (!p.ok()) return p.status().WithContext(world.dir);
     Json attrs = Json::array();
-    for (int c : p.value().classes) {
-      const std::vector<float>& t = world.Target(c);
-      attrs.push_back(std::vector<float>(t.end() - world.attributes, t.end()));
-    }
+    for (int c : p.value().classes) attrs.push_back(world.Attributes(c));
     settings["prior"] = {{"classes", p.value().classes}, {"attributes", attrs}, {"seen", p.value().seen},
                          {"co", p.value().co}};
   }
@@ -377,11 +386,7 @@ models::NavPretrainData KnownClassFrames(const NavWorld& world) {
         for (int p = 0; p < P; ++p) sum += map[size_t(ch * P + p)];
         pooled[size_t(ch)] = float(sum / P);
       }
-      for (int c : classes) {
-        const std::vector<float>& t = world.Target(c);
-        feats.push_back(pooled), attrs.emplace_back(t.end() - world.attributes, t.end());
-        out.classes.push_back(c);
-      }
+      for (int c : classes) feats.push_back(pooled), attrs.push_back(world.Attributes(c)), out.classes.push_back(c);
     }
   }
   out.features.resize(Eigen::Index(feats.size()), world.channels);

@@ -65,6 +65,11 @@ struct NavWorld {
   int det_input() const { return classes * (det_dim + 5); }
   bool perceived(int scene) const { return objects[size_t(scene)].num_states() > 0; }
   const std::vector<float>& Target(int class_id) const { return target[size_t(class_id)]; }
+  // The attribute vector of a target class (the tail of its Target row;
+  // empty for a non-target).
+  std::vector<float> Attributes(int class_id) const;
+  // Attributes() of every catalog class, by id.
+  std::vector<std::vector<float>> AllAttributes() const;
   int max_steps_train = 30;  // the world's WorldConfig::max_steps_train
   // The observation sizes every network of this world is built for.
   models::NavShape shape() const;

@@ -79,15 +79,9 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
                                           pipeline::SplitSeed(opt.seed, s.model + "-pretrain", 0), &log));
     if (!opt.quiet) std::fprintf(stderr, "[train] %s (%.1f s)\n", log.c_str(), NowSeconds() - t0);
   }
-  {
-    std::vector<std::vector<float>> attrs(world.target.size());
-    for (size_t c = 0; c < world.target.size(); ++c)
-      if (world.target[c].size() == size_t(world.target_dim()))
-        attrs[c].assign(world.target[c].end() - world.attributes, world.target[c].end());
-    auto shaping = data::MakeRewardShaping(entry->reward, std::move(attrs), kinds);
-    if (!shaping.ok()) return shaping.status();
-    sh.shaping = std::move(shaping.value());
-  }
+  auto shaping = data::MakeRewardShaping(entry->reward, world.AllAttributes(), kinds);
+  if (!shaping.ok()) return shaping.status();
+  sh.shaping = std::move(shaping.value());
   sh.params = models::NavParams(sh.net.get());
   models::AdamOptions ao;
   ao.lr = s.lr;

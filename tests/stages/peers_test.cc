@@ -108,9 +108,7 @@ TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
       ep.start = s;
       break;
     }
-  std::vector<std::vector<float>> attrs(w.target.size());
-  for (size_t c = 0; c < w.target.size(); ++c)
-    if (!w.target[c].empty()) attrs[c].assign(w.target[c].end() - w.attributes, w.target[c].end());
+  const std::vector<std::vector<float>> attrs = w.AllAttributes();
   auto gman = data::MakeRewardShaping("gman", attrs, {0});
   ASSERT_TRUE(gman.ok());
   auto none = data::MakeRewardShaping("", attrs, {0});
