@@ -8,6 +8,7 @@
 // (as SAVN's SharedAdam does with torch's shared memory).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <mutex>
@@ -207,6 +208,35 @@ class FastWeights {
  private:
   std::vector<Param<S>*> params_;
   std::vector<Mat<S>> adapted_;
+};
+
+// An exponential moving average of parameter values (Polyak averaging, as
+// diffusion models are sampled from): after each optimizer step, Update()
+// moves the average toward the values with decay min(decay, (1 + n) / (10 + n))
+// at the n-th update, so early averages do not remember the initialisation.
+// CopyTo() writes the averages into the parameters.
+template <typename S>
+class WeightAverage {
+ public:
+  WeightAverage(std::vector<Param<S>*> params, double decay) : params_(std::move(params)), decay_(decay) {
+    for (auto* p : params_) avg_.push_back(p->value);
+  }
+  void Update() {
+    const double d = std::min(decay_, (1.0 + double(n_)) / (10.0 + double(n_)));
+    ++n_;
+    for (size_t i = 0; i < params_.size(); ++i)
+      avg_[i] = static_cast<S>(d) * avg_[i] + static_cast<S>(1 - d) * params_[i]->value;
+  }
+  void CopyTo() const {
+    for (size_t i = 0; i < params_.size(); ++i) params_[i]->value = avg_[i];
+  }
+  const Mat<S>& average(size_t i) const { return avg_[i]; }
+
+ private:
+  std::vector<Param<S>*> params_;
+  std::vector<Mat<S>> avg_;
+  double decay_;
+  int64_t n_ = 0;
 };
 
 }  // namespace zsnav::models

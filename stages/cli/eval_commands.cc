@@ -114,7 +114,9 @@ int CmdEvaluateTfg(int argc, char** argv) {
   po::options_description d("zsnav evaluate-tfg");
   stages::TfgEvalOptions o;
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
-      "out", po::value<std::string>(&o.out), "write the result JSON here");
+      "out", po::value<std::string>(&o.out), "write the result JSON here")(
+      "min-pixels", po::value<int>(&o.min_pixels)->default_value(o.min_pixels),
+      "visible pixels a val instance needs to be cut (0: the world's crops setting)");
   po::variables_map vm;
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code)) return code;

@@ -87,6 +87,7 @@ pipeline::StatusOr<Json> EvaluateTfg(const TfgEvalOptions& o, std::string* repor
     for (int c : cat.Targets(cfg.value().family, data::TargetKind(k))) all.push_back(c);
   CropsSettings cs = CropsFor(cfg.value());
   cs.side = int(side.value());
+  if (o.min_pixels > 0) cs.min_pixels = o.min_pixels;
   CropSet real;
   ZSNAV_RETURN_IF_ERROR(CutCrops(dir, cfg.value(), cs, 1, false, all, "evaluate-tfg", nullptr, &real));
   if (real.size() == 0) return Status::DataError(dir + ": no crop of any class in the val scenes");
@@ -171,7 +172,8 @@ pipeline::StatusOr<Json> EvaluateTfg(const TfgEvalOptions& o, std::string* repor
               {"unseen_real_accuracy", mean(real_by_kind[2])},
               {"unseen_vs_chance", unseen / chance},
               {"settings", ts.GenerateJson()},
-              {"mode", ts.mode}};
+              {"mode", ts.mode},
+              {"val_min_pixels", cs.min_pixels}};
   if (auto mode = f.value().GetAttrString("/", "mode"); mode.ok()) out["mode"] = mode.value();
   std::snprintf(line, sizeof(line),
                 "\nunknown: %.3f (real val crops %.3f); unseen: %.3f (real val crops %.3f); %zu centroids\n",

@@ -21,6 +21,11 @@ namespace zsnav::stages {
 struct TfgEvalOptions {
   std::string world;
   std::string out;  // the JSON result, when set
+  // Visible pixels a val instance needs to be cut. Lower than the crops
+  // stage's training threshold: most unseen thor classes are small and
+  // would leave no val crop at 100 pixels (96² frames); 0 takes the crops
+  // setting of the world's profile.
+  int min_pixels = 24;
 };
 
 // The per-class table and the summary; *report gets the printed lines, the

@@ -34,7 +34,7 @@ Status TfgSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("mode", &mode), f.Get("schedule", &schedule), f.Get("prediction", &prediction);
   f.Get("diffusion_steps", &diffusion_steps), f.Get("base", &base), f.Get("mults", &mults);
   f.Get("emb", &emb), f.Get("groups", &groups), f.Get("steps", &steps), f.Get("batch", &batch), f.Get("lr", &lr);
-  f.Get("lr_drop", &lr_drop), f.Get("drop", &drop), f.Get("flip", &flip), f.Get("threads", &threads);
+  f.Get("lr_drop", &lr_drop), f.Get("drop", &drop), f.Get("ema", &ema), f.Get("flip", &flip), f.Get("threads", &threads);
   f.Get("sample_steps", &sample_steps), f.Get("guidance", &guidance), f.Get("images_per_class", &images_per_class);
   f.Get("object_fraction", &object_fraction);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
@@ -44,10 +44,12 @@ Status TfgSettings::MergeJson(const Json& j, const std::string& where) {
 }
 
 Json TfgSettings::TrainJson() const {
-  return {{"mode", mode},   {"schedule", schedule}, {"prediction", prediction}, {"diffusion_steps", diffusion_steps}, {"base", base},     {"mults", mults},
+  Json j = {{"mode", mode},   {"schedule", schedule}, {"prediction", prediction}, {"diffusion_steps", diffusion_steps}, {"base", base},     {"mults", mults},
           {"emb", emb},     {"groups", groups},                   {"steps", steps},   {"batch", batch},
           {"lr", lr},       {"lr_drop", lr_drop},                 {"drop", drop},     {"flip", flip},
           {"threads", threads}};
+  if (ema > 0) j["ema"] = ema;  // absent when off: generators trained before it stay up to date
+  return j;
 }
 
 Json TfgSettings::GenerateJson() const {
@@ -79,6 +81,7 @@ bool TfgSettings::Validate(std::string* e) const {
   c.Range("lr", lr, 1e-8, 1.0);
   c.Range("lr_drop", lr_drop, 0.0, 1.0);
   c.Range("drop", drop, 0.0, 0.5);
+  c.Range("ema", ema, 0.0, 0.99999);
   c.Range("threads", threads, 1, 256);
   c.Range("sample_steps", sample_steps, 1, 100000);
   c.Range("guidance", guidance, 0.0, 100.0);
@@ -215,6 +218,7 @@ Status RunTfgStage(const std::string& dir, const data::WorldConfig& cfg, const T
   models::AdamOptions ao;
   ao.lr = ts.lr, ao.eps = 1e-8, ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
+  models::WeightAverage<float> average(params, ts.ema);
   models::IntraOpThreads threads(ts.threads);
   models::Mat<float> x0(ts.batch, 3 * hw);
   std::vector<uint8_t> attrs(size_t(ts.batch) * size_t(A));
@@ -237,9 +241,11 @@ Status RunTfgStage(const std::string& dir, const data::WorldConfig& cfg, const T
     if (!std::isfinite(loss)) return Status::DataError("tfg: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     adam.Step();
+    if (ts.ema > 0) average.Update();
     losses.push_back(loss);
     if (opt.progress) opt.progress->Update(step + 1, ts.steps);
   }
+  if (ts.ema > 0) average.CopyTo();
   pipeline::ArtifactWriter aw;
   ZSNAV_RETURN_IF_ERROR(aw.Open(TfgPath(dir), p));
   models::CheckpointExtras ex;

@@ -48,6 +48,7 @@ struct TfgSettings {
   double lr = 2e-3;     // Adam (no AMSGrad); a tenth after lr_drop of the steps
   double lr_drop = 0.8;
   double drop = 0.1;    // share of training rows with the null condition
+  double ema = 0.0;     // decay of the weight average that tfg.h5 keeps (0: the last weights)
   bool flip = true;     // mirror half the crops
   int threads = 2;      // images of a batch split between threads
   // Generation.

@@ -3,7 +3,7 @@
 // TFG: SiLU, GroupNorm, nearest upsampling, the residual block with its
 // embedding, the UNet, and the TFG's noise prediction through both
 // conditioning paths and the learned null condition; the timestep
-// embedding's values; respaced DDIM steps; classifier-free and composable
+// embedding's values; the weight average; respaced DDIM steps; classifier-free and composable
 // guidance by their formulas; and that a TFG learns two toy classes from
 // one attribute each and composes them.
 #include <gtest/gtest.h>
@@ -218,6 +218,26 @@ TEST(GradCheck, TfgNoisePredictionWithNullCondition) {
   EXPECT_LT((e1.row(1) - e2.row(1)).cwiseAbs().maxCoeff(), 1e-14);
   EXPECT_GT((e1.row(0) - e2.row(0)).cwiseAbs().maxCoeff(), 1e-6);
   EXPECT_GT((e1.row(2) - e2.row(2)).cwiseAbs().maxCoeff(), 1e-6);
+}
+
+TEST(WeightAverage, FollowsItsWarmedUpDecay) {
+  Param<double> a, b;
+  a.Init("a", 1, 2), b.Init("b", 2, 1);
+  a.value << 1, 2, b.value << -1, 0;
+  WeightAverage<double> avg({&a, &b}, 0.9);
+  M ea = a.value;
+  for (int n = 0; n < 40; ++n) {
+    a.value.array() += 1.0;  // an optimizer step
+    b.value.array() -= 0.5;
+    avg.Update();
+    const double d = std::min(0.9, (1.0 + n) / (10.0 + n));
+    ea = d * ea + (1 - d) * a.value;
+  }
+  EXPECT_LT((avg.average(0) - ea).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT(avg.average(0)(0, 0), a.value(0, 0));  // it lags behind the moving weights
+  avg.CopyTo();
+  EXPECT_LT((a.value - ea).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_EQ(b.value, avg.average(1));
 }
 
 TEST(Ddim, TimestepsRespacingAndExactStep) {

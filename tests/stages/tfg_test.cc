@@ -100,7 +100,7 @@ TEST(Tfg, TrainsOnKnownCropsGeneratesFromAttributesAloneAndIsDeterministic) {
 
   // evaluate-tfg: a row per class and the three summary lines, last.
   std::string report;
-  auto r = EvaluateTfg({dir, dir + "/tfg_eval.json"}, &report);
+  auto r = EvaluateTfg({dir, dir + "/tfg_eval.json", 24}, &report);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   EXPECT_EQ(r.value()["classes"].size(), M);
   const auto tail = report.substr(report.find("tfg_unseen_accuracy:"));
@@ -112,9 +112,16 @@ TEST(Tfg, TrainsOnKnownCropsGeneratesFromAttributesAloneAndIsDeterministic) {
   TfgSettings other = ts;
   other.steps = 41;
   ASSERT_TRUE(RunTfgStage(dir, cfg, other, {}, &skipped).ok());
-  auto stale = EvaluateTfg({dir, ""}, &report);
+  auto stale = EvaluateTfg({dir, "", 24}, &report);
   ASSERT_FALSE(stale.ok());
   EXPECT_NE(stale.status().message().find("run `zsnav stage tfg-generate"), std::string::npos);
+  // The weight average is a training setting (absent from the fingerprint when off).
+  EXPECT_FALSE(ts.TrainJson().contains("ema"));
+  TfgSettings averaged = ts;
+  averaged.ema = 0.9;
+  ASSERT_TRUE(RunTfgStage(dir, cfg, averaged, {}, &skipped).ok());
+  EXPECT_FALSE(skipped);
+  EXPECT_NE(testing::ReadBytes(TfgPath(dir)), tfg1);
 }
 
 TEST(Tfg, RefusesUnknownCropsAndBadSettings) {
