@@ -11,7 +11,7 @@ WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 
-.PHONY: table2 table3 table4 table5 supp3 paper-table deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
+.PHONY: table2 table3 table4 table5 supp2 supp3 paper-table pretrain-gt uoi-buffers-gt report deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
@@ -57,6 +57,12 @@ perception: world
 PRETRAIN_STAGES := crops tfg tfg-generate uoi uoi-buffers
 pretrain: perception
 	@$(foreach s,$(PRETRAIN_STAGES),$(call run-stage,$(s)) &&) true
+# The same f_t with the ground-truth CLS, in uoi_buffers_gt/ (supplementary Table 2).
+pretrain-gt: pretrain
+	@$(MAKE) --no-print-directory uoi-buffers-gt
+uoi-buffers-gt:
+	@$(MAKE) --no-print-directory -f $(WORLD)/world.mk -j$(JOBS) STAGE_FLAGS=--brief stage-uoi-buffers-gt \
+	  | $(ZSNAV) tally --world $(WORLD) --stage uoi-buffers-gt
 
 # The main job: world, perception, the unlabeled-object pretraining, the
 # Baseline and LWMCM trained with the profile's budget (each resumes if
@@ -88,7 +94,9 @@ demo: pretrain
 
 # The paper's tables: Tables 2 (thor) and 3 (robothor) of Random and every
 # agent, Table 4 (each LWMCM component added in turn), Table 5 (its losses
-# and meta-learning removed one at a time), supplementary Table 3 (L ≥ 5).
+# and meta-learning removed one at a time), supplementary Table 2 (LWMCM's
+# checkpoints evaluated again with the ground-truth CLS), supplementary
+# Table 3 (L ≥ 5).
 # Each row is trained with TABLE_SEEDS at the profile's budget, selected on
 # val and evaluated once on test; `zsnav table` writes
 # $(WORLD)/tables/NAME.md and .json (mean ± std over seeds, a 95% bootstrap
@@ -113,10 +121,12 @@ row_no_lmcfm     := lwmcm|{"net": {"l_mcfm": false}}|No L_mcfm
 row_no_lcca      := lwmcm|{"net": {"l_cca": false}}|No L_cca
 row_no_meta_mcfm := lwmcm|{"net": {"meta_mcfm": false}}|MCFM no meta
 row_no_meta_mogl := lwmcm|{"net": {"meta_mogl": false}}|MOGL no meta
+row_lwmcm_gt     := lwmcm|{}|LWMCM (UOI GT)
 table2_rows := baseline sp savn gman lwmcm
 table3_rows := baseline sp savn gman lwmcm
 table4_rows := baseline uot tfg_uoi mcfm lwmcm
 table5_rows := no_lmcfm no_lcca no_meta_mcfm no_meta_mogl lwmcm
+supp2_rows  := lwmcm lwmcm_gt
 supp3_rows  := lwmcm
 table2_random := 1
 table3_random := 1
@@ -141,6 +151,14 @@ $(RUNS)/$(1)_s$(2).test.json: | $(TABLE_PREREQ)
 endef
 $(foreach r,baseline sp savn gman lwmcm uot tfg_uoi mcfm no_lmcfm no_lcca no_meta_mcfm no_meta_mogl,\
   $(foreach s,$(TABLE_SEEDS),$(eval $(call row_seed_rule,$(r),$(s)))))
+# The LWMCM rows' checkpoints, evaluated with the ground-truth CLS.
+define gt_seed_rule
+$(RUNS)/lwmcm_gt_s$(1).test.json: $(RUNS)/lwmcm_s$(1).test.json | $(TABLE_PREREQ) uoi-buffers-gt
+	@$(ZSNAV) evaluate --world $(WORLD) --agent lwmcm --checkpoint $(RUNS)/lwmcm_s$(1).h5.best.h5 --split test \
+	  --seeds 1 --uoi-cls ground_truth --out $$@ > /dev/null
+	@echo "[table] lwmcm (UOI GT) seed $(1): $$@"
+endef
+$(foreach s,$(TABLE_SEEDS),$(eval $(call gt_seed_rule,$(s))))
 $(RUNS)/random.test.json: | $(TABLE_PREREQ)
 	@mkdir -p $(RUNS)
 	@$(ZSNAV) evaluate --world $(WORLD) --agent random --split test --seeds 3 --out $@ > /dev/null
@@ -153,10 +171,24 @@ paper-table: $(TABLE_FILES)
 	@mkdir -p $(WORLD)/tables
 	@$(ZSNAV) table --name $(TABLE) $(table-rows) --buckets $(or $($(TABLE)_buckets),1) --out $(WORLD)/tables/$(TABLE) \
 	  --curves $(WORLD)/tables/$(TABLE)_curves.png
-table2 table4 table5 supp3:
+table2 table4 table5 supp2 supp3:
 	@$(MAKE) --no-print-directory paper-table FAMILY=thor TABLE=$@
 table3:
 	@$(MAKE) --no-print-directory paper-table FAMILY=robothor TABLE=table3
+
+# The report: WORLD/report/README.md, the paper's claims checked on the
+# tables made, the tables, the figures (Fig. 7 from the Baseline's and
+# LWMCM's seed-1 runs on the same test episodes), the artifacts, the times.
+# REPORT_TABLES: the tables it makes first (resumable); empty: what exists.
+REPORT_TABLES ?= $(if $(filter robothor,$(FAMILY)),table3,table2 table4 table5 supp2 supp3)
+report: $(REPORT_TABLES)
+	@if [ -f $(RUNS)/baseline_s1.h5.best.h5 ] && [ -f $(RUNS)/lwmcm_s1.h5.best.h5 ]; then \
+	  for a in baseline lwmcm; do [ -f $(RUNS)/$$a.trajectories.json ] || $(ZSNAV) evaluate --world $(WORLD) \
+	    --agent $$a --checkpoint $(RUNS)/$${a}_s1.h5.best.h5 --split test --seeds 1 \
+	    --trajectories $(RUNS)/$$a.trajectories.json > /dev/null || exit 1; done; \
+	  traj="--trajectories $(RUNS)/baseline.trajectories.json $(RUNS)/lwmcm.trajectories.json"; fi; \
+	$(ZSNAV) report --world $(WORLD) $$traj
+	@echo "report: $(WORLD)/report/README.md"
 
 bench: build
 	$(ZSNAV) bench render --family thor --size 300

@@ -7,6 +7,7 @@ add_library(zsnav_stages STATIC
   eval/evaluate.cc
   eval/draw.cc
   eval/tables.cc
+  eval/report.cc
   nav/agent.cc
   nav/curves.cc
   nav/plot.cc

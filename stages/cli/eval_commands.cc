@@ -10,6 +10,7 @@
 #include "stages/cli/cli_common.h"
 #include "stages/eval/draw.h"
 #include "stages/eval/evaluate.h"
+#include "stages/eval/report.h"
 #include "stages/eval/tables.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/pretrain/tfg_eval.h"
@@ -32,7 +33,10 @@ int CmdEvaluate(int argc, char** argv) {
       "obs", po::value<std::string>(&o.obs)->default_value("auto"), "observations: auto | memory | stream (read per step from the HDF5 files)")(
       "out", po::value<std::string>(&o.out), "write the result JSON here")(
       "trajectories", po::value<std::string>(&o.trajectories),
-      "write every episode's states, actions and outcome here (JSON; zsnav draw reads it)");
+      "write every episode's states, actions and outcome here (JSON; zsnav draw reads it)")(
+      "uoi-cls", po::value<std::string>(&o.uoi_cls)->default_value("uoi"),
+      "an agent of unlabeled objects reads the CLS of its UOI (uoi) or the ground truth (ground_truth: "
+      "make pretrain-gt)");
   po::variables_map vm;
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code)) return code;
@@ -79,6 +83,24 @@ int CmdDraw(int argc, char** argv) {
   Status s = stages::DrawEpisode(o);
   if (!s.ok()) return Fail(s);
   std::printf("%s\n", o.out.c_str());
+  return 0;
+}
+
+int CmdReport(int argc, char** argv) {
+  po::options_description d("zsnav report");
+  stages::ReportOptions o;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
+      "out", po::value<std::string>(&o.out), "the report's folder (default WORLD/report)")(
+      "trajectories", po::value<std::vector<std::string>>(&o.trajectories)->multitoken(),
+      "two zsnav evaluate --trajectories files (the Baseline's, then LWMCM's): Fig. 7 panels")(
+      "figures", po::value<int>(&o.figures)->default_value(3), "trajectory episodes drawn");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  std::string md;
+  auto j = stages::WriteReport(o, &md);
+  if (!j.ok()) return Fail(j.status());
+  std::printf("%s", md.substr(0, md.find("## Tables")).c_str());  // the claims; the page has the rest
   return 0;
 }
 

@@ -99,7 +99,8 @@ int CmdStage(int argc, char** argv) {
       "scene", po::value<std::string>(), "scene name, e.g. FloorPlan1")("force", "rerun even if up to date")(
       "config", po::value<std::string>(), "backbone | detector | crops | tfg | tfg-generate | uoi | uoi-buffers: JSON file of settings overrides (unknown keys are errors)")(
       "print-config", "backbone | detector | crops | tfg | tfg-generate | uoi | uoi-buffers: print the resolved settings as JSON and exit")(
-      "brief", "print one line to stdout, '<stage> <item> made|up-to-date', and no progress (world.mk under make)");
+      "brief", "print one line to stdout, '<stage> <item> made|up-to-date', and no progress (world.mk under make)")(
+      "ground-truth-cls", "uoi-buffers: write the ground-truth CLS to uoi_buffers_gt/ (supplementary Table 2)");
   po::positional_options_description pos;
   pos.add("stage", 1);
   po::variables_map vm;
@@ -162,6 +163,7 @@ int CmdStage(int argc, char** argv) {
     stages::UoiSettings us = stages::UoiFor(cfg.value());
     if (vm.count("config"))
       if (Status m = pipeline::MergeJsonFile(&us, vm["config"].as<std::string>()); !m.ok()) return Fail(m);
+    if (vm.count("ground-truth-cls")) us.ground_truth_cls = true;
     if (vm.count("print-config")) return std::printf("%s\n", us.ToJson().dump(2).c_str()), 0;
     if (!vm.count("scene")) return Fail(Status::InvalidArgument("zsnav stage uoi-buffers: --scene NAME is required"));
     auto spec = stages::FindScene(cfg.value(), vm["scene"].as<std::string>());
@@ -194,7 +196,9 @@ int CmdStage(int argc, char** argv) {
   if (!s.ok()) return Fail(s);
   if (brief) {
     const std::string item = vm.count("scene") ? vm["scene"].as<std::string>() : "-";
-    std::printf("%s %s %s\n", stage.c_str(), item.c_str(), skipped ? "up-to-date" : "made");
+    // The ground-truth buffers are their own line for tally (and its timings).
+    const std::string name = stage + (vm.count("ground-truth-cls") ? "-gt" : "");
+    std::printf("%s %s %s\n", name.c_str(), item.c_str(), skipped ? "up-to-date" : "made");
     std::fflush(stdout);
   } else if (skipped) {
     std::fprintf(stderr, "[%s] up to date\n", what.c_str());
@@ -407,6 +411,7 @@ int main(int argc, char** argv) {
   if (cmd == "select") return CmdSelect(argc - 1, argv + 1);
   if (cmd == "table") return CmdTable(argc - 1, argv + 1);
   if (cmd == "draw") return CmdDraw(argc - 1, argv + 1);
+  if (cmd == "report") return CmdReport(argc - 1, argv + 1);
   if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);
   if (cmd == "evaluate-tfg") return CmdEvaluateTfg(argc - 1, argv + 1);
   if (cmd == "evaluate-uoi") return CmdEvaluateUoi(argc - 1, argv + 1);

@@ -10,6 +10,7 @@
 #include <string>
 
 #include "pipeline/progress.h"
+#include "stages/eval/report.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::cli {
@@ -21,7 +22,9 @@ namespace {
 // The stage's items in a world: its scenes, or one for a whole-world stage.
 long ItemsOf(const data::WorldConfig& cfg, const std::string& stage) {
   if (stage == "scenes" || stage == "render" || stage == "features") return long(data::ListAllScenes(cfg).size());
-  if (stage == "graph" || stage == "buffers" || stage == "uoi-buffers") return long(data::ListScenes(cfg).size());
+  if (stage == "graph" || stage == "buffers" || stage == "uoi-buffers" ||
+      stage == "uoi-buffers-gt")
+    return long(data::ListScenes(cfg).size());
   return 1;
 }
 
@@ -67,9 +70,13 @@ int CmdTally(int argc, char** argv) {
   if (tty && made > 0) std::fprintf(stderr, "\n");
   if (made == 0)
     std::fprintf(stderr, "[%s] up to date (%ld %s)\n", stage.c_str(), fresh, unit);
-  else
+  else {
     std::fprintf(stderr, "[%s] %ld/%ld %s: %ld made, %ld up to date, in %s\n", stage.c_str(), made + fresh, total, unit,
                  made, fresh, pipeline::FormatDuration(seconds()).c_str());
+    // For `zsnav report`: a failure to record is said, not fatal.
+    if (auto s = stages::RecordStageTime(world, stage, seconds(), made, fresh); !s.ok())
+      std::fprintf(stderr, "zsnav tally: %s\n", s.ToString().c_str());
+  }
   return 0;
 }
 

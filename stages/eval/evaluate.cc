@@ -121,12 +121,13 @@ struct Loaded {
 // training scenes" of a run.
 pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data::WorldConfig& cfg,
                                              const std::string& split, bool perceive, const std::string& obs,
-                                             bool with_uoi) {
+                                             UoiSource uoi) {
+  if (!perceive) uoi = UoiSource::kNone;
   auto store = ParseObsStore(obs);
   if (!store.ok()) return store.status();
   Loaded l;
   if (split == "train") {
-    auto w = LoadNavSplit(dir, 0, perceive, store.value(), with_uoi && perceive);
+    auto w = LoadNavSplit(dir, 0, perceive, store.value(), uoi);
     if (!w.ok()) return w.status();
     l.world = w.take();
     data::TrainingEpisodeSampler sampler(&l.world.scenes, {0, 1}, cfg.max_steps_eval,
@@ -159,7 +160,7 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data:
                                          "]: scene index out of range");
     used[size_t(l.list[i].scene)] = perceive;
   }
-  auto w = LoadNavWorld(dir, eps.value().scenes, used, store.value(), with_uoi && perceive);
+  auto w = LoadNavWorld(dir, eps.value().scenes, used, store.value(), uoi);
   if (!w.ok()) return w.status();
   l.world = w.take();
   for (size_t i = 0; i < l.list.size(); ++i) {
@@ -182,6 +183,7 @@ Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std:
   j["family"] = cfg.family;
   j["profile"] = cfg.profile;
   if (!opt.checkpoint.empty()) j["checkpoint"] = opt.checkpoint;
+  if (opt.uoi_cls != "uoi") j["uoi_cls"] = opt.uoi_cls;
   j["rows"] = Json::array();
   for (const auto& r : rows)
     j["rows"].push_back({{"kind", r.kind},
@@ -239,8 +241,10 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
   auto cfg = LoadWorld(opt.world);
   if (!cfg.ok()) return cfg.status();
   const models::NavNetEntry* entry = models::FindNavNet(opt.agent);
+  auto source = ParseUoiCls(opt.uoi_cls);
+  if (!source.ok()) return source.status();
   auto l = LoadForEvaluation(opt.world, cfg.value(), opt.split, IsLearnedAgent(opt.agent), opt.obs,
-                             entry && entry->needs.uoi);
+                             entry && entry->needs.uoi ? source.value() : UoiSource::kNone);
   if (!l.ok()) return l.status();
   auto results = EvaluateLoaded(l.value(), opt);
   if (!results.ok()) return results.status();
@@ -283,7 +287,8 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
   // Strict zero-shot: only val episodes of the kinds the run trained on
   // rank its snapshots; unseen targets never choose a checkpoint.
   const std::vector<int> kinds = KindsOf(first.value().targets);
-  auto l = LoadForEvaluation(world, cfg.value(), "val", true, obs, first.value().net->needs().uoi);
+  auto l = LoadForEvaluation(world, cfg.value(), "val", true, obs,
+                             first.value().net->needs().uoi ? UoiSource::kUoi : UoiSource::kNone);
   if (!l.ok()) return l.status();
   std::vector<data::Episode>& list = l.value().list;
   list.erase(std::remove_if(list.begin(), list.end(),

@@ -53,6 +53,9 @@ struct EvalOptions {
   // With a path: every episode's states, actions and outcome per seed
   // (JSON; `zsnav draw` reads it).
   std::string trajectories;
+  // The CLS an agent of unlabeled objects reads: its UOI's (uoi) or the
+  // ground truth (ground_truth: uoi_buffers_gt/, supplementary Table 2).
+  std::string uoi_cls = "uoi";
 };
 
 // Loads the world's episodes and graphs, evaluates, writes the JSON

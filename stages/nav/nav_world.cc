@@ -24,6 +24,12 @@ pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s) {
   return Status::InvalidArgument("observation store: expected auto, memory or stream, got '" + s + "'");
 }
 
+pipeline::StatusOr<UoiSource> ParseUoiCls(const std::string& s) {
+  if (s == "uoi") return UoiSource::kUoi;
+  if (s == "ground_truth") return UoiSource::kGroundTruth;
+  return Status::InvalidArgument("--uoi-cls: expected uoi or ground_truth, got '" + s + "'");
+}
+
 struct NavReader::Open {
   pipeline::H5File features, buffers, uoi;
   pipeline::H5Rows maps, feature, ft;
@@ -139,7 +145,7 @@ models::NavShape NavWorld::shape() const {
 }
 
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
-                                          const std::vector<bool>& perceive, ObsStore store, bool with_uoi) {
+                                          const std::vector<bool>& perceive, ObsStore store, UoiSource uoi) {
   auto cfg = LoadWorld(dir);
   if (!cfg.ok()) return cfg.status();
   const data::Catalog& cat = data::Catalog::Embedded();
@@ -226,12 +232,13 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
     const int64_t vectors = 4 * (int64_t(S) * dim + int64_t(kept.rows()) * w.det_dim);
     w.stream_bytes += vectors;
     w.memory_bytes += vectors + 4 * int64_t(kept.pose.size() + kept.offsets.size() + kept.rows() * 6);
-    if (!with_uoi) continue;
+    if (uoi == UoiSource::kNone) continue;
     w.uoi.resize(names.size()), w.uoi_paths.resize(names.size());
-    const std::string up = UoiBuffersPath(dir, names[i]);
+    const bool gt = uoi == UoiSource::kGroundTruth;
+    const std::string up = UoiBuffersPath(dir, names[i], gt);
     if (!pipeline::FileExists(up))
-      return Status::NotFound(up + ": missing. Hint: an agent of unlabeled objects needs the pretraining stages: "
-                              "make pretrain WORLD=" + dir);
+      return Status::NotFound(up + ": missing. Hint: an agent of unlabeled objects needs the pretraining stages: " +
+                              std::string(gt ? "make pretrain-gt WORLD=" : "make pretrain WORLD=") + dir);
     if (w.uoi_fingerprint.empty()) {
       auto ui = pipeline::CheckArtifact(UoiPath(dir), "uoi", kUoiSchema);
       if (!ui.ok()) return ui.status();
@@ -242,6 +249,9 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
     const pipeline::H5File* uf = &ud.value().file;
     auto ub = data::ReadUoiBuffers(*uf, /*vectors=*/false);
     if (!ub.ok()) return ub.status();
+    if (ub.value().cls_source != (gt ? "ground_truth" : "uoi"))
+      return Status::DataError(up + ": cls_source: expected '" + std::string(gt ? "ground_truth" : "uoi") +
+                               "', found '" + ub.value().cls_source + "'");
     if (ub.value().states != S)
       return Status::DataError(up + ": " + std::to_string(ub.value().states) + " states, expected " +
                                std::to_string(S) + " (the graph's)");
@@ -283,7 +293,7 @@ pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vec
 }
 
 pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive, ObsStore store,
-                                          bool with_uoi) {
+                                          UoiSource uoi) {
   auto cfg = LoadWorld(dir);
   if (!cfg.ok()) return cfg.status();
   std::vector<std::string> names;
@@ -291,7 +301,7 @@ pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, boo
     if (s.split == split) names.push_back(s.name);
   if (names.empty())
     return Status::NotFound(dir + ": no scene of split " + std::string(data::kSplits[split]));
-  return LoadNavWorld(dir, names, std::vector<bool>(names.size(), perceive), store, with_uoi);
+  return LoadNavWorld(dir, names, std::vector<bool>(names.size(), perceive), store, uoi);
 }
 
 bool NavWorld::IsKnown(int class_id) const {

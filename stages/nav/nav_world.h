@@ -29,6 +29,10 @@
 namespace zsnav::stages {
 
 enum class ObsStore { kAuto, kMemory, kStream };
+// Which UOI buffers a world loads: none, the UOI's (uoi_buffers/), or the
+// same f_t with the ground-truth CLS (uoi_buffers_gt/, supplementary Table 2).
+enum class UoiSource { kNone, kUoi, kGroundTruth };
+pipeline::StatusOr<UoiSource> ParseUoiCls(const std::string& s);  // uoi | ground_truth
 // kAuto streams when the in-memory copy would be larger than this.
 constexpr int64_t kStreamAboveBytes = int64_t{2} << 30;
 pipeline::StatusOr<ObsStore> ParseObsStore(const std::string& s);  // auto | memory | stream
@@ -44,7 +48,7 @@ struct NavWorld {
   std::vector<data::ObjectBuffers> objects;
   bool streamed = false;
   std::vector<std::string> feature_paths, buffer_paths;  // per perceived scene
-  // With with_uoi: per perceived scene the UOI's CLS and f_t of the split's
+  // With a UoiSource: per perceived scene the UOI's CLS and f_t of the split's
   // unlabeled classes (uoi_buffers/; `ft` in memory unless streamed).
   std::vector<data::UoiBuffers> uoi;
   std::vector<std::string> uoi_paths;
@@ -133,13 +137,14 @@ models::NavPretrainData KnownClassFrames(const NavWorld& world);
 
 // Loads the graphs of `names` (scenes of the world) and, where perceive[i],
 // their features and object buffers, refusing files made from another
-// backbone or detector than the world's; with_uoi also their UOI buffers.
+// backbone or detector than the world's; with a UoiSource also their UOI
+// buffers (checked to hold that CLS source).
 pipeline::StatusOr<NavWorld> LoadNavWorld(const std::string& dir, const std::vector<std::string>& names,
                                           const std::vector<bool>& perceive, ObsStore store = ObsStore::kAuto,
-                                          bool with_uoi = false);
+                                          UoiSource uoi = UoiSource::kNone);
 // The world's scenes of one split (0 train, 1 val, 2 test), perceived
 // unless `perceive` is false (graphs only: the Random and Oracle agents).
 pipeline::StatusOr<NavWorld> LoadNavSplit(const std::string& dir, int split, bool perceive = true,
-                                          ObsStore store = ObsStore::kAuto, bool with_uoi = false);
+                                          ObsStore store = ObsStore::kAuto, UoiSource uoi = UoiSource::kNone);
 
 }  // namespace zsnav::stages

@@ -189,7 +189,8 @@ Status Train(const TrainOptions& opt, TrainReport* report) {
   auto store = ParseObsStore(opt.obs);
   if (!store.ok()) return store.status();
   const models::NavNetEntry* entry = models::FindNavNet(s.value().model);
-  auto world = LoadNavSplit(opt.world, 0, true, store.value(), entry && entry->needs.uoi);
+  auto world = LoadNavSplit(opt.world, 0, true, store.value(),
+                            entry && entry->needs.uoi ? UoiSource::kUoi : UoiSource::kNone);
   if (!world.ok()) return world.status();
   return TrainOn(world.value(), s.value(), opt, report);
 }

@@ -11,8 +11,8 @@ using pipeline::Dims;
 using pipeline::H5File;
 using pipeline::Json;
 
-std::string UoiBuffersPath(const std::string& dir, const std::string& scene) {
-  return dir + "/uoi_buffers/" + scene + ".h5";
+std::string UoiBuffersPath(const std::string& dir, const std::string& scene, bool ground_truth_cls) {
+  return dir + (ground_truth_cls ? "/uoi_buffers_gt/" : "/uoi_buffers/") + scene + ".h5";
 }
 
 Status RunUoiBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,
@@ -37,7 +37,7 @@ Status RunUoiBuffersStage(const std::string& dir, const data::WorldConfig& cfg, 
     if (!gi.ok()) return gi.status();
     p.inputs["graph"] = gi.value().fingerprint;
   }
-  const std::string out = UoiBuffersPath(dir, spec.name);
+  const std::string out = UoiBuffersPath(dir, spec.name, us.ground_truth_cls);
   *skipped = !opt.force && pipeline::IsUpToDate(out, p);
   if (*skipped) return Status::Ok();
 

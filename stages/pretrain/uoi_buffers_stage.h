@@ -10,6 +10,8 @@
 // float16 like the maps (S, U·F) (data/store/uoi_buffers.h reads it). With UoiSettings::ground_truth_cls the
 // CLS is 1 where an instance of the class is visible (the success rule) and
 // 0 elsewhere; the root attribute `cls_source` says "uoi" or "ground_truth".
+// The ground-truth buffers live beside the UOI's, in uoi_buffers_gt/, so
+// one world evaluates an agent both ways (supplementary Table 2).
 #pragma once
 
 #include <string>
@@ -22,7 +24,7 @@ namespace zsnav::stages {
 
 constexpr int64_t kUoiBuffersSchema = 1;
 
-std::string UoiBuffersPath(const std::string& dir, const std::string& scene);
+std::string UoiBuffersPath(const std::string& dir, const std::string& scene, bool ground_truth_cls = false);
 
 // Refuses a perception-only scene (no graph, no episodes).
 Status RunUoiBuffersStage(const std::string& dir, const data::WorldConfig& cfg, const data::SceneSpec& spec,

@@ -120,20 +120,24 @@ Status WriteWorldMakefile(const std::string& dir, const data::WorldConfig& cfg, 
     if (!s.perception && s.split <= 1) nav_inputs += " $(W)/features/" + s.name + ".h5 $(W)/graph/" + s.name + ".h5";
   mk += "$(W)/uoi.h5: $(W)/tfg_images.h5 $(W)/detector.h5" + nav_inputs +
         " FORCE\n\t@$(Z) stage uoi --world $(W)$(if $(UOI_CONFIG), --config $(UOI_CONFIG)) $(STAGE_FLAGS)\n";
-  std::string uoi_buffers;
+  std::string uoi_buffers, uoi_buffers_gt;
   for (const auto& s : specs) {
     if (s.perception) continue;
-    const std::string t = "$(W)/uoi_buffers/" + s.name + ".h5";
-    mk += t + ": $(W)/uoi.h5 $(W)/features/" + s.name + ".h5 FORCE\n\t@$(Z) stage uoi-buffers --world $(W) --scene " +
-          s.name + "$(if $(UOI_CONFIG), --config $(UOI_CONFIG)) $(STAGE_FLAGS)\n";
-    uoi_buffers += " " + t;
+    for (const bool gt : {false, true}) {
+      const std::string t = std::string(gt ? "$(W)/uoi_buffers_gt/" : "$(W)/uoi_buffers/") + s.name + ".h5";
+      mk += t + ": $(W)/uoi.h5 $(W)/features/" + s.name + ".h5" + (gt ? " $(W)/graph/" + s.name + ".h5" : "") +
+            " FORCE\n\t@$(Z) stage uoi-buffers --world $(W) --scene " + s.name +
+            "$(if $(UOI_CONFIG), --config $(UOI_CONFIG))" + (gt ? " --ground-truth-cls" : "") + " $(STAGE_FLAGS)\n";
+      (gt ? uoi_buffers_gt : uoi_buffers) += " " + t;
+    }
   }
   mk += per_scene;
   mk += ".PHONY: perception\nperception:" + targets + "\n";
   mk += "stage-backbone: $(W)/backbone.h5\nstage-features:" + features + "\nstage-detector: $(W)/detector.h5\n" +
         "stage-buffers:" + buffers + "\nstage-crops: $(W)/crops.h5\nstage-tfg: $(W)/tfg.h5\n" +
         "stage-tfg-generate: $(W)/tfg_images.h5\nstage-uoi: $(W)/uoi.h5\nstage-uoi-buffers:" + uoi_buffers +
-        "\n.PHONY: stage-crops stage-tfg stage-tfg-generate stage-uoi stage-uoi-buffers\n";
+        "\nstage-uoi-buffers-gt:" + uoi_buffers_gt +
+        "\n.PHONY: stage-crops stage-tfg stage-tfg-generate stage-uoi stage-uoi-buffers stage-uoi-buffers-gt\n";
   return pipeline::WriteFileAtomic(dir + "/world.mk", mk);
 }
 

@@ -3,6 +3,8 @@
 // seeds (60k steps each: the chain, not the figures), selects, evaluates on test and writes tables/table2.md and .json
 // (mean ± std over seeds, a 95% bootstrap interval over episodes that holds
 // the mean, the paper's numbers beside); a second run redoes nothing. And
+// supp2 re-evaluates LWMCM with the ground-truth CLS and `make report`
+// checks the claims, lists the artifacts and times and draws Fig. 7. And
 // `zsnav table`'s refusals name the file and the field; evaluation records
 // trajectories that `zsnav draw` maps; plots' ticks are round.
 #include <gtest/gtest.h>
@@ -13,6 +15,7 @@
 #include "pipeline/artifact.h"
 #include "stages/eval/draw.h"
 #include "stages/eval/evaluate.h"
+#include "stages/eval/report.h"
 #include "stages/eval/tables.h"
 #include "stages/nav/plot.h"
 #include "test_paths.h"
@@ -66,6 +69,51 @@ TEST(Tables, Table2TargetEndToEndOnTheTinyWorld) {
   ASSERT_EQ(std::system(again.c_str()), 0) << testing::ReadBytes(dir + "/../make.log");
   EXPECT_EQ(MTime(dir + "/runs/sp_s1.test.json"), before);
   EXPECT_EQ(testing::ReadBytes(dir + "/../make.log").find("[table] sp seed 1"), std::string::npos);
+
+  // supp2 evaluates LWMCM's checkpoints again with the ground-truth CLS
+  // (no training); the report checks the claims on both tables.
+  const std::string tail = " TABLE_PREREQ= > '" + dir + "/../make.log' 2>&1";
+  const std::string supp2 = again.substr(0, again.find(" TABLE_PREREQ= >"));
+  ASSERT_EQ(std::system((std::string(supp2).replace(supp2.find("TABLE=table2"), 12, "TABLE=supp2") + tail).c_str()), 0)
+      << testing::ReadBytes(dir + "/../make.log");
+  EXPECT_EQ(testing::ReadBytes(dir + "/../make.log").find("[table] lwmcm seed"), std::string::npos);  // not retrained
+  EXPECT_NE(testing::ReadBytes(dir + "/tables/supp2.md").find("| LWMCM (UOI GT) | unseen |"), std::string::npos);
+  pipeline::Json gt = pipeline::ReadJsonFile(dir + "/runs/lwmcm_gt_s1.test.json").take();
+  EXPECT_EQ(gt["uoi_cls"], "ground_truth");
+  const std::string report = std::string(supp2).replace(supp2.find("paper-table TABLE=table2"), 24, "report REPORT_TABLES=");
+  ASSERT_EQ(std::system((report + tail).c_str()), 0) << testing::ReadBytes(dir + "/../make.log");
+  const std::string page = testing::ReadBytes(dir + "/report/README.md");
+  for (const char* want : {"| table2 | LWMCM − Baseline | unseen |", "| table2 | known SR within 2 points",
+                           "| supp2 | the UOI's ground truth over the UOI | unseen |", "### supp2", "| tfg.h5 | tfg |",
+                           "uoi_buffers_gt/ (", "| stage uoi-buffers-gt |", "| train lwmcm_s1.h5 |", "![Fig. 7: test episode"})
+    EXPECT_NE(page.find(want), std::string::npos) << want << "\n" << page;
+  pipeline::Json rj = pipeline::ReadJsonFile(dir + "/report/report.json").take();
+  ASSERT_FALSE(rj["figures"].empty());
+  int panels = 0;
+  for (const auto& f : rj["figures"])
+    if (f["path"].get<std::string>().find("fig7_") != std::string::npos) {
+      ++panels;
+      EXPECT_GT(testing::ReadBytes(dir + "/" + f["path"].get<std::string>()).size(), 1000u) << f.dump();
+    }
+  EXPECT_EQ(panels, 3);
+}
+
+// A claim holds when its sign is the paper's and the intervals are apart;
+// the stage times are kept per stage, the last run's.
+TEST(Report, VerdictsAndStageTimes) {
+  const double a[2] = {40, 50}, b[2] = {20, 30}, c[2] = {35, 45};
+  EXPECT_EQ(ClaimVerdict(20, 19, a, b), "holds");
+  EXPECT_EQ(ClaimVerdict(5, 19, a, c), "same sign, within the intervals");
+  EXPECT_EQ(ClaimVerdict(-5, 19, b, a), "does not hold");
+  EXPECT_EQ(ClaimVerdict(0, 19, a, a), "does not hold");
+  const std::string dir = testing::FreshDir("report_times");
+  ASSERT_TRUE(RecordStageTime(dir, "tfg", 12.5, 1, 0).ok());
+  ASSERT_TRUE(RecordStageTime(dir, "render", 3, 4, 2).ok());
+  ASSERT_TRUE(RecordStageTime(dir, "tfg", 7, 1, 0).ok());
+  pipeline::Json t = pipeline::ReadJsonFile(TimingsPath(dir)).take();
+  EXPECT_EQ(t["tfg"]["seconds"], 7.0);
+  EXPECT_EQ(t["render"]["up_to_date"], 2);
+  EXPECT_EQ(t.size(), 2u);
 }
 
 TEST(Tables, RefusalsNameTheFileAndTheField) {

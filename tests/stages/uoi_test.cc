@@ -110,7 +110,7 @@ TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
       bs.ground_truth_cls = gt;
       Status b = RunUoiBuffersStage(dir, cfg, spec, bs, {}, &skipped);
       ASSERT_TRUE(b.ok()) << b.ToString();
-      auto bf = pipeline::H5File::Open(UoiBuffersPath(dir, name)).take();
+      auto bf = pipeline::H5File::Open(UoiBuffersPath(dir, name, gt)).take();
       auto buf = data::ReadUoiBuffers(bf).take();
       EXPECT_EQ(buf.cls_source, gt ? "ground_truth" : "uoi");
       EXPECT_EQ(buf.classes.size(), spec.split == 0 ? unknown : gen.classes.size()) << name;
@@ -131,8 +131,8 @@ TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
     bs.ground_truth_cls = false;
     for (const char* name : {"FloorPlan1", "FloorPlan21"})
       ASSERT_TRUE(RunUoiBuffersStage(dir, cfg, FindScene(cfg, name).take(), bs, {}, &skipped).ok());
-    auto mem = LoadNavWorld(dir, {"FloorPlan1", "FloorPlan21"}, {true, true}, ObsStore::kMemory, true).take();
-    auto str = LoadNavWorld(dir, {"FloorPlan1", "FloorPlan21"}, {true, true}, ObsStore::kStream, true).take();
+    auto mem = LoadNavWorld(dir, {"FloorPlan1", "FloorPlan21"}, {true, true}, ObsStore::kMemory, UoiSource::kUoi).take();
+    auto str = LoadNavWorld(dir, {"FloorPlan1", "FloorPlan21"}, {true, true}, ObsStore::kStream, UoiSource::kUoi).take();
     ASSERT_TRUE(str.streamed);
     NavReader rm(&mem), rs(&str);
     auto bf = pipeline::H5File::Open(UoiBuffersPath(dir, "FloorPlan21")).take();
@@ -149,7 +149,26 @@ TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
       EXPECT_EQ(ca, buf.cls[size_t(state) * size_t(buf.columns()) + size_t(u)]);
       EXPECT_EQ(a[2], buf.ft[(size_t(state) * size_t(buf.columns()) + size_t(u)) * size_t(F) + 2]);
     }
-    // A training scene has no unseen column; a world without with_uoi has none at all.
+    // The ground-truth world: the same f_t, CLS the visibility.
+    auto truth = LoadNavWorld(dir, {"FloorPlan1", "FloorPlan21"}, {true, true}, ObsStore::kMemory,
+                              UoiSource::kGroundTruth).take();
+    NavReader rt(&truth);
+    auto sm = LoadSceneMaps(dir, "FloorPlan21", truth.channels * truth.side * truth.side).take();
+    for (int state : {0, 7, buf.states - 1}) {
+      ASSERT_TRUE(rm.FillUoi(1, state, cls_id, &ca, a.data()).ok());
+      ASSERT_TRUE(rt.FillUoi(1, state, cls_id, &cb, b.data()).ok());
+      EXPECT_EQ(a, b);
+      EXPECT_EQ(cb, Visible(sm, state, cls_id) ? 1.f : 0.f);
+    }
+    // A UOI buffer where the ground truth belongs is refused, by its cls_source.
+    ASSERT_TRUE(pipeline::WriteFileAtomic(UoiBuffersPath(dir, "FloorPlan21", true),
+                                          testing::ReadBytes(UoiBuffersPath(dir, "FloorPlan21")))
+                    .ok());
+    auto wrong = LoadNavWorld(dir, {"FloorPlan21"}, {true}, ObsStore::kMemory, UoiSource::kGroundTruth);
+    ASSERT_FALSE(wrong.ok());
+    EXPECT_NE(wrong.status().message().find("cls_source: expected 'ground_truth', found 'uoi'"), std::string::npos)
+        << wrong.status().message();
+    // A training scene has no unseen column; a world without UOI buffers has none at all.
     EXPECT_FALSE(rm.FillUoi(0, 0, cls_id, &ca, a.data()).ok());
     auto plain = LoadNavWorld(dir, {"FloorPlan1"}, {true}, ObsStore::kMemory).take();
     NavReader rp(&plain);
