@@ -75,7 +75,7 @@ find_package(nlohmann_json 3 REQUIRED)
 # libopencv-dev meta package does, with every module); find them directly.
 find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
 add_library(zsnav_opencv INTERFACE)
-foreach(m core imgproc imgcodecs dnn)
+foreach(m core imgproc imgcodecs dnn videoio)
   find_library(OPENCV_${m}_LIBRARY NAMES opencv_${m} REQUIRED)
   target_link_libraries(zsnav_opencv INTERFACE ${OPENCV_${m}_LIBRARY})
 endforeach()

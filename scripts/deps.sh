@@ -5,7 +5,7 @@ pkgs=(
   build-essential cmake pkg-config git
   libeigen3-dev libopenblas-dev libhdf5-dev hdf5-tools libceres-dev libsuitesparse-dev libgraphblas-dev
   libboost-graph-dev libboost-program-options-dev nlohmann-json3-dev
-  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-dnn-dev
+  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-dnn-dev libopencv-videoio-dev
   libosmesa6-dev libgtest-dev libgmock-dev
   python3 python3-h5py python3-networkx python3-numpy
 )

@@ -76,13 +76,17 @@ int CmdDraw(int argc, char** argv) {
       "zsnav evaluate --trajectories files: one panel each, side by side")(
       "episode", po::value<int>(&o.episode)->default_value(0), "the episode's index in the evaluation")(
       "seed", po::value<int>(&o.seed)->default_value(0), "the evaluation seed's run")(
-      "out", po::value<std::string>(&o.out)->required(), "the PNG");
+      "out", po::value<std::string>(&o.out), "the PNG")(
+      "video", po::value<std::string>(&o.video),
+      "also a video (MJPEG AVI) of the one trajectory file's episode: first-person view beside the map")(
+      "fps", po::value<double>(&o.fps)->default_value(o.fps), "the video's frames (steps) per second");
   po::variables_map vm;
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code)) return code;
   Status s = stages::DrawEpisode(o);
   if (!s.ok()) return Fail(s);
-  std::printf("%s\n", o.out.c_str());
+  for (const std::string* p : {&o.out, &o.video})
+    if (!p->empty()) std::printf("%s\n", p->c_str());
   return 0;
 }
 

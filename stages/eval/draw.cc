@@ -7,6 +7,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
 
 #include "data/catalog/catalog.h"
 #include "data/store/nav_data.h"
@@ -28,7 +29,10 @@ void Label(cv::Mat* img, const std::string& s, cv::Point at, double scale, cv::S
   cv::putText(*img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, c, 1, cv::LINE_AA);
 }
 
-Status DrawPanel(const std::string& world, const std::string& file, int index, int seed, cv::Mat* img, int x_off) {
+// One panel at x_off of img; with upto ≥ 0 the path only to its upto-th
+// state (a video's frame), and *states_out gets the run's states.
+Status DrawPanel(const std::string& world, const std::string& file, int index, int seed, cv::Mat* img, int x_off,
+                 int upto = -1, std::vector<int>* states_out = nullptr, std::string* scene_out = nullptr) {
   std::ifstream in(file);
   if (!in) return Status::NotFound(file + ": cannot open (zsnav evaluate --trajectories FILE)");
   Json t;
@@ -55,11 +59,17 @@ Status DrawPanel(const std::string& world, const std::string& file, int index, i
   if (!nd.ok()) return nd.status();
   const data::Scene& s = sc.value();
   const data::NavData& d = nd.value();
-  const std::vector<int> states = e["seeds"][size_t(seed)]["states"].get<std::vector<int>>();
+  std::vector<int> states = e["seeds"][size_t(seed)]["states"].get<std::vector<int>>();
   for (int st : states)
     if (st < 0 || st >= d.num_states())
       return Status::DataError(file + ": episode " + std::to_string(index) + ": state " + std::to_string(st) +
                                " outside " + scene + "'s " + std::to_string(d.num_states()));
+  if (states.empty()) return Status::DataError(file + ": episode " + std::to_string(index) + ": no state");
+  if (states_out) *states_out = states;
+  if (scene_out) *scene_out = scene;
+  const int steps = int(states.size()) - 1;
+  if (upto >= 0) states.resize(size_t(std::min(upto, steps)) + 1);
+  const bool ended = upto < 0 || upto >= steps;
   const bool success = e["seeds"][size_t(seed)]["success"];
   const data::Catalog& cat = data::Catalog::Embedded();
   const double bw = s.bounds.x1 - s.bounds.x0, bh = s.bounds.z1 - s.bounds.z0;
@@ -79,7 +89,7 @@ Status DrawPanel(const std::string& world, const std::string& file, int index, i
     if (is_target) Label(img, cat.cls(o.class_id).name, P(o.footprint().x0, o.footprint().z1) + cv::Point(0, -4), 0.4,
                          cv::Scalar(0, 110, 220));
   }
-  const cv::Scalar path = success ? cv::Scalar(40, 160, 40) : cv::Scalar(40, 40, 210);
+  const cv::Scalar path = !ended ? cv::Scalar(160, 100, 30) : success ? cv::Scalar(40, 160, 40) : cv::Scalar(40, 40, 210);
   std::vector<cv::Point> pts;
   for (int st : states) pts.push_back(P(d.X(st), d.Z(st)));
   cv::polylines(*img, pts, false, path, 2, cv::LINE_AA);
@@ -92,8 +102,11 @@ Status DrawPanel(const std::string& world, const std::string& file, int index, i
   cv::circle(*img, pts.back(), 7, cv::Scalar(20, 20, 20), 2);
   const std::string agent = t.value("agent", std::string("?"));
   char head[256];
-  std::snprintf(head, sizeof(head), "%s: %s in %d steps (L* %d)", agent.c_str(), success ? "success" : "failure",
-                int(states.size()) - 1, int(e["lstar"]));
+  if (ended)
+    std::snprintf(head, sizeof(head), "%s: %s in %d steps (L* %d)", agent.c_str(), success ? "success" : "failure",
+                  steps, int(e["lstar"]));
+  else
+    std::snprintf(head, sizeof(head), "%s: step %d of %d (L* %d)", agent.c_str(), upto, steps, int(e["lstar"]));
   Label(img, head, {x_off + 20, 22}, 0.55, path);
   std::snprintf(head, sizeof(head), "episode %d, %s, target %s (%s); start blue, end ringed", index, scene.c_str(),
                 cat.cls(target).name.c_str(), std::string(e["kind"]).c_str());
@@ -103,9 +116,51 @@ Status DrawPanel(const std::string& world, const std::string& file, int index, i
 
 }  // namespace
 
+Status DrawVideo(const DrawOptions& opt) {
+  if (opt.trajectories.size() != 1)
+    return Status::InvalidArgument("zsnav draw --video: expected one --trajectories file, got " +
+                                   std::to_string(opt.trajectories.size()));
+  std::vector<int> states;
+  std::string scene;
+  cv::Mat probe(kPanel + kHeader, kPanel, CV_8UC3, cv::Scalar(255, 255, 255));
+  ZSNAV_RETURN_IF_ERROR(DrawPanel(opt.world, opt.trajectories[0], opt.episode, opt.seed, &probe, 0, 0, &states, &scene));
+  auto cfg = LoadWorld(opt.world);
+  if (!cfg.ok()) return cfg.status();
+  const int H = cfg.value().image_height, W = cfg.value().image_width;
+  auto frames = pipeline::H5File::Open(WorldPaths{opt.world}.frames(scene));
+  if (!frames.ok()) return frames.status();
+  // The first-person view scaled to the panel's height, beside the map.
+  const int side = kPanel + kHeader, view_w = int(std::lround(double(W) * side / H));
+  const cv::Size size(view_w + kPanel, side);
+  const std::string partial = opt.video + ".partial.avi";
+  // OpenCV's own MJPEG writer: no codec library needed.
+  cv::VideoWriter writer(partial, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), opt.fps, size);
+  if (!writer.isOpened()) return Status::IoError("cannot open " + partial + " for writing (OpenCV MJPEG)");
+  std::vector<uint8_t> rgb(size_t(H) * W * 3);
+  for (size_t t = 0; t < states.size(); ++t) {
+    cv::Mat frame(size, CV_8UC3, cv::Scalar(255, 255, 255));
+    ZSNAV_RETURN_IF_ERROR(frames.value().ReadBlock("/rgb", hsize_t(states[t]), pipeline::Dims{1, hsize_t(H), hsize_t(W), 3},
+                                                   rgb.data()));
+    cv::Mat view(H, W, CV_8UC3, rgb.data()), bgr;
+    cv::cvtColor(view, bgr, cv::COLOR_RGB2BGR);
+    cv::resize(bgr, frame(cv::Rect(0, 0, view_w, side)), cv::Size(view_w, side), 0, 0, cv::INTER_NEAREST);
+    cv::Mat map = frame(cv::Rect(view_w, 0, kPanel, side));
+    ZSNAV_RETURN_IF_ERROR(DrawPanel(opt.world, opt.trajectories[0], opt.episode, opt.seed, &map, 0, int(t)));
+    // The last frame held for a second, so the outcome can be read.
+    for (int k = 0; k < (t + 1 == states.size() ? std::max(1, int(opt.fps)) : 1); ++k) writer.write(frame);
+  }
+  writer.release();
+  if (std::rename(partial.c_str(), opt.video.c_str()) != 0) return Status::IoError("cannot rename to " + opt.video);
+  return Status::Ok();
+}
+
 Status DrawEpisode(const DrawOptions& opt) {
   if (opt.trajectories.empty()) return Status::InvalidArgument("zsnav draw: no --trajectories file");
-  if (opt.out.empty()) return Status::InvalidArgument("zsnav draw: --out PNG expected");
+  if (!opt.video.empty()) ZSNAV_RETURN_IF_ERROR(DrawVideo(opt));
+  if (opt.out.empty()) {
+    if (!opt.video.empty()) return Status::Ok();
+    return Status::InvalidArgument("zsnav draw: --out PNG or --video AVI expected");
+  }
   cv::Mat img(kPanel + kHeader, kPanel * int(opt.trajectories.size()), CV_8UC3, cv::Scalar(255, 255, 255));
   for (size_t k = 0; k < opt.trajectories.size(); ++k)
     ZSNAV_RETURN_IF_ERROR(DrawPanel(opt.world, opt.trajectories[k], opt.episode, opt.seed, &img, int(k) * kPanel));

@@ -6,11 +6,12 @@
 // supp2 re-evaluates LWMCM with the ground-truth CLS and `make report`
 // checks the claims, lists the artifacts and times and draws Fig. 7. And
 // `zsnav table`'s refusals name the file and the field; evaluation records
-// trajectories that `zsnav draw` maps; plots' ticks are round.
+// trajectories that `zsnav draw` maps and films; plots' ticks are round.
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 
 #include <fstream>
+#include <opencv2/videoio.hpp>
 
 #include "pipeline/artifact.h"
 #include "stages/eval/draw.h"
@@ -160,6 +161,24 @@ TEST(Draw, TrajectoriesAreRecordedAndDrawn) {
   auto bad = DrawEpisode(d);
   ASSERT_FALSE(bad.ok());
   EXPECT_NE(bad.message().find(e.trajectories + ": --episode"), std::string::npos) << bad.ToString();
+  // The video: one frame per state, the last held for a second, the view beside the map.
+  DrawOptions v;
+  v.world = e.world, v.trajectories = {e.trajectories}, v.episode = 1, v.seed = 1, v.video = dir + "/e.avi", v.fps = 3;
+  ASSERT_TRUE(DrawEpisode(v).ok());
+  cv::VideoCapture cap(v.video, cv::CAP_OPENCV_MJPEG);
+  ASSERT_TRUE(cap.isOpened());
+  const int states = int(t["episodes"][1]["seeds"][1]["states"].size());
+  int frames = 0;
+  cv::Mat f;
+  while (cap.read(f)) {
+    if (frames == 0) {
+      EXPECT_GT(f.cols, f.rows);
+    }
+    ++frames;
+  }
+  EXPECT_EQ(frames, states + 2);
+  v.trajectories = {e.trajectories, e.trajectories};
+  EXPECT_FALSE(DrawEpisode(v).ok());  // one agent per video
 }
 
 TEST(Tables, HelpNeedsNoneOfTheRequiredFlags) {
