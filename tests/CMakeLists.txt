@@ -60,3 +60,5 @@ zsnav_add_test(stages/lwmcm e2e)
 zsnav_add_test(stages/peers e2e)
 zsnav_add_test(stages/tables e2e)
 add_dependencies(stages_tables_test zsnav)
+zsnav_add_test(stages/kill e2e)
+add_dependencies(stages_kill_test zsnav)  # it kills the binary

@@ -1,0 +1,115 @@
+// Kill anywhere (issue 32 item 3): for every world, perception and
+// pretraining stage, `zsnav stage` is SIGKILLed at seeded points of its run
+// (fractions of an uninterrupted run's time), run again to completion, and
+// its artifact must have the bytes of the uninterrupted run, with no
+// partial file left beside it. (`world` and `train` have their own kill
+// tests in world_test.cc and train_test.cc.)
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+
+#include "data/world/world_config.h"
+#include "pipeline/rng.h"
+#include "stages/world/world_stages.h"
+#include "test_paths.h"
+#include "tests/support/osmesa_skip.h"
+#include "tests/support/tiny_world.h"
+
+namespace zsnav::stages {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct StageCase {
+  std::string stage, scene, output;  // scene "" for a whole-world stage; output relative to the world
+};
+
+// Runs `zsnav stage ...`; SIGKILLs it after kill_ms (< 0: never). Returns
+// its exit status (-1 when killed) and the elapsed milliseconds.
+int RunStage(const std::string& world, const StageCase& c, bool force, int kill_ms, double* ms) {
+  const auto t0 = std::chrono::steady_clock::now();
+  pid_t pid = fork();
+  if (pid == 0) {
+    std::string cmd = "exec " + std::string(ZSNAV_BINARY) + " stage " + c.stage + " --world " + world +
+                      (c.scene.empty() ? "" : " --scene " + c.scene) + (force ? " --force" : "") + " >/dev/null 2>&1";
+    execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  int status = 0;
+  if (kill_ms >= 0) {
+    usleep(useconds_t(kill_ms) * 1000);
+    kill(pid, SIGKILL);
+  }
+  waitpid(pid, &status, 0);
+  *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+std::vector<StageCase> Cases(const data::WorldConfig& cfg) {
+  std::string train, val;
+  for (const auto& s : data::ListScenes(cfg)) {
+    if (s.split == 0 && train.empty()) train = s.name;
+    if (s.split == 1 && val.empty()) val = s.name;
+  }
+  return {{"scenes", train, "scenes/" + train + ".h5"},
+          {"render", train, "frames/" + train + ".h5"},
+          {"graph", train, "graph/" + train + ".h5"},
+          {"episodes", "", "episodes.h5"},
+          {"backbone", "", "backbone.h5"},
+          {"features", val, "features/" + val + ".h5"},
+          {"detector", "", "detector.h5"},
+          {"buffers", val, "buffers/" + val + ".h5"},
+          {"crops", "", "crops.h5"},
+          {"tfg", "", "tfg.h5"},
+          {"tfg-generate", "", "tfg_images.h5"},
+          {"uoi", "", "uoi.h5"},
+          {"uoi-buffers", val, "uoi_buffers/" + val + ".h5"}};
+}
+
+// No partial or temporary file anywhere in the world.
+std::vector<std::string> Leftovers(const std::string& world) {
+  std::vector<std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(world))
+    if (e.path().string().find(".partial") != std::string::npos || e.path().string().find(".tmp") != std::string::npos)
+      out.push_back(e.path().string());
+  return out;
+}
+
+TEST(KillAnywhere, EveryStageResumesToTheBytesOfAnUninterruptedRun) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  const std::string src = testing::PretrainedTinyWorld();
+  const auto cfg = LoadWorld(src).value();
+  // The reference: each stage forced once, in order, on one copy (the
+  // stages run the profile's settings, which the shared world may not use).
+  const std::string ref = testing::FreshDir("kill_ref") + "/w";
+  ASSERT_EQ(std::system(("cp -r '" + src + "' '" + ref + "'").c_str()), 0);
+  const std::string run = testing::FreshDir("kill_run") + "/w";
+  ASSERT_EQ(std::system(("cp -r '" + src + "' '" + run + "'").c_str()), 0);
+  for (const StageCase& c : Cases(cfg)) {
+    double ms = 0;
+    ASSERT_EQ(RunStage(ref, c, true, -1, &ms), 0) << c.stage;
+    const std::string want = testing::ReadBytes(ref + "/" + c.output);
+    ASSERT_FALSE(want.empty()) << c.output;
+    // The same inputs in the other copy (the previous stages ran there too).
+    ASSERT_TRUE(fs::remove(run + "/" + c.output)) << c.output;
+    pipeline::Rng rng(pipeline::SplitSeed(1, "kill/" + c.stage, 0));
+    int killed = 0;
+    for (int k = 0; k < 2; ++k) {
+      double t = 0;
+      if (RunStage(run, c, false, int(ms * (0.1 + 0.8 * rng.Uniform())), &t) == -1) ++killed;
+    }
+    double t = 0;
+    ASSERT_EQ(RunStage(run, c, false, -1, &t), 0) << c.stage;
+    EXPECT_TRUE(testing::ReadBytes(run + "/" + c.output) == want)
+        << c.stage << ": " << c.output << " differs after " << killed << " kills";
+    EXPECT_TRUE(Leftovers(run).empty()) << c.stage << ": " << Leftovers(run).front();
+    EXPECT_GE(killed, 1) << c.stage << ": every run finished before its kill (" << ms << " ms uninterrupted)";
+  }
+}
+
+}  // namespace
+}  // namespace zsnav::stages
