@@ -11,7 +11,7 @@ WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 
-.PHONY: table2 table3 table4 table5 supp2 supp3 paper-table pretrain-gt uoi-buffers-gt report deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
+.PHONY: table2 table3 table4 table5 supp2 supp3 paper-table pretrain-gt uoi-buffers-gt report fuzz deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
@@ -203,6 +203,24 @@ golden-update: build
 asan: deps
 	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Debug -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
 	cmake --build build-asan -j$(JOBS) && cd build-asan && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp ctest --output-on-failure -j$(JOBS)
+
+# libFuzzer targets (clang, ASan + UBSan) of the settings and catalog JSON,
+# the AI2-THOR import and the HDF5 readers, FUZZ_SECONDS each; a crash
+# leaves its input in build-fuzz/fuzz/ (make it a regression test).
+FUZZ_SECONDS ?= 600
+FUZZ_TARGETS ?= config ai2thor h5
+fuzz: deps
+	@command -v clang++ >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq clang >/dev/null; }
+	@cmake -S . -B build-fuzz -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+	  -DZSNAV_FUZZ=ON -DZSNAV_BUILD_TESTS=OFF >/dev/null
+	@cmake --build build-fuzz -j$(JOBS) --target zsnav $(addprefix fuzz_,$(FUZZ_TARGETS)) >build-fuzz/build.log 2>&1 \
+	  || { tail -n 40 build-fuzz/build.log; exit 1; }
+	@bash scripts/fuzz_corpus.sh build-fuzz
+	@for t in $(FUZZ_TARGETS); do echo "[fuzz] $$t for $(FUZZ_SECONDS) s"; \
+	  (cd build-fuzz/fuzz && ZSNAV_FUZZ_AI2THOR=$(CURDIR)/build-fuzz/fuzz/scene ASAN_OPTIONS=detect_leaks=0 \
+	    ../bin/fuzz_$$t -max_total_time=$(FUZZ_SECONDS) -timeout=30 -rss_limit_mb=4096 -print_final_stats=1 \
+	    corpus_$$t seeds_$$t > $$t.log 2>&1) || { tail -n 40 build-fuzz/fuzz/$$t.log; exit 1; }; \
+	  grep -E "stat::number_of_executed_units|Done" build-fuzz/fuzz/$$t.log | tail -2; done
 
 lint:
 	clang-format --dry-run --Werror $$(git ls-files '*.h' '*.cc')
