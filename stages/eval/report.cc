@@ -273,6 +273,7 @@ pipeline::StatusOr<Json> WriteReport(const ReportOptions& opt, std::string* mark
 
   // Figures: those the tables and stages drew, then the trajectory panels.
   Json figures = Json::array();
+  std::string video;
   auto figure = [&](const std::string& path, const std::string& caption) {
     if (!pipeline::FileExists(dir + "/" + path)) return;
     figures.push_back({{"path", path}, {"caption", caption}});
@@ -284,7 +285,8 @@ pipeline::StatusOr<Json> WriteReport(const ReportOptions& opt, std::string* mark
     if (!a.ok()) return a.status();
     auto b = pipeline::ReadJsonFile(opt.trajectories[1]);
     if (!b.ok()) return b.status();
-    for (const auto& [index, tag] : PickEpisodes(a.value(), b.value(), opt.figures)) {
+    const auto picked = PickEpisodes(a.value(), b.value(), opt.figures);
+    for (const auto& [index, tag] : picked) {
       DrawOptions d;
       d.world = dir, d.trajectories = opt.trajectories, d.episode = index;
       d.out = out + "/fig7_" + tag + ".png";
@@ -293,6 +295,13 @@ pipeline::StatusOr<Json> WriteReport(const ReportOptions& opt, std::string* mark
                          {"caption", "Fig. 7: test episode " + std::to_string(index) + " (" + tag + "), " +
                                          a.value().value("agent", "") + " left, " + b.value().value("agent", "") +
                                          " right"}});
+    }
+    if (!picked.empty()) {  // the first one as a video of the second agent's run
+      DrawOptions v;
+      v.world = dir, v.trajectories = {opt.trajectories[1]}, v.episode = picked[0].first;
+      v.video = out + "/episode_" + std::to_string(picked[0].first) + ".avi";
+      ZSNAV_RETURN_IF_ERROR(DrawEpisode(v));
+      video = fs::relative(fs::path(v.video), fs::path(dir)).string();
     }
   } else if (!opt.trajectories.empty()) {
     return Status::InvalidArgument("zsnav report: --trajectories: expected two files (the Baseline's, then "
@@ -304,6 +313,9 @@ pipeline::StatusOr<Json> WriteReport(const ReportOptions& opt, std::string* mark
   for (const Json& f : figures)
     md += "![" + f["caption"].get<std::string>() + "](" + rel + "/" + f["path"].get<std::string>() + ")\n\n" +
           f["caption"].get<std::string>() + "\n\n";
+  if (!video.empty())
+    md += "The first of those episodes as a video of the second agent's run, its first-person view beside the map: [" +
+          video + "](" + rel + "/" + video + ").\n\n";
 
   const Json artifacts = Artifacts(dir);
   md += "## Artifacts\n\n| artifact | stage | fingerprint | settings hash | zsnav |\n| --- | --- | --- | --- | --- |\n";
@@ -346,7 +358,8 @@ pipeline::StatusOr<Json> WriteReport(const ReportOptions& opt, std::string* mark
   }
 
   Json j = {{"world", dir},      {"family", w.family},   {"profile", w.profile}, {"claims", claims},
-            {"figures", figures}, {"artifacts", artifacts}, {"times", times},     {"machine", machine}};
+            {"figures", figures}, {"artifacts", artifacts}, {"times", times},     {"machine", machine},
+            {"video", video}};
   j["tables"] = Json::array();
   for (const Table& t : tables) j["tables"].push_back(t.name);
   ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(out + "/report.json", j.dump(2) + "\n"));

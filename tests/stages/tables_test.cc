@@ -97,6 +97,7 @@ TEST(Tables, Table2TargetEndToEndOnTheTinyWorld) {
       EXPECT_GT(testing::ReadBytes(dir + "/" + f["path"].get<std::string>()).size(), 1000u) << f.dump();
     }
   EXPECT_EQ(panels, 3);
+  EXPECT_GT(testing::ReadBytes(dir + "/" + rj["video"].get<std::string>()).size(), 10000u) << rj["video"];
 }
 
 // A claim holds when its sign is the paper's and the intervals are apart;
