@@ -217,7 +217,7 @@ fuzz: deps
 	  || { tail -n 40 build-fuzz/build.log; exit 1; }
 	@bash scripts/fuzz_corpus.sh build-fuzz
 	@for t in $(FUZZ_TARGETS); do echo "[fuzz] $$t for $(FUZZ_SECONDS) s"; \
-	  (cd build-fuzz/fuzz && ZSNAV_FUZZ_AI2THOR=$(CURDIR)/build-fuzz/fuzz/scene ASAN_OPTIONS=detect_leaks=0 \
+	  (cd build-fuzz/fuzz && ZSNAV_FUZZ_AI2THOR=$(CURDIR)/build-fuzz/fuzz/template ASAN_OPTIONS=detect_leaks=0 \
 	    ../bin/fuzz_$$t -max_total_time=$(FUZZ_SECONDS) -timeout=30 -rss_limit_mb=4096 -print_final_stats=1 \
 	    corpus_$$t seeds_$$t > $$t.log 2>&1) || { tail -n 40 build-fuzz/fuzz/$$t.log; exit 1; }; \
 	  grep -E "stat::number_of_executed_units|Done" build-fuzz/fuzz/$$t.log | tail -2; done

@@ -14,10 +14,13 @@ if [ ! -d "$F/export" ]; then
   ASAN_OPTIONS=detect_leaks=0 "$Z" export ai2thor --world "$F/world" --out "$F/export" >/dev/null 2>&1
 fi
 scene=$(ls "$F/export" | head -1)
-rm -rf "$F/scene" && cp -r "$F/export/$scene" "$F/scene"
+# The template: one scene folder (its name says the family), without the
+# 1.5 m visibility map, so the fuzzed visible_object_map.json is the one read.
+rm -rf "$F/template" && mkdir -p "$F/template" && cp -r "$F/export/$scene" "$F/template/$scene"
+rm -f "$F/template/$scene/visible_object_map_1.5.json"
 i=0
 for f in graph.json grid.json visible_object_map.json metadata.json; do
-  [ -f "$F/scene/$f" ] && { printf "\\x$(printf %02x $i)" | cat - "$F/scene/$f" > "$F/seeds_ai2thor/$f"; }
+  [ -f "$F/template/$scene/$f" ] && { printf "\\x$(printf %02x $i)" | cat - "$F/template/$scene/$f" > "$F/seeds_ai2thor/$f"; }
   i=$((i + 1))
 done
 for stage in crops tfg uoi; do
