@@ -2,8 +2,9 @@
 // pretraining stage, `zsnav stage` is SIGKILLed at seeded points of its run
 // (fractions of an uninterrupted run's time), run again to completion, and
 // its artifact must have the bytes of the uninterrupted run, with no
-// partial file left beside it. (`world` and `train` have their own kill
-// tests in world_test.cc and train_test.cc.)
+// partial file left beside it; and `select`, whose choice and best copy
+// must be the same. (`world` and `train` have their own kill tests in
+// world_test.cc and train_test.cc.)
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -109,6 +110,46 @@ TEST(KillAnywhere, EveryStageResumesToTheBytesOfAnUninterruptedRun) {
     EXPECT_TRUE(Leftovers(run).empty()) << c.stage << ": " << Leftovers(run).front();
     EXPECT_GE(killed, 1) << c.stage << ": every run finished before its kill (" << ms << " ms uninterrupted)";
   }
+}
+
+// `zsnav select` too: its CKPT.best.h5 and its JSON after kills are those
+// of an uninterrupted run.
+TEST(KillAnywhere, SelectResumesToTheSameChoice) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  const std::string dir = testing::FreshDir("kill_select");
+  const std::string world = testing::PerceivedTinyWorld(), ckpt = dir + "/b.h5";
+  const std::string bin = std::string(ZSNAV_BINARY);
+  ASSERT_EQ(std::system((bin + " train --world " + world + " --model baseline --steps 60000 --quiet --out " + ckpt +
+                         " >/dev/null 2>&1").c_str()),
+            0);
+  auto select = [&](const std::string& out, int kill_ms, double* ms) {
+    const auto t0 = std::chrono::steady_clock::now();
+    pid_t pid = fork();
+    if (pid == 0) {
+      const std::string cmd = "exec " + bin + " select --world " + world + " --checkpoints " + ckpt + " --out " + out +
+                              " >/dev/null 2>&1";
+      execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    if (kill_ms >= 0) usleep(useconds_t(kill_ms) * 1000), kill(pid, SIGKILL);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  };
+  double ms = 0, t = 0;
+  ASSERT_EQ(select(dir + "/ref.json", -1, &ms), 0);
+  const std::string best = testing::ReadBytes(ckpt + ".best.h5"), choice = testing::ReadBytes(dir + "/ref.json");
+  ASSERT_FALSE(best.empty());
+  ASSERT_TRUE(fs::remove(ckpt + ".best.h5"));
+  pipeline::Rng rng(pipeline::SplitSeed(1, "kill/select", 0));
+  int killed = 0;
+  for (int k = 0; k < 2; ++k) killed += select(dir + "/run.json", int(ms * (0.1 + 0.8 * rng.Uniform())), &t) == -1;
+  ASSERT_EQ(select(dir + "/run.json", -1, &t), 0);
+  EXPECT_GE(killed, 1);
+  EXPECT_TRUE(testing::ReadBytes(ckpt + ".best.h5") == best);
+  EXPECT_EQ(testing::ReadBytes(dir + "/run.json"), choice);
+  EXPECT_TRUE(Leftovers(dir).empty()) << Leftovers(dir).front();
 }
 
 }  // namespace
