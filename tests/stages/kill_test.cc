@@ -1,6 +1,7 @@
 // Kill anywhere (issue 32 item 3): for every world, perception and
 // pretraining stage, `zsnav stage` is SIGKILLed at seeded points of its run
-// (fractions of an uninterrupted run's time), run again to completion, and
+// (fractions of an uninterrupted run's time; earlier when a run finishes
+// first, as on a loaded machine), run again to completion, and
 // its artifact must have the bytes of the uninterrupted run, with no
 // partial file left beside it; and `select`, whose choice and best copy
 // must be the same. (`world` and `train` have their own kill tests in
@@ -99,9 +100,16 @@ TEST(KillAnywhere, EveryStageResumesToTheBytesOfAnUninterruptedRun) {
     ASSERT_TRUE(fs::remove(run + "/" + c.output)) << c.output;
     pipeline::Rng rng(pipeline::SplitSeed(1, "kill/" + c.stage, 0));
     int killed = 0;
-    for (int k = 0; k < 2; ++k) {
+    double budget = ms;
+    for (int k = 0; k < 8 && killed < 2; ++k) {
       double t = 0;
-      if (RunStage(run, c, false, int(ms * (0.1 + 0.8 * rng.Uniform())), &t) == -1) ++killed;
+      const int kill_ms = int(budget * (0.1 + 0.8 * rng.Uniform()));
+      if (RunStage(run, c, false, kill_ms, &t) == -1) {
+        ++killed;
+      } else {  // it finished first (the reference ran on a loaded machine): undo it and aim earlier
+        fs::remove(run + "/" + c.output);
+        budget = 0.5 * kill_ms;
+      }
     }
     double t = 0;
     ASSERT_EQ(RunStage(run, c, false, -1, &t), 0) << c.stage;
@@ -144,7 +152,16 @@ TEST(KillAnywhere, SelectResumesToTheSameChoice) {
   ASSERT_TRUE(fs::remove(ckpt + ".best.h5"));
   pipeline::Rng rng(pipeline::SplitSeed(1, "kill/select", 0));
   int killed = 0;
-  for (int k = 0; k < 2; ++k) killed += select(dir + "/run.json", int(ms * (0.1 + 0.8 * rng.Uniform())), &t) == -1;
+  double budget = ms;
+  for (int k = 0; k < 8 && killed < 2; ++k) {
+    const int kill_ms = int(budget * (0.1 + 0.8 * rng.Uniform()));
+    if (select(dir + "/run.json", kill_ms, &t) == -1) {
+      ++killed;
+    } else {  // it finished first: undo it and aim earlier
+      fs::remove(ckpt + ".best.h5");
+      budget = 0.5 * kill_ms;
+    }
+  }
   ASSERT_EQ(select(dir + "/run.json", -1, &t), 0);
   EXPECT_GE(killed, 1);
   EXPECT_TRUE(testing::ReadBytes(ckpt + ".best.h5") == best);
