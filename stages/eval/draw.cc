@@ -3,15 +3,15 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 #include "data/catalog/catalog.h"
 #include "data/store/nav_data.h"
+#include "pipeline/artifact.h"
 #include "pipeline/json_config.h"
+#include "stages/nav/plot.h"
 #include "stages/world/render_context.h"
 #include "stages/world/world_stages.h"
 
@@ -29,18 +29,23 @@ void Label(cv::Mat* img, const std::string& s, cv::Point at, double scale, cv::S
   cv::putText(*img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, c, 1, cv::LINE_AA);
 }
 
-// One panel at x_off of img; with upto ≥ 0 the path only to its upto-th
-// state (a video's frame), and *states_out gets the run's states.
-Status DrawPanel(const std::string& world, const std::string& file, int index, int seed, cv::Mat* img, int x_off,
-                 int upto = -1, std::vector<int>* states_out = nullptr, std::string* scene_out = nullptr) {
-  std::ifstream in(file);
-  if (!in) return Status::NotFound(file + ": cannot open (zsnav evaluate --trajectories FILE)");
-  Json t;
-  try {
-    in >> t;
-  } catch (const std::exception& e) {
-    return Status::DataError(file + ": not JSON: " + e.what());
-  }
+// One evaluated episode of a trajectory file: one seed's run, with its
+// scene's map and state graph (read once; a video draws it many times).
+struct EpisodeView {
+  std::string agent, scene, kind;
+  int index = 0, target = 0, lstar = 0;
+  bool success = false;
+  std::vector<int> states;
+  data::Scene map;
+  data::NavData graph;
+};
+
+pipeline::StatusOr<EpisodeView> LoadEpisode(const std::string& world, const std::string& file, int index, int seed) {
+  if (!pipeline::FileExists(file))
+    return Status::NotFound(file + ": cannot open (zsnav evaluate --trajectories FILE)");
+  auto tj = pipeline::ReadJsonFile(file);
+  if (!tj.ok()) return tj.status();
+  const Json& t = tj.value();
   if (!t.contains("episodes") || !t["episodes"].is_array() || index < 0 || index >= int(t["episodes"].size()))
     return Status::InvalidArgument(file + ": --episode " + std::to_string(index) + ": expected 0.." +
                                    std::to_string(t.contains("episodes") ? int(t["episodes"].size()) - 1 : -1));
@@ -48,29 +53,35 @@ Status DrawPanel(const std::string& world, const std::string& file, int index, i
   if (seed < 0 || seed >= int(e["seeds"].size()))
     return Status::InvalidArgument(file + ": --seed " + std::to_string(seed) + ": the file holds " +
                                    std::to_string(e["seeds"].size()) + " seeds");
-  const std::string scene = e["scene"];
-  const int target = e["target_class"];
+  EpisodeView v;
+  v.agent = t.value("agent", std::string("?"));
+  v.scene = e["scene"], v.kind = e["kind"], v.index = index, v.target = e["target_class"], v.lstar = e["lstar"];
+  v.success = e["seeds"][size_t(seed)]["success"];
+  v.states = e["seeds"][size_t(seed)]["states"].get<std::vector<int>>();
   std::string fp;
-  auto sc = LoadSceneArtifact(world, scene, &fp);
+  auto sc = LoadSceneArtifact(world, v.scene, &fp);
   if (!sc.ok()) return sc.status();
-  auto gf = pipeline::H5File::Open(WorldPaths{world}.graph(scene));
+  auto gf = pipeline::H5File::Open(WorldPaths{world}.graph(v.scene));
   if (!gf.ok()) return gf.status();
   auto nd = data::ReadNavData(gf.value());
   if (!nd.ok()) return nd.status();
-  const data::Scene& s = sc.value();
-  const data::NavData& d = nd.value();
-  std::vector<int> states = e["seeds"][size_t(seed)]["states"].get<std::vector<int>>();
-  for (int st : states)
-    if (st < 0 || st >= d.num_states())
+  v.map = sc.take(), v.graph = nd.take();
+  for (int st : v.states)
+    if (st < 0 || st >= v.graph.num_states())
       return Status::DataError(file + ": episode " + std::to_string(index) + ": state " + std::to_string(st) +
-                               " outside " + scene + "'s " + std::to_string(d.num_states()));
-  if (states.empty()) return Status::DataError(file + ": episode " + std::to_string(index) + ": no state");
-  if (states_out) *states_out = states;
-  if (scene_out) *scene_out = scene;
-  const int steps = int(states.size()) - 1;
-  if (upto >= 0) states.resize(size_t(std::min(upto, steps)) + 1);
+                               " outside " + v.scene + "'s " + std::to_string(v.graph.num_states()));
+  if (v.states.empty()) return Status::DataError(file + ": episode " + std::to_string(index) + ": no state");
+  return v;
+}
+
+// The episode's panel at x_off of img; with upto ≥ 0 the path only to its
+// upto-th state (a video's frame).
+void DrawEpisodePanel(const EpisodeView& v, cv::Mat* img, int x_off, int upto = -1) {
+  const data::Scene& s = v.map;
+  const data::NavData& d = v.graph;
+  const int steps = int(v.states.size()) - 1;
+  const std::vector<int> states(v.states.begin(), v.states.begin() + (upto >= 0 ? std::min(upto, steps) : steps) + 1);
   const bool ended = upto < 0 || upto >= steps;
-  const bool success = e["seeds"][size_t(seed)]["success"];
   const data::Catalog& cat = data::Catalog::Embedded();
   const double bw = s.bounds.x1 - s.bounds.x0, bh = s.bounds.z1 - s.bounds.z0;
   const int H = img->rows;
@@ -83,13 +94,14 @@ Status DrawPanel(const std::string& world, const std::string& file, int index, i
   for (const auto& w : s.walls)
     cv::rectangle(*img, R(w.rect), w.kind == 1 ? cv::Scalar(120, 170, 210) : cv::Scalar(70, 70, 70), cv::FILLED);
   for (const auto& o : s.instances) {
-    const bool is_target = o.class_id == target;
+    const bool is_target = o.class_id == v.target;
     cv::rectangle(*img, R(o.footprint()), is_target ? cv::Scalar(0, 140, 255) : cv::Scalar(165, 165, 165),
                   is_target ? 3 : 1);
     if (is_target) Label(img, cat.cls(o.class_id).name, P(o.footprint().x0, o.footprint().z1) + cv::Point(0, -4), 0.4,
                          cv::Scalar(0, 110, 220));
   }
-  const cv::Scalar path = !ended ? cv::Scalar(160, 100, 30) : success ? cv::Scalar(40, 160, 40) : cv::Scalar(40, 40, 210);
+  const cv::Scalar path =
+      !ended ? cv::Scalar(160, 100, 30) : v.success ? cv::Scalar(40, 160, 40) : cv::Scalar(40, 40, 210);
   std::vector<cv::Point> pts;
   for (int st : states) pts.push_back(P(d.X(st), d.Z(st)));
   cv::polylines(*img, pts, false, path, 2, cv::LINE_AA);
@@ -100,18 +112,16 @@ Status DrawPanel(const std::string& world, const std::string& file, int index, i
   }
   cv::circle(*img, pts.front(), 6, cv::Scalar(200, 90, 20), cv::FILLED);
   cv::circle(*img, pts.back(), 7, cv::Scalar(20, 20, 20), 2);
-  const std::string agent = t.value("agent", std::string("?"));
   char head[256];
   if (ended)
-    std::snprintf(head, sizeof(head), "%s: %s in %d steps (L* %d)", agent.c_str(), success ? "success" : "failure",
-                  steps, int(e["lstar"]));
+    std::snprintf(head, sizeof(head), "%s: %s in %d steps (L* %d)", v.agent.c_str(),
+                  v.success ? "success" : "failure", steps, v.lstar);
   else
-    std::snprintf(head, sizeof(head), "%s: step %d of %d (L* %d)", agent.c_str(), upto, steps, int(e["lstar"]));
+    std::snprintf(head, sizeof(head), "%s: step %d of %d (L* %d)", v.agent.c_str(), upto, steps, v.lstar);
   Label(img, head, {x_off + 20, 22}, 0.55, path);
-  std::snprintf(head, sizeof(head), "episode %d, %s, target %s (%s); start blue, end ringed", index, scene.c_str(),
-                cat.cls(target).name.c_str(), std::string(e["kind"]).c_str());
+  std::snprintf(head, sizeof(head), "episode %d, %s, target %s (%s); start blue, end ringed", v.index,
+                v.scene.c_str(), cat.cls(v.target).name.c_str(), v.kind.c_str());
   Label(img, head, {x_off + 20, 44}, 0.42);
-  return Status::Ok();
 }
 
 }  // namespace
@@ -120,14 +130,13 @@ Status DrawVideo(const DrawOptions& opt) {
   if (opt.trajectories.size() != 1)
     return Status::InvalidArgument("zsnav draw --video: expected one --trajectories file, got " +
                                    std::to_string(opt.trajectories.size()));
-  std::vector<int> states;
-  std::string scene;
-  cv::Mat probe(kPanel + kHeader, kPanel, CV_8UC3, cv::Scalar(255, 255, 255));
-  ZSNAV_RETURN_IF_ERROR(DrawPanel(opt.world, opt.trajectories[0], opt.episode, opt.seed, &probe, 0, 0, &states, &scene));
+  auto ep = LoadEpisode(opt.world, opt.trajectories[0], opt.episode, opt.seed);
+  if (!ep.ok()) return ep.status();
+  const EpisodeView& v = ep.value();
   auto cfg = LoadWorld(opt.world);
   if (!cfg.ok()) return cfg.status();
   const int H = cfg.value().image_height, W = cfg.value().image_width;
-  auto frames = pipeline::H5File::Open(WorldPaths{opt.world}.frames(scene));
+  auto frames = pipeline::H5File::Open(WorldPaths{opt.world}.frames(v.scene));
   if (!frames.ok()) return frames.status();
   // The first-person view scaled to the panel's height, beside the map.
   const int side = kPanel + kHeader, view_w = int(std::lround(double(W) * side / H));
@@ -137,17 +146,17 @@ Status DrawVideo(const DrawOptions& opt) {
   cv::VideoWriter writer(partial, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), opt.fps, size);
   if (!writer.isOpened()) return Status::IoError("cannot open " + partial + " for writing (OpenCV MJPEG)");
   std::vector<uint8_t> rgb(size_t(H) * W * 3);
-  for (size_t t = 0; t < states.size(); ++t) {
+  for (size_t t = 0; t < v.states.size(); ++t) {
     cv::Mat frame(size, CV_8UC3, cv::Scalar(255, 255, 255));
-    ZSNAV_RETURN_IF_ERROR(frames.value().ReadBlock("/rgb", hsize_t(states[t]), pipeline::Dims{1, hsize_t(H), hsize_t(W), 3},
+    ZSNAV_RETURN_IF_ERROR(frames.value().ReadBlock("/rgb", hsize_t(v.states[t]), pipeline::Dims{1, hsize_t(H), hsize_t(W), 3},
                                                    rgb.data()));
     cv::Mat view(H, W, CV_8UC3, rgb.data()), bgr;
     cv::cvtColor(view, bgr, cv::COLOR_RGB2BGR);
     cv::resize(bgr, frame(cv::Rect(0, 0, view_w, side)), cv::Size(view_w, side), 0, 0, cv::INTER_NEAREST);
     cv::Mat map = frame(cv::Rect(view_w, 0, kPanel, side));
-    ZSNAV_RETURN_IF_ERROR(DrawPanel(opt.world, opt.trajectories[0], opt.episode, opt.seed, &map, 0, int(t)));
+    DrawEpisodePanel(v, &map, 0, int(t));
     // The last frame held for a second, so the outcome can be read.
-    for (int k = 0; k < (t + 1 == states.size() ? std::max(1, int(opt.fps)) : 1); ++k) writer.write(frame);
+    for (int k = 0; k < (t + 1 == v.states.size() ? std::max(1, int(opt.fps)) : 1); ++k) writer.write(frame);
   }
   writer.release();
   if (std::rename(partial.c_str(), opt.video.c_str()) != 0) return Status::IoError("cannot rename to " + opt.video);
@@ -162,12 +171,12 @@ Status DrawEpisode(const DrawOptions& opt) {
     return Status::InvalidArgument("zsnav draw: --out PNG or --video AVI expected");
   }
   cv::Mat img(kPanel + kHeader, kPanel * int(opt.trajectories.size()), CV_8UC3, cv::Scalar(255, 255, 255));
-  for (size_t k = 0; k < opt.trajectories.size(); ++k)
-    ZSNAV_RETURN_IF_ERROR(DrawPanel(opt.world, opt.trajectories[k], opt.episode, opt.seed, &img, int(k) * kPanel));
-  const std::string partial = opt.out + ".partial.png";
-  if (!cv::imwrite(partial, img)) return Status::IoError("cannot write " + partial);
-  if (std::rename(partial.c_str(), opt.out.c_str()) != 0) return Status::IoError("cannot rename to " + opt.out);
-  return Status::Ok();
+  for (size_t k = 0; k < opt.trajectories.size(); ++k) {
+    auto ep = LoadEpisode(opt.world, opt.trajectories[k], opt.episode, opt.seed);
+    if (!ep.ok()) return ep.status();
+    DrawEpisodePanel(ep.value(), &img, int(k) * kPanel);
+  }
+  return WriteImage(opt.out, img);
 }
 
 }  // namespace zsnav::stages

@@ -15,6 +15,7 @@
 #include "pipeline/hash.h"
 #include "pipeline/progress.h"
 #include "stages/eval/draw.h"
+#include "stages/nav/curves.h"
 #include "stages/world/world_stages.h"
 
 namespace zsnav::stages {
@@ -115,26 +116,6 @@ std::string ReadText(const std::string& path) {
   std::stringstream s;
   s << in.rdbuf();
   return s.str();
-}
-
-// The last row's value of a CSV column ("" when absent).
-std::string LastCsvValue(const std::string& path, const std::string& column, std::string* first_column) {
-  std::ifstream in(path);
-  std::string header, line, last;
-  if (!std::getline(in, header)) return "";
-  while (std::getline(in, line))
-    if (!line.empty()) last = line;
-  auto split = [](const std::string& s) {
-    std::vector<std::string> v;
-    std::stringstream ss(s);
-    for (std::string x; std::getline(ss, x, ',');) v.push_back(x);
-    return v;
-  };
-  const auto h = split(header), v = split(last);
-  if (first_column) *first_column = v.empty() ? "" : v[0];
-  for (size_t i = 0; i < h.size() && i < v.size(); ++i)
-    if (h[i] == column) return v[i];
-  return "";
 }
 
 Json Machine() {
@@ -332,20 +313,23 @@ pipeline::StatusOr<Json> WriteReport(const ReportOptions& opt, std::string* mark
         times.push_back({{"what", "stage " + stage}, {"seconds", v.value("seconds", 0.0)},
                          {"note", std::to_string(v.value("made", 0)) + " made, " + v.value("finished", "")}});
   }
+  const std::string suffix = ".curves.csv";  // beside each run's checkpoint: its cumulative seconds
   std::vector<std::string> curves;
   for (const std::string& folder : {dir, dir + "/runs"})
     if (fs::is_directory(folder))
-      for (const auto& e : fs::directory_iterator(folder))
-        if (e.path().string().size() > 11 && e.path().string().rfind(".curves.csv") == e.path().string().size() - 11)
+      for (const auto& e : fs::directory_iterator(folder)) {
+        const std::string name = e.path().filename().string();
+        if (name.size() > suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0)
           curves.push_back(e.path().string());
+      }
   std::sort(curves.begin(), curves.end());
   for (const auto& c : curves) {
-    std::string steps;
-    const std::string s = LastCsvValue(c, "seconds", &steps);
-    if (s.empty()) continue;
-    times.push_back({{"what", "train " + fs::path(c).filename().string().substr(0, fs::path(c).filename().string().size() - 11)},
-                     {"seconds", std::stod(s)},
-                     {"note", steps + " steps"}});
+    auto rows = ReadCurves(c);
+    if (!rows.ok() || rows.value().empty()) continue;
+    const std::string name = fs::path(c).filename().string();
+    times.push_back({{"what", "train " + name.substr(0, name.size() - suffix.size())},
+                     {"seconds", rows.value().back().seconds},
+                     {"note", std::to_string(rows.value().back().step) + " steps"}});
   }
   md += "\n## Time\n\n";
   if (times.empty()) {

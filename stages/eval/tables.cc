@@ -241,10 +241,10 @@ pipeline::StatusOr<Json> MakeTable(const TableOptions& opt, std::string* markdow
         const TableRowSpec& row = opt.rows[ri];
         auto f = ReadEval(row.files[k]);
         if (!f.ok() || f.value().checkpoint.empty()) continue;
-        std::string run = f.value().checkpoint;
-        for (const std::string suffix : {".best.h5"})
-          if (run.size() > suffix.size() && run.compare(run.size() - suffix.size(), suffix.size(), suffix) == 0)
-            run.resize(run.size() - suffix.size());
+        std::string run = f.value().checkpoint;  // the run's curves are beside CKPT, not CKPT.best.h5
+        const std::string best = ".best.h5";
+        if (run.size() > best.size() && run.compare(run.size() - best.size(), best.size(), best) == 0)
+          run.resize(run.size() - best.size());
         auto rows = ReadCurves(run + ".curves.csv");
         if (!rows.ok()) continue;  // a run without curves (an imported checkpoint) is left out
         Series s{row.label + (row.files.size() > 1 ? " s" + std::to_string(k + 1) : ""), {}, {}, int(ri), int(k)};

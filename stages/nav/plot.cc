@@ -7,6 +7,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "pipeline/artifact.h"
+
 namespace zsnav::stages {
 
 std::vector<double> Ticks(double lo, double hi, int n, bool integer) {
@@ -98,13 +100,20 @@ void DrawPanel(cv::Mat* img, cv::Rect box, const Panel& p) {
   }
 }
 
+pipeline::Status WriteImage(const std::string& png, const cv::Mat& bgr) {
+  const size_t slash = png.rfind('/');
+  if (slash != std::string::npos && !pipeline::MakeDirs(png.substr(0, slash)))
+    return pipeline::Status::IoError("cannot create " + png.substr(0, slash));
+  const std::string partial = png + ".partial.png";
+  if (!cv::imwrite(partial, bgr)) return pipeline::Status::IoError("cannot write " + partial);
+  if (std::rename(partial.c_str(), png.c_str()) != 0) return pipeline::Status::IoError("cannot rename to " + png);
+  return pipeline::Status::Ok();
+}
+
 pipeline::Status WritePanels(const std::string& png, const std::vector<Panel>& panels, int width, int height) {
   cv::Mat img(std::max(1, int(panels.size())) * height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   for (size_t k = 0; k < panels.size(); ++k) DrawPanel(&img, {0, int(k) * height, width, height}, panels[k]);
-  const std::string partial = png + ".partial.png";
-  if (!cv::imwrite(partial, img)) return pipeline::Status::IoError("cannot write " + partial);
-  if (std::rename(partial.c_str(), png.c_str()) != 0) return pipeline::Status::IoError("cannot rename to " + png);
-  return pipeline::Status::Ok();
+  return WriteImage(png, img);
 }
 
 }  // namespace zsnav::stages

@@ -30,6 +30,9 @@ void DrawPanel(cv::Mat* img, cv::Rect box, const Panel& p);
 // Panels stacked vertically, `height` pixels each, written atomically.
 pipeline::Status WritePanels(const std::string& png, const std::vector<Panel>& panels, int width = 960,
                              int height = 300);
+// A BGR image as PNG, written to a temporary name and renamed (its folder
+// created when missing).
+pipeline::Status WriteImage(const std::string& png, const cv::Mat& bgr);
 // Round tick values covering [lo, hi] (about `n` of them; whole numbers
 // only when `integer`, as epochs are).
 std::vector<double> Ticks(double lo, double hi, int n = 5, bool integer = false);

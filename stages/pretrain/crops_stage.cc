@@ -5,7 +5,6 @@
 #include <cstdio>
 #include <map>
 #include <tuple>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "data/catalog/catalog.h"
@@ -13,6 +12,7 @@
 #include "pipeline/h5.h"
 #include "pipeline/rng.h"
 #include "pipeline/settings_check.h"
+#include "stages/nav/plot.h"
 #include "stages/perception/perception_common.h"
 
 namespace zsnav::stages {
@@ -103,12 +103,7 @@ Status WriteImageSheet(const std::string& path, const std::vector<const uint8_t*
     cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
     bgr.copyTo(sheet(cv::Rect((i % cols) * s, (i / cols) * s, s, s)));
   }
-  const std::string folder = path.substr(0, path.rfind('/'));
-  if (!pipeline::MakeDirs(folder)) return Status::IoError("cannot create " + folder);
-  const std::string partial = path + ".partial.png";
-  if (!cv::imwrite(partial, sheet)) return Status::IoError("cannot write " + partial);
-  if (std::rename(partial.c_str(), path.c_str()) != 0) return Status::IoError("cannot rename " + partial);
-  return Status::Ok();
+  return WriteImage(path, sheet);
 }
 
 Status CutCrops(const std::string& dir, const data::WorldConfig& cfg, const CropsSettings& cs, int split,

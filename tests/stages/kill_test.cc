@@ -13,6 +13,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <functional>
 
 #include "data/world/world_config.h"
 #include "pipeline/rng.h"
@@ -30,14 +31,13 @@ struct StageCase {
   std::string stage, scene, output;  // scene "" for a whole-world stage; output relative to the world
 };
 
-// Runs `zsnav stage ...`; SIGKILLs it after kill_ms (< 0: never). Returns
-// its exit status (-1 when killed) and the elapsed milliseconds.
-int RunStage(const std::string& world, const StageCase& c, bool force, int kill_ms, double* ms) {
+// Runs `zsnav ARGS`; SIGKILLs it after kill_ms (< 0: never). Returns its
+// exit status (-1 when killed) and the elapsed milliseconds.
+int RunZsnav(const std::string& args, int kill_ms, double* ms) {
   const auto t0 = std::chrono::steady_clock::now();
   pid_t pid = fork();
   if (pid == 0) {
-    std::string cmd = "exec " + std::string(ZSNAV_BINARY) + " stage " + c.stage + " --world " + world +
-                      (c.scene.empty() ? "" : " --scene " + c.scene) + (force ? " --force" : "") + " >/dev/null 2>&1";
+    const std::string cmd = "exec " + std::string(ZSNAV_BINARY) + " " + args + " >/dev/null 2>&1";
     execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
     _exit(127);
   }
@@ -49,6 +49,31 @@ int RunStage(const std::string& world, const StageCase& c, bool force, int kill_
   waitpid(pid, &status, 0);
   *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+// Kills `zsnav ARGS` until two kills land, at seeded fractions of `ms` (an
+// uninterrupted run's time); a run that finishes first (the reference ran
+// on a loaded machine) is undone by `undo` and the next kill aimed at half
+// the time. At most eight tries; returns the kills that landed.
+int KillTwice(const std::string& args, double ms, const std::string& tag, const std::function<void()>& undo) {
+  pipeline::Rng rng(pipeline::SplitSeed(1, "kill/" + tag, 0));
+  int killed = 0;
+  for (int k = 0; k < 8 && killed < 2; ++k) {
+    double t = 0;
+    const int kill_ms = int(ms * (0.1 + 0.8 * rng.Uniform()));
+    if (RunZsnav(args, kill_ms, &t) == -1) {
+      ++killed;
+    } else {
+      undo();
+      ms = 0.5 * kill_ms;
+    }
+  }
+  return killed;
+}
+
+std::string StageArgs(const std::string& world, const StageCase& c, bool force) {
+  return "stage " + c.stage + " --world " + world + (c.scene.empty() ? "" : " --scene " + c.scene) +
+         (force ? " --force" : "");
 }
 
 std::vector<StageCase> Cases(const data::WorldConfig& cfg) {
@@ -92,27 +117,14 @@ TEST(KillAnywhere, EveryStageResumesToTheBytesOfAnUninterruptedRun) {
   const std::string run = testing::FreshDir("kill_run") + "/w";
   ASSERT_EQ(std::system(("cp -r '" + src + "' '" + run + "'").c_str()), 0);
   for (const StageCase& c : Cases(cfg)) {
-    double ms = 0;
-    ASSERT_EQ(RunStage(ref, c, true, -1, &ms), 0) << c.stage;
+    double ms = 0, t = 0;
+    ASSERT_EQ(RunZsnav(StageArgs(ref, c, true), -1, &ms), 0) << c.stage;
     const std::string want = testing::ReadBytes(ref + "/" + c.output);
     ASSERT_FALSE(want.empty()) << c.output;
     // The same inputs in the other copy (the previous stages ran there too).
     ASSERT_TRUE(fs::remove(run + "/" + c.output)) << c.output;
-    pipeline::Rng rng(pipeline::SplitSeed(1, "kill/" + c.stage, 0));
-    int killed = 0;
-    double budget = ms;
-    for (int k = 0; k < 8 && killed < 2; ++k) {
-      double t = 0;
-      const int kill_ms = int(budget * (0.1 + 0.8 * rng.Uniform()));
-      if (RunStage(run, c, false, kill_ms, &t) == -1) {
-        ++killed;
-      } else {  // it finished first (the reference ran on a loaded machine): undo it and aim earlier
-        fs::remove(run + "/" + c.output);
-        budget = 0.5 * kill_ms;
-      }
-    }
-    double t = 0;
-    ASSERT_EQ(RunStage(run, c, false, -1, &t), 0) << c.stage;
+    const int killed = KillTwice(StageArgs(run, c, false), ms, c.stage, [&] { fs::remove(run + "/" + c.output); });
+    ASSERT_EQ(RunZsnav(StageArgs(run, c, false), -1, &t), 0) << c.stage;
     EXPECT_TRUE(testing::ReadBytes(run + "/" + c.output) == want)
         << c.stage << ": " << c.output << " differs after " << killed << " kills";
     EXPECT_TRUE(Leftovers(run).empty()) << c.stage << ": " << Leftovers(run).front();
@@ -126,43 +138,18 @@ TEST(KillAnywhere, SelectResumesToTheSameChoice) {
   ZSNAV_SKIP_WITHOUT_OSMESA();
   const std::string dir = testing::FreshDir("kill_select");
   const std::string world = testing::PerceivedTinyWorld(), ckpt = dir + "/b.h5";
-  const std::string bin = std::string(ZSNAV_BINARY);
-  ASSERT_EQ(std::system((bin + " train --world " + world + " --model baseline --steps 60000 --quiet --out " + ckpt +
-                         " >/dev/null 2>&1").c_str()),
+  ASSERT_EQ(std::system((std::string(ZSNAV_BINARY) + " train --world " + world +
+                         " --model baseline --steps 60000 --quiet --out " + ckpt + " >/dev/null 2>&1")
+                            .c_str()),
             0);
-  auto select = [&](const std::string& out, int kill_ms, double* ms) {
-    const auto t0 = std::chrono::steady_clock::now();
-    pid_t pid = fork();
-    if (pid == 0) {
-      const std::string cmd = "exec " + bin + " select --world " + world + " --checkpoints " + ckpt + " --out " + out +
-                              " >/dev/null 2>&1";
-      execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    if (kill_ms >= 0) usleep(useconds_t(kill_ms) * 1000), kill(pid, SIGKILL);
-    int status = 0;
-    waitpid(pid, &status, 0);
-    *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  };
+  const std::string args = "select --world " + world + " --checkpoints " + ckpt + " --out ";
   double ms = 0, t = 0;
-  ASSERT_EQ(select(dir + "/ref.json", -1, &ms), 0);
+  ASSERT_EQ(RunZsnav(args + dir + "/ref.json", -1, &ms), 0);
   const std::string best = testing::ReadBytes(ckpt + ".best.h5"), choice = testing::ReadBytes(dir + "/ref.json");
   ASSERT_FALSE(best.empty());
   ASSERT_TRUE(fs::remove(ckpt + ".best.h5"));
-  pipeline::Rng rng(pipeline::SplitSeed(1, "kill/select", 0));
-  int killed = 0;
-  double budget = ms;
-  for (int k = 0; k < 8 && killed < 2; ++k) {
-    const int kill_ms = int(budget * (0.1 + 0.8 * rng.Uniform()));
-    if (select(dir + "/run.json", kill_ms, &t) == -1) {
-      ++killed;
-    } else {  // it finished first: undo it and aim earlier
-      fs::remove(ckpt + ".best.h5");
-      budget = 0.5 * kill_ms;
-    }
-  }
-  ASSERT_EQ(select(dir + "/run.json", -1, &t), 0);
+  const int killed = KillTwice(args + dir + "/run.json", ms, "select", [&] { fs::remove(ckpt + ".best.h5"); });
+  ASSERT_EQ(RunZsnav(args + dir + "/run.json", -1, &t), 0);
   EXPECT_GE(killed, 1);
   EXPECT_TRUE(testing::ReadBytes(ckpt + ".best.h5") == best);
   EXPECT_EQ(testing::ReadBytes(dir + "/run.json"), choice);
