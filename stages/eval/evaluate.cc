@@ -131,7 +131,7 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data:
     if (!w.ok()) return w.status();
     l.world = w.take();
     data::TrainingEpisodeSampler sampler(&l.world.scenes, {0, 1}, cfg.max_steps_eval,
-                                         pipeline::SplitSeed(cfg.seed, "train-eval", 0), /*min_lstar=*/2);
+                                         pipeline::SplitSeed(cfg.seed, "train-eval", 0), data::SamplerRule{2, 0, 0});
     if (!sampler.ok()) return pipeline::Status::DataError(dir + ": no reachable target in the training scenes");
     std::set<int> types;
     for (const auto& d : l.world.scenes) types.insert(d.room_type);

@@ -116,13 +116,17 @@ models::CheckpointExtras FullState(Shared* sh, const std::vector<std::unique_ptr
 }  // namespace
 
 Json RunJson(const Shared& sh, int workers) {
-  return {{"model", sh.net->name()},
-          {"model_config", sh.net->ConfigJson()},
-          {"envs", sh.s.envs},
-          {"rollout", sh.s.rollout},
-          {"targets", sh.s.targets},
-          {"seed", sh.opt->seed},
-          {"workers", workers}};
+  Json run = {{"model", sh.net->name()},
+              {"model_config", sh.net->ConfigJson()},
+              {"envs", sh.s.envs},
+              {"rollout", sh.s.rollout},
+              {"targets", sh.s.targets},
+              {"seed", sh.opt->seed},
+              {"workers", workers}};
+  // Absent at the defaults, so runs from before these settings resume.
+  const Json ep = sh.s.EpisodeJson();
+  if (!ep.empty()) run["episodes"] = ep;
+  return run;
 }
 
 Status SaveRun(Shared* sh, const std::vector<std::unique_ptr<Worker>>& workers, const Json& run) {

@@ -86,6 +86,10 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   models::AdamOptions ao;
   ao.lr = s.lr;
   sh.adam = std::make_unique<models::SharedAdam<float>>(sh.params, ao);
+  const int limit = s.max_steps > 0 ? s.max_steps : world.max_steps_train;
+  data::SamplerRule rule;
+  rule.max_lstar = s.starts == "within_limit" ? limit : 0;
+  rule.scenes_per_type = s.scenes_per_room_type;
   std::vector<std::unique_ptr<Worker>> workers;
   for (int k = 0; k < opt.workers; ++k) {
     auto w = std::make_unique<Worker>();
@@ -104,7 +108,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
     w->rng = pipeline::Rng(pipeline::SplitSeed(opt.seed, "train-actions", uint64_t(k)));
     if (opt.episodes.empty()) {
       w->sampler = std::make_unique<data::TrainingEpisodeSampler>(
-          &world.scenes, kinds, world.max_steps_train, pipeline::SplitSeed(opt.seed, "train-episodes", uint64_t(k)));
+          &world.scenes, kinds, limit, pipeline::SplitSeed(opt.seed, "train-episodes", uint64_t(k)), rule);
       if (!w->sampler->ok())
         return Status::DataError(world.dir + ": no training scene has a reachable target of kinds '" + s.targets + "'");
     }

@@ -46,6 +46,9 @@ Status TrainSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("log_points", &log_points);
   f.Get("targets", &targets);
   f.Get("gemm", &gemm);
+  f.Get("scenes_per_room_type", &scenes_per_room_type);
+  f.Get("max_steps", &max_steps);
+  f.Get("starts", &starts);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -58,7 +61,16 @@ Json TrainSettings::ToJson() const {
           {"rollout", rollout},   {"lr", lr},
           {"clip", clip},         {"checkpoints", checkpoints},
           {"log_points", log_points}, {"targets", targets},
-          {"gemm", gemm}};
+          {"gemm", gemm},         {"scenes_per_room_type", scenes_per_room_type},
+          {"max_steps", max_steps}, {"starts", starts}};
+}
+
+Json TrainSettings::EpisodeJson() const {
+  Json j = Json::object();
+  if (scenes_per_room_type) j["scenes_per_room_type"] = scenes_per_room_type;
+  if (max_steps) j["max_steps"] = max_steps;
+  if (starts != "reachable") j["starts"] = starts;
+  return j;
 }
 
 bool TrainSettings::Validate(std::string* e) const {
@@ -78,6 +90,12 @@ bool TrainSettings::Validate(std::string* e) const {
   if (targets != "known" && targets != "known+unknown")
     return fail("targets: expected known | known+unknown, got '" + targets + "'");
   if (gemm != "fp32" && gemm != "bf16") return fail("gemm: expected fp32 | bf16, got '" + gemm + "'");
+  if (scenes_per_room_type < 0)
+    return fail("scenes_per_room_type: expected >= 0 (0: all), got " + std::to_string(scenes_per_room_type));
+  if (max_steps < 0 || max_steps > 100000)
+    return fail("max_steps: expected 0..100000 (0: the world's), got " + std::to_string(max_steps));
+  if (starts != "reachable" && starts != "within_limit")
+    return fail("starts: expected reachable | within_limit, got '" + starts + "'");
   return true;
 }
 

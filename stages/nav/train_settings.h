@@ -34,6 +34,15 @@ struct TrainSettings {
   // and its peers) or "known+unknown" (its UOT row, and LWMCM).
   std::string targets = "known";
   std::string gemm = "fp32";  // the large products' precision (NavNet::SetGemm)
+  // The training episodes (data::SamplerRule): the first this many
+  // training scenes of each room type (robothor: apartments), 0 all; the
+  // step limit, 0 the world's max_steps_train; the start states,
+  // "reachable" (any from which the target can be reached) or
+  // "within_limit" (L* at most the step limit, so every episode can
+  // succeed). Recorded in a run only when not the default.
+  int scenes_per_room_type = 0;
+  int max_steps = 0;
+  std::string starts = "reachable";
 
   // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps, lr 3e-4;
   // paper (and imported worlds): 6M episodes ≈ 120M steps, 64
@@ -52,6 +61,8 @@ struct TrainSettings {
   int64_t log_every() const;
   // The kinds `targets` names (data::TargetKind values).
   std::vector<int> kinds() const;
+  // The non-default episode settings above, as recorded in a run.
+  pipeline::Json EpisodeJson() const;
 };
 
 }  // namespace zsnav::stages

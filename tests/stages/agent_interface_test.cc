@@ -217,7 +217,7 @@ TEST_F(AgentInterfaceTest, TrainingSplitEvaluationStartsOutOfView) {
   auto w = LoadNavSplit(world_, 0, false);
   ASSERT_TRUE(w.ok());
   data::TrainingEpisodeSampler training(&w.value().scenes, {0, 1}, 30, 5);
-  data::TrainingEpisodeSampler eval(&w.value().scenes, {0, 1}, 100, 5, /*min_lstar=*/2);
+  data::TrainingEpisodeSampler eval(&w.value().scenes, {0, 1}, 100, 5, data::SamplerRule{2, 0, 0});
   int in_view = 0;
   for (int i = 0; i < 2000; ++i) {
     in_view += training.Next().lstar == 1;

@@ -59,6 +59,13 @@ TEST(TrainSettings, DefaultsAreValidForEveryProfile) {
   EXPECT_FALSE(TrainSettings::ForProfile("tiny", "lwmcm-typo").ok());
 }
 
+TEST(TrainSettings, EpisodeSettingsAreRecordedOnlyWhenSet) {
+  TrainSettings s = TrainSettings::ForProfile("default", "baseline").value();
+  EXPECT_TRUE(s.EpisodeJson().empty());  // runs from before these settings resume
+  ASSERT_TRUE(s.MergeJson(Json{{"scenes_per_room_type", 8}, {"starts", "within_limit"}}, "over.json").ok());
+  EXPECT_EQ(s.EpisodeJson(), (Json{{"scenes_per_room_type", 8}, {"starts", "within_limit"}}));
+}
+
 TEST(TrainSettings, EachBadFieldIsNamedWithItsValueAndRange) {
   const TrainSettings good = TrainSettings::ForProfile("tiny", "baseline").value();
   struct Case {
@@ -75,6 +82,9 @@ TEST(TrainSettings, EachBadFieldIsNamedWithItsValueAndRange) {
       {{{"log_points", 0}}, "log_points: expected >= 1"},
       {{{"targets", "unseen"}}, "targets: expected known | known+unknown, got 'unseen'"},
       {{{"gemm", "fp8"}}, "gemm: expected fp32 | bf16, got 'fp8'"},
+      {{{"scenes_per_room_type", -1}}, "scenes_per_room_type: expected >= 0 (0: all), got -1"},
+      {{{"max_steps", -2}}, "max_steps: expected 0..100000 (0: the world's), got -2"},
+      {{{"starts", "near"}}, "starts: expected reachable | within_limit, got 'near'"},
       {{{"stepz", 3}}, "stepz"},
       {{{"steps", "many"}}, "steps"},
       {{{"model", "sp"}}, "--model"},

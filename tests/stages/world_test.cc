@@ -340,6 +340,33 @@ TEST_F(WorldTest, TrainingEpisodesComeFromAllowedKindsAndAreSeeded) {
   EXPECT_EQ(kinds, (std::set<int>{0, 1}));
 }
 
+TEST_F(WorldTest, SamplerRuleBoundsStartsAndScenes) {
+  std::string dir = testing::TinyWorld("robothor");
+  auto cfg = LoadWorld(dir).value();
+  std::vector<data::NavData> train;
+  for (const auto& spec : data::ListScenes(cfg))
+    if (spec.split == 0) {
+      auto f = pipeline::H5File::Open(WorldPaths{dir}.graph(spec.name));
+      train.push_back(data::ReadNavData(f.value()).take());
+    }
+  ASSERT_GE(train.size(), 2u);
+  data::TrainingEpisodeSampler any(&train, {0}, 30, 7), near(&train, {0}, 6, 7, data::SamplerRule{1, 6, 0}),
+      first(&train, {0}, 30, 7, data::SamplerRule{1, 0, 1});
+  ASSERT_TRUE(near.ok());
+  int far = 0;
+  std::set<int> scenes_any, scenes_first;
+  for (int i = 0; i < 400; ++i) {
+    data::Episode a = any.Next(), n = near.Next(), f = first.Next();
+    far += a.lstar > 6;
+    EXPECT_LE(n.lstar, 6);  // every "within_limit" episode can succeed in its 6 steps
+    EXPECT_EQ(n.max_steps, 6);
+    scenes_any.insert(a.scene), scenes_first.insert(f.scene);
+  }
+  EXPECT_GT(far, 0);  // the default rule draws starts beyond 6 steps in these apartments
+  EXPECT_EQ(scenes_first, std::set<int>{0});
+  EXPECT_EQ(scenes_any.size(), train.size());
+}
+
 // Runs the zsnav binary; returns its exit code, stderr in *err.
 int RunZsnav(const std::string& args, std::string* err) {
   std::string cmd = std::string(ZSNAV_BINARY) + " " + args + " 2>" + ZSNAV_TEST_TMP + "/stderr.txt >/dev/null";
