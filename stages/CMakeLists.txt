@@ -8,6 +8,7 @@ add_library(zsnav_stages STATIC
   eval/draw.cc
   eval/tables.cc
   eval/report.cc
+  eval/world_stats.cc
   nav/agent.cc
   nav/curves.cc
   nav/plot.cc

@@ -20,6 +20,7 @@ const char* const kUsage =
     "  evaluate  SR/SPL of an agent (random, oracle or a trained model) on a world's val or test episodes\n"
     "  draw      a top-down map of an evaluated episode's trajectory (--trajectories from evaluate)\n"
     "  table     a table of evaluations (rows of training seeds): mean ± std, 95% bootstrap CI, the paper's numbers\n"
+    "  stats     a world's splits side by side (rooms, doors, area, objects, L*), training starts, SR by L* and scene\n"
     "  report    WORLD/report/README.md: the paper's claims checked on the tables, figures, artifacts, times\n"
     "  export    ai2thor --world DIR --out OUT: the AI2-THOR offline format (SAVN line)\n"
     "  import    ai2thor --in OUT --out DIR: AI2-THOR offline data into a zsnav world\n"

@@ -12,6 +12,7 @@
 #include "stages/eval/evaluate.h"
 #include "stages/eval/report.h"
 #include "stages/eval/tables.h"
+#include "stages/eval/world_stats.h"
 #include "stages/perception/perception_stages.h"
 #include "stages/pretrain/tfg_eval.h"
 #include "stages/pretrain/uoi_stage.h"
@@ -43,6 +44,30 @@ int CmdEvaluate(int argc, char** argv) {
   std::string md;
   auto r = stages::Evaluate(o, &md);
   if (!r.ok()) return Fail(r.status());
+  std::printf("%s", md.c_str());
+  return 0;
+}
+
+int CmdStats(int argc, char** argv) {
+  po::options_description d("zsnav stats");
+  stages::StatsOptions o;
+  std::string out;
+  d.add_options()("help,h", "show this help")("world", po::value<std::string>(&o.world)->required(), "world folder")(
+      "eval", po::value<std::vector<std::string>>(&o.evals)->multitoken(),
+      "zsnav evaluate --out files of this world: SR by L* bucket and by scene")(
+      "draws", po::value<int>(&o.draws)->default_value(4000), "training episodes drawn per start rule")(
+      "max-steps", po::value<int>(&o.max_steps)->default_value(0), "the training step limit (0: the world's)")(
+      "out", po::value<std::string>(&out), "write the JSON here");
+  po::variables_map vm;
+  int code = 0;
+  if (!Parse(argc, argv, d, &vm, &code)) return code;
+  std::string md;
+  auto j = stages::WorldStats(o, &md);
+  if (!j.ok()) return Fail(j.status());
+  if (!out.empty()) {
+    Status ws = pipeline::WriteFileAtomic(out, j.value().dump(2) + "\n");
+    if (!ws.ok()) return Fail(ws);
+  }
   std::printf("%s", md.c_str());
   return 0;
 }

@@ -8,6 +8,7 @@ int CmdEvaluate(int argc, char** argv);
 int CmdSelect(int argc, char** argv);
 int CmdDraw(int argc, char** argv);
 int CmdTable(int argc, char** argv);
+int CmdStats(int argc, char** argv);
 int CmdReport(int argc, char** argv);
 int CmdEvaluateTfg(int argc, char** argv);
 int CmdEvaluateUoi(int argc, char** argv);

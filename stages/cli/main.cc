@@ -410,6 +410,7 @@ int main(int argc, char** argv) {
   if (cmd == "train") return CmdTrain(argc - 1, argv + 1);
   if (cmd == "select") return CmdSelect(argc - 1, argv + 1);
   if (cmd == "table") return CmdTable(argc - 1, argv + 1);
+  if (cmd == "stats") return CmdStats(argc - 1, argv + 1);
   if (cmd == "draw") return CmdDraw(argc - 1, argv + 1);
   if (cmd == "report") return CmdReport(argc - 1, argv + 1);
   if (cmd == "evaluate-detector") return CmdEvaluateDetector(argc - 1, argv + 1);

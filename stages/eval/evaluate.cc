@@ -174,7 +174,7 @@ pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data:
 }
 
 Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std::vector<MetricRow>& rows,
-               const std::vector<std::vector<EpisodeResult>>& results) {
+               const std::vector<std::vector<EpisodeResult>>& results, const Loaded& l) {
   Json j;
   j["agent"] = opt.agent;
   j["split"] = opt.split;
@@ -193,11 +193,19 @@ Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std:
                          {"sr_std", r.sr_std},
                          {"spl_std", r.spl_std},
                          {"episodes", r.episodes}});
-  // Every episode's outcome, for intervals over episodes (zsnav table):
-  // kind and L* per episode, length and success per seed and episode.
-  Json ep = {{"kind", Json::array()}, {"lstar", Json::array()}, {"length", Json::array()}, {"success", Json::array()}};
+  // Every episode's outcome, for intervals over episodes (zsnav table) and
+  // SR by scene (zsnav stats): kind, L* and scene per episode, length and
+  // success per seed and episode.
+  Json ep = {{"kind", Json::array()},
+             {"lstar", Json::array()},
+             {"scene", Json::array()},
+             {"length", Json::array()},
+             {"success", Json::array()}};
   if (!results.empty())
-    for (const EpisodeResult& e : results[0]) ep["kind"].push_back(e.kind), ep["lstar"].push_back(e.lstar);
+    for (size_t i = 0; i < results[0].size(); ++i) {
+      ep["kind"].push_back(results[0][i].kind), ep["lstar"].push_back(results[0][i].lstar);
+      ep["scene"].push_back(l.world.names[size_t(l.list[i].scene)]);
+    }
   for (const auto& seed : results) {
     Json len = Json::array(), ok = Json::array();
     for (const EpisodeResult& e : seed) len.push_back(e.length), ok.push_back(e.success ? 1 : 0);
@@ -249,7 +257,7 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
   auto results = EvaluateLoaded(l.value(), opt);
   if (!results.ok()) return results.status();
   const std::vector<MetricRow> rows = Aggregate(results.value());
-  Json j = ResultJson(opt, cfg.value(), rows, results.value());
+  Json j = ResultJson(opt, cfg.value(), rows, results.value(), l.value());
   if (!opt.out.empty()) ZSNAV_RETURN_IF_ERROR(pipeline::WriteFileAtomic(opt.out, j.dump(2) + "\n"));
   if (!opt.trajectories.empty()) {
     Json t = {{"world", opt.world}, {"agent", opt.agent}, {"split", opt.split}, {"episodes", Json::array()}};

@@ -18,6 +18,7 @@
 #include "data/world/scene.h"
 #include "pipeline/artifact.h"
 #include "stages/eval/evaluate.h"
+#include "stages/eval/world_stats.h"
 #include "stages/world/render_context.h"
 #include "stages/world/world_stages.h"
 #include "test_paths.h"
@@ -338,6 +339,46 @@ TEST_F(WorldTest, TrainingEpisodesComeFromAllowedKindsAndAreSeeded) {
   }
   EXPECT_EQ(types.size(), 4u);  // the room types take turns
   EXPECT_EQ(kinds, (std::set<int>{0, 1}));
+}
+
+TEST_F(WorldTest, StatsDescribeSplitsAndSrByLstarAndScene) {
+  std::string dir = testing::TinyWorld("robothor");
+  const std::string eval = testing::FreshDir("stats") + "/oracle.json";
+  EvalOptions o;
+  o.world = dir, o.agent = "oracle", o.split = "test", o.seeds = 1, o.out = eval;
+  ASSERT_TRUE(Evaluate(o, nullptr).ok());
+  StatsOptions so;
+  so.world = dir, so.evals = {eval}, so.draws = 300;
+  std::string md;
+  auto st = WorldStats(so, &md);
+  ASSERT_TRUE(st.ok()) << st.status().ToString();
+  const auto cfg = LoadWorld(dir).value();
+  const pipeline::Json& j = st.value();
+  ASSERT_EQ(j["splits"].size(), 3u);
+  EXPECT_EQ(j["splits"][0]["scenes"], cfg.train_scenes);
+  EXPECT_EQ(j["splits"][2]["scenes"], cfg.test_scenes);
+  EXPECT_DOUBLE_EQ(j["splits"][0]["targets"][2].get<double>(), 0.0);  // no unseen class in training
+  EXPECT_GT(j["splits"][2]["rooms"].get<double>(), 1.0);               // apartments
+  EXPECT_DOUBLE_EQ(j["training_starts"]["within_limit"]["over_limit_pct"].get<double>(), 0.0);
+  int episodes = 0;
+  for (const auto& b : j["evals"][0]["by_lstar"]) {
+    EXPECT_DOUBLE_EQ(b["sr"].get<double>(), 100.0) << b.dump();
+    episodes += b["episodes"].get<int>();
+  }
+  int by_scene = 0;
+  for (const auto& s : j["evals"][0]["by_scene"]) {
+    EXPECT_DOUBLE_EQ(s["sr"].get<double>(), 100.0) << s.dump();
+    EXPECT_GT(s["reachable_m2"].get<double>(), 0.0);
+    by_scene += s["episodes"].get<int>();
+  }
+  EXPECT_EQ(episodes, by_scene);
+  EXPECT_GT(episodes, 0);
+  EXPECT_NE(md.find("| test | " + std::to_string(cfg.test_scenes) + " |"), std::string::npos) << md;
+  // An evaluation without scenes (an older file) is refused by field.
+  { std::ofstream(eval) << R"({"episode_results": {"kind": [0], "success": [[1]]}})"; }
+  auto bad = WorldStats(so, nullptr);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("episode_results.scene"), std::string::npos) << bad.status().message();
 }
 
 TEST_F(WorldTest, SamplerRuleBoundsStartsAndScenes) {
