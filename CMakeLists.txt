@@ -8,6 +8,7 @@ option(ZSNAV_SANITIZE_ADDRESS "Build with AddressSanitizer" OFF)
 option(ZSNAV_SANITIZE_UNDEFINED "Build with UndefinedBehaviorSanitizer" OFF)
 option(ZSNAV_NATIVE "Build with -march=native" OFF)
 option(ZSNAV_FUZZ "Build the libFuzzer targets (clang; make fuzz)" OFF)
+option(ZSNAV_PYTHON "Build the Python module (pybind11) into build/python" ON)
 set(ZSNAV_ISA "auto" CACHE STRING "x86-64 instruction set: auto (AVX-512 when this machine has it, else AVX2), avx512, avx2, sse2")
 
 set(CMAKE_CXX_STANDARD 17)
@@ -63,6 +64,16 @@ if(ZSNAV_FUZZ)
   endif()
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
+endif()
+
+if(ZSNAV_PYTHON)
+  # The module links the static libraries into a shared object.
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+  # Debian's interpreter (numpy, h5py), not one first on a user's PATH.
+  if(NOT DEFINED PYTHON_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(PYTHON_EXECUTABLE /usr/bin/python3)
+  endif()
+  find_package(pybind11 2.6 CONFIG REQUIRED)
 endif()
 
 find_package(Threads REQUIRED)

@@ -201,7 +201,7 @@ golden-update: build
 	git status --short tests/golden
 
 asan: deps
-	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Debug -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
+	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Debug -DZSNAV_PYTHON=OFF -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
 	cmake --build build-asan -j$(JOBS) && cd build-asan && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp ctest --output-on-failure -j$(JOBS)
 
 # libFuzzer targets (clang, ASan + UBSan) of the settings and catalog JSON,
@@ -212,7 +212,7 @@ FUZZ_TARGETS ?= config ai2thor h5
 fuzz: deps
 	@command -v clang++ >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq clang >/dev/null; }
 	@cmake -S . -B build-fuzz -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-	  -DZSNAV_FUZZ=ON -DZSNAV_BUILD_TESTS=OFF >/dev/null
+	  -DZSNAV_FUZZ=ON -DZSNAV_BUILD_TESTS=OFF -DZSNAV_PYTHON=OFF >/dev/null
 	@cmake --build build-fuzz -j$(JOBS) --target zsnav $(addprefix fuzz_,$(FUZZ_TARGETS)) >build-fuzz/build.log 2>&1 \
 	  || { tail -n 40 build-fuzz/build.log; exit 1; }
 	@bash scripts/fuzz_corpus.sh build-fuzz

@@ -44,3 +44,9 @@ target_link_libraries(zsnav_stages PUBLIC zsnav_data zsnav_graph zsnav_models zs
 
 add_executable(zsnav cli/main.cc cli/cli_common.cc cli/eval_commands.cc cli/tally.cc)
 target_link_libraries(zsnav PRIVATE zsnav_stages Boost::program_options)
+
+if(ZSNAV_PYTHON)
+  pybind11_add_module(zsnav_py NO_EXTRAS python/module.cc python/artifact_reader.cc)
+  target_link_libraries(zsnav_py PRIVATE zsnav_stages zsnav_hdf5)
+  set_target_properties(zsnav_py PROPERTIES OUTPUT_NAME zsnav LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python)
+endif()

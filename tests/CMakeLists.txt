@@ -60,5 +60,11 @@ zsnav_add_test(stages/lwmcm e2e)
 zsnav_add_test(stages/peers e2e)
 zsnav_add_test(stages/tables e2e)
 add_dependencies(stages_tables_test zsnav)
+if(ZSNAV_PYTHON)
+  zsnav_add_test(stages/python e2e)
+  add_dependencies(stages_python_test zsnav_py)
+  target_compile_definitions(stages_python_test PRIVATE ZSNAV_PYTHON_DIR="${CMAKE_BINARY_DIR}/python"
+                             ZSNAV_PYTHON_EXECUTABLE="${PYTHON_EXECUTABLE}")
+endif()
 zsnav_add_test(stages/kill e2e)
 add_dependencies(stages_kill_test zsnav)  # it kills the binary

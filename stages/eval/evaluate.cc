@@ -106,19 +106,6 @@ std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>
 
 bool IsLearnedAgent(const std::string& agent) { return models::FindNavNet(agent) != nullptr; }
 
-namespace {
-struct Loaded {
-  std::vector<data::Episode> list;  // the split's episodes
-  NavWorld world;
-};
-
-// The episodes of `split` and the scenes they use, perceived (features and
-// buffers loaded) when a learned agent will run. val and test are the
-// episode file's fixed lists; train draws max(episodes_per_room_type, 50)
-// episodes per room type on the training scenes (the training sampler's
-// draws, known and unknown targets, the evaluation step limit, starts with
-// L* >= 2 as in val and test) from a seed of the world: the "SR on its
-// training scenes" of a run.
 pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data::WorldConfig& cfg,
                                              const std::string& split, bool perceive, const std::string& obs,
                                              UoiSource uoi) {
@@ -215,6 +202,8 @@ Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std:
   return j;
 }
 
+namespace {
+
 pipeline::StatusOr<std::unique_ptr<models::Agent>> MakeAgent(const EvalOptions& opt, const NavWorld& w) {
   if (IsLearnedAgent(opt.agent)) {
     if (opt.checkpoint.empty())
@@ -238,12 +227,15 @@ pipeline::StatusOr<std::vector<std::vector<EpisodeResult>>> EvaluateLoaded(const
   if (opt.seeds < 1) return pipeline::Status::InvalidArgument("Evaluate(): --seeds: expected >= 1");
   auto agent = MakeAgent(opt, l.world);
   if (!agent.ok()) return agent.status();
-  std::vector<std::vector<EpisodeResult>> results;
-  for (int s = 0; s < opt.seeds; ++s)
-    results.push_back(RunEpisodes(l.world.scenes, l.list, agent.value().get(), uint64_t(s)));
-  return results;
+  return EvaluateAgent(l, agent.value().get(), opt.seeds);
 }
 }  // namespace
+
+std::vector<std::vector<EpisodeResult>> EvaluateAgent(const Loaded& l, models::Agent* agent, int seeds) {
+  std::vector<std::vector<EpisodeResult>> results;
+  for (int s = 0; s < seeds; ++s) results.push_back(RunEpisodes(l.world.scenes, l.list, agent, uint64_t(s)));
+  return results;
+}
 
 pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown) {
   auto cfg = LoadWorld(opt.world);

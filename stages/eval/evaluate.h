@@ -8,9 +8,11 @@
 #include <vector>
 
 #include "data/store/nav_data.h"
+#include "data/world/world_config.h"
 #include "models/baselines/simple_agents.h"
 #include "pipeline/json_config.h"
 #include "pipeline/status.h"
+#include "stages/nav/nav_world.h"
 
 namespace zsnav::stages {
 
@@ -58,6 +60,24 @@ struct EvalOptions {
   std::string uoi_cls = "uoi";
 };
 
+// A split's episodes and the world they run in.
+struct Loaded {
+  std::vector<data::Episode> list;
+  NavWorld world;
+};
+// The episodes of `split` and the scenes they use, perceived (features and
+// buffers loaded) when `perceive` (a learned agent will run). val and test
+// are the episode file's fixed lists; train draws max(episodes_per_room_type,
+// 50) episodes per room type on the training scenes (the training sampler's
+// draws, known and unknown targets, the evaluation step limit, starts with
+// L* >= 2 as in val and test) from a seed of the world: the "SR on its
+// training scenes" of a run.
+pipeline::StatusOr<Loaded> LoadForEvaluation(const std::string& dir, const data::WorldConfig& cfg,
+                                             const std::string& split, bool perceive, const std::string& obs = "auto",
+                                             UoiSource uoi = UoiSource::kNone);
+// Every seed's results of `agent` on the loaded episodes (RunEpisodes).
+std::vector<std::vector<EpisodeResult>> EvaluateAgent(const Loaded& l, models::Agent* agent, int seeds);
+
 // Loads the world's episodes and graphs, evaluates, writes the JSON
 // (atomically) and returns it; `markdown` receives the printed table.
 pipeline::StatusOr<pipeline::Json> Evaluate(const EvalOptions& opt, std::string* markdown);
@@ -73,5 +93,8 @@ pipeline::StatusOr<pipeline::Json> SelectCheckpoint(const std::string& world, co
                                                     std::string* markdown, const std::string& obs = "auto");
 
 std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>& rows);
+// The result JSON `zsnav evaluate --out` writes (rows, every episode's outcome).
+pipeline::Json ResultJson(const EvalOptions& opt, const data::WorldConfig& cfg, const std::vector<MetricRow>& rows,
+                          const std::vector<std::vector<EpisodeResult>>& results, const Loaded& l);
 
 }  // namespace zsnav::stages
