@@ -200,9 +200,12 @@ golden-update: build
 	ZSNAV_GOLDEN_UPDATE=1 $(BUILD)/bin/render_renderer_test --gtest_filter='*Golden*'
 	git status --short tests/golden
 
+# Every test under ASan + UBSan (a UB report fails its test); -O2, since the
+# e2e tests' trainings at -O0 would take hours on 2 cores.
 asan: deps
-	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Debug -DZSNAV_PYTHON=OFF -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
-	cmake --build build-asan -j$(JOBS) && cd build-asan && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp ctest --output-on-failure -j$(JOBS)
+	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DZSNAV_PYTHON=OFF -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
+	cmake --build build-asan -j$(JOBS) && cd build-asan && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp \
+	  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 ctest --output-on-failure -j$(JOBS)
 
 # libFuzzer targets (clang, ASan + UBSan) of the settings and catalog JSON,
 # the AI2-THOR import and the HDF5 readers, FUZZ_SECONDS each; a crash
