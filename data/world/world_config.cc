@@ -29,7 +29,9 @@ pipeline::StatusOr<WorldConfig> WorldConfig::ForProfile(const std::string& famil
     c.episodes_per_room_type = 8;
     c.perception_scenes = 1, c.perception_views = 48;
   } else if (profile == "default") {
-    c.train_scenes = robo ? 8 : 4, c.val_scenes = robo ? 2 : 2, c.test_scenes = robo ? 3 : 2;
+    // robothor: 40 training apartments, not 8 (test known SR 17.1 -> 21.9,
+    // seed 1; 3 seeds 22.9 ± 2.9 against Random's 4.0; 2026-12-22-robothor.md).
+    c.train_scenes = robo ? 40 : 4, c.val_scenes = robo ? 2 : 2, c.test_scenes = robo ? 3 : 2;
     c.room_min = 3.0, c.room_max = 4.5;
     c.image_width = c.image_height = 96;
     c.min_visible_pixels = 6;
@@ -41,9 +43,11 @@ pipeline::StatusOr<WorldConfig> WorldConfig::ForProfile(const std::string& famil
     // classes with ≥ 50 boxes), backbone and detector on the doubled set;
     // the detector alone on it, over the old backbone, 0.405. 64 per room
     // type gave 0.445 (0.514), within one setting's spread, for twice the
-    // frames (2026-12-18, one run each). robothor's doubled by analogy,
-    // not measured.
-    c.perception_scenes = robo ? 64 : 32, c.perception_views = 300;
+    // frames (2026-12-18, one run each). robothor: 32, since its 40
+    // training apartments' full renders join the perception training set
+    // (detector val mAP@0.5 0.497 against 0.487 with 8 + 64; the pipeline
+    // stays within the hour).
+    c.perception_scenes = 32, c.perception_views = 300;
   } else if (profile == "paper") {
     c.train_scenes = robo ? 60 : 20, c.val_scenes = 5, c.test_scenes = robo ? 10 : 5;
     c.room_min = 3.5, c.room_max = 6.5;
