@@ -48,6 +48,19 @@ int CmdEvaluate(int argc, char** argv) {
   return 0;
 }
 
+namespace {
+// A command's JSON written (atomically) to `out` if given, its Markdown printed.
+int WriteAndPrint(const pipeline::StatusOr<pipeline::Json>& j, const std::string& out, const std::string& md) {
+  if (!j.ok()) return Fail(j.status());
+  if (!out.empty()) {
+    Status ws = pipeline::WriteFileAtomic(out, j.value().dump(2) + "\n");
+    if (!ws.ok()) return Fail(ws);
+  }
+  std::printf("%s", md.c_str());
+  return 0;
+}
+}  // namespace
+
 int CmdStats(int argc, char** argv) {
   po::options_description d("zsnav stats");
   stages::StatsOptions o;
@@ -63,13 +76,7 @@ int CmdStats(int argc, char** argv) {
   if (!Parse(argc, argv, d, &vm, &code)) return code;
   std::string md;
   auto j = stages::WorldStats(o, &md);
-  if (!j.ok()) return Fail(j.status());
-  if (!out.empty()) {
-    Status ws = pipeline::WriteFileAtomic(out, j.value().dump(2) + "\n");
-    if (!ws.ok()) return Fail(ws);
-  }
-  std::printf("%s", md.c_str());
-  return 0;
+  return WriteAndPrint(j, out, md);
 }
 
 int CmdSelect(int argc, char** argv) {
@@ -84,13 +91,7 @@ int CmdSelect(int argc, char** argv) {
   if (!Parse(argc, argv, d, &vm, &code)) return code;
   std::string md;
   auto j = stages::SelectCheckpoint(world, ckpt, &md, obs);
-  if (!j.ok()) return Fail(j.status());
-  if (!out.empty()) {
-    Status ws = pipeline::WriteFileAtomic(out, j.value().dump(2) + "\n");
-    if (!ws.ok()) return Fail(ws);
-  }
-  std::printf("%s", md.c_str());
-  return 0;
+  return WriteAndPrint(j, out, md);
 }
 
 int CmdDraw(int argc, char** argv) {
