@@ -9,6 +9,7 @@ option(ZSNAV_SANITIZE_UNDEFINED "Build with UndefinedBehaviorSanitizer" OFF)
 option(ZSNAV_NATIVE "Build with -march=native" OFF)
 option(ZSNAV_FUZZ "Build the libFuzzer targets (clang; make fuzz)" OFF)
 option(ZSNAV_PYTHON "Build the Python module (pybind11) into build/python" ON)
+option(ZSNAV_MPI "Distributed training under mpirun when MPI is found (Open MPI)" ON)
 set(ZSNAV_ISA "auto" CACHE STRING "x86-64 instruction set: auto (AVX-512 when this machine has it, else AVX2), avx512, avx2, sse2")
 
 set(CMAKE_CXX_STANDARD 17)
@@ -77,6 +78,15 @@ if(ZSNAV_PYTHON)
 endif()
 
 find_package(Threads REQUIRED)
+set(ZSNAV_MPI_FOUND OFF)
+if(ZSNAV_MPI AND NOT ZSNAV_FUZZ)
+  find_package(MPI COMPONENTS C)
+  if(MPI_C_FOUND)
+    set(ZSNAV_MPI_FOUND ON)
+  else()
+    message(STATUS "zsnav: no MPI found; zsnav train runs one rank")
+  endif()
+endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 # OpenBLAS under Eigen: every dense product of float or double goes to its
 # sgemm/dgemm (measured here at the A3C trainer's LSTM shapes, one core:

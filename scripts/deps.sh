@@ -6,7 +6,7 @@ pkgs=(
   libeigen3-dev libopenblas-dev libhdf5-dev hdf5-tools libceres-dev libsuitesparse-dev libgraphblas-dev
   libboost-graph-dev libboost-program-options-dev nlohmann-json3-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-dnn-dev libopencv-videoio-dev
-  libosmesa6-dev libgtest-dev libgmock-dev pybind11-dev python3-dev
+  libosmesa6-dev libgtest-dev libgmock-dev pybind11-dev python3-dev libopenmpi-dev openmpi-bin
   python3 python3-h5py python3-networkx python3-numpy
 )
 missing=()

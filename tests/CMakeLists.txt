@@ -66,5 +66,11 @@ if(ZSNAV_PYTHON)
   target_compile_definitions(stages_python_test PRIVATE ZSNAV_PYTHON_DIR="${CMAKE_BINARY_DIR}/python"
                              ZSNAV_PYTHON_EXECUTABLE="${PYTHON_EXECUTABLE}")
 endif()
+find_program(ZSNAV_MPIRUN NAMES mpirun)
+if(ZSNAV_MPI_FOUND AND ZSNAV_MPIRUN)
+  zsnav_add_test(stages/mpi e2e)
+  add_dependencies(stages_mpi_test zsnav)
+  target_compile_definitions(stages_mpi_test PRIVATE ZSNAV_MPIRUN="${ZSNAV_MPIRUN}")
+endif()
 zsnav_add_test(stages/kill e2e)
 add_dependencies(stages_kill_test zsnav)  # it kills the binary

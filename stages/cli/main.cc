@@ -19,6 +19,7 @@
 #include "stages/pretrain/uoi_buffers_stage.h"
 #include "stages/pretrain/uoi_stage.h"
 #include "models/nav/registry.h"
+#include "pipeline/ranks.h"
 #include "pipeline/json_config.h"
 #include "pipeline/settings_check.h"
 #include "pipeline/progress.h"
@@ -257,9 +258,14 @@ int CmdTrain(int argc, char** argv) {
     return 0;
   }
   if (o.out.empty()) return Fail(Status::InvalidArgument("zsnav train: --out CKPT is required"));
+  // Under mpirun every rank trains; rank 0 writes the files and prints.
+  pipeline::Ranks ranks(&argc, &argv);
+  if (pipeline::Rank() > 0) o.quiet = true;
   stages::TrainReport r;
   Status s = stages::Train(o, &r);
   if (!s.ok()) return Fail(s);
+  if (pipeline::Rank() > 0) return 0;
+  if (pipeline::RankCount() > 1) std::printf("ranks: %d\n", pipeline::RankCount());
   const auto& last = r.curve.empty() ? stages::CurveRow{} : r.curve.back();
   std::printf("trained: %s\nsteps: %lld (this run %lld in %.1f s)\nepisodes: %lld\ngemm: %s\ntrain_steps_per_s: %.0f\n"
               "last window: reward %.3f, SR %.1f%%, length %.1f\npeak_rss_mb: %.0f\n",

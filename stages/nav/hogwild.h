@@ -79,6 +79,14 @@ struct Shared {
   int64_t start_step = 0;
   std::vector<int> kinds;    // target kind of every episode started
   std::vector<int> lengths;  // steps of every episode finished
+  // MPI ranks (pipeline::Ranks): each rank's steps count `ranks` times
+  // towards the run's, so budget, intervals and labels stay the run's;
+  // every `sync_every` steps (and at the end) the ranks average the shared
+  // parameters and count their exact steps and episodes (SyncRanks).
+  int ranks = 1, rank = 0;
+  int64_t sync_every = 0, next_sync = 0;  // under pause_mu
+  int64_t local_episodes = 0;  // this rank's since the start (under stats_mu)
+  int64_t start_episodes = 0;
   std::atomic<bool> stop{false};
   std::mutex err_mu;
   pipeline::Status error;

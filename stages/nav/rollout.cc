@@ -122,6 +122,7 @@ void Rollout(Shared* sh, Worker* w) {
         sh->window.length += w->envs[size_t(n)].steps();
         sh->lengths.push_back(w->envs[size_t(n)].steps());
         sh->episodes += 1;
+        sh->local_episodes += 1;
       }
     }
   }
@@ -181,7 +182,7 @@ void Rollout(Shared* sh, Worker* w) {
   }
   sh->adam->Push(w->params);
   w->steps += int64_t(T) * E, w->updates += 1;
-  sh->steps += int64_t(T) * E;
+  sh->steps += int64_t(T) * E * sh->ranks;
   sh->updates += 1;
   {
     std::lock_guard<std::mutex> g(sh->stats_mu);
@@ -220,7 +221,10 @@ void RunWorker(Shared* sh, Worker* w) {
         sh->next_log = (step / sh->log_every + 1) * sh->log_every;
       }
     }
-    if (sh->checkpoints) {
+    if (sh->ranks > 1) {  // checkpoints fall on syncs
+      std::lock_guard<std::mutex> l(sh->pause_mu);
+      if (step >= sh->next_sync && !sh->pause_requested) sh->pause_requested = true;
+    } else if (sh->checkpoints) {
       std::lock_guard<std::mutex> l(sh->pause_mu);
       if (step >= sh->next_ckpt && !sh->pause_requested) sh->pause_requested = true;
     }

@@ -168,7 +168,8 @@ Status CheckRunPerception(const std::string& out, const NavWorld& world, bool re
   return Status::Ok();
 }
 
-Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_ptr<Worker>>* workers, const Json& run) {
+Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_ptr<Worker>>* workers, const Json& run,
+                 bool workers_too) {
   auto f = pipeline::H5File::Open(path);
   if (!f.ok()) return f.status();
   const pipeline::H5File& h = f.value();
@@ -186,10 +187,11 @@ Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_pt
     const std::string& n = sh->params[i]->name;
     for (const char* k : {"/m", "/v", "/vmax"}) x.buffers["adam/" + n + k] = sh->params[i]->value;
   }
-  for (const auto& w : *workers) {
-    w->state->Export(&x.buffers, Key(w->id, ""));
-    x.buffers[Key(w->id, "returns")] = F::Zero(1, Eigen::Index(w->returns.size()));
-  }
+  if (workers_too)
+    for (const auto& w : *workers) {
+      w->state->Export(&x.buffers, Key(w->id, ""));
+      x.buffers[Key(w->id, "returns")] = F::Zero(1, Eigen::Index(w->returns.size()));
+    }
   ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(h, sh->params, nullptr, &x));
   auto need = [&](const std::string& k) -> pipeline::StatusOr<int64_t> {
     auto it = x.counters.find(k);
@@ -201,7 +203,7 @@ Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_pt
   if (!var##_.ok()) return var##_.status(); \
   const int64_t var = var##_.value();
   ZSNAV_NEED(nworkers, "workers");
-  if (nworkers != int64_t(workers->size()))
+  if (workers_too && nworkers != int64_t(workers->size()))
     return Status::InvalidArgument(path + ": saved by " + std::to_string(nworkers) + " workers, this run has " +
                                    std::to_string(workers->size()) + ". Hint: pass --workers " +
                                    std::to_string(nworkers) + ".");
@@ -219,6 +221,7 @@ Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_pt
   ZSNAV_NEED(episodes, "episodes");
   ZSNAV_NEED(updates, "updates");
   sh->steps = steps, sh->episodes = episodes, sh->updates = updates;
+  if (!workers_too) return Status::Ok();
   for (auto& wp : *workers) {
     Worker& w = *wp;
     ZSNAV_RETURN_IF_ERROR(w.state->Import(x.buffers, Key(w.id, ""), path));

@@ -41,10 +41,12 @@ pipeline::Json RunJson(const Shared& sh, int workers);
 // A snapshot and the latest checkpoint (with every worker's state) at the
 // shared step count.
 pipeline::Status SaveRun(Shared* sh, const std::vector<std::unique_ptr<Worker>>& workers, const pipeline::Json& run);
-// Restores parameters, Adam, counters and workers from `path`; refused
-// (naming both) when it was saved with other options or workers.
+// Restores parameters, Adam, counters and (with workers_too) the workers
+// from `path`; refused (naming both) when it was saved with other options
+// or workers. Without workers_too (MPI ranks other than 0) the workers
+// start fresh.
 pipeline::Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_ptr<Worker>>* workers,
-                           const pipeline::Json& run);
+                           const pipeline::Json& run, bool workers_too = true);
 // Ok when `ckpt` was trained on the world's perception; else refused or,
 // with `restart`, the run's files moved into CKPT.stale-<detector>/.
 pipeline::Status CheckRunPerception(const std::string& ckpt, const NavWorld& world, bool restart, bool quiet);

@@ -8,6 +8,7 @@
 
 #include "models/nav/registry.h"
 #include "pipeline/artifact.h"
+#include "pipeline/ranks.h"
 #include "pipeline/settings_check.h"
 #include "stages/nav/hogwild.h"
 #include "stages/world/world_stages.h"
@@ -25,6 +26,22 @@ int64_t PeakRssKb() {
   while (std::getline(in, line))
     if (line.rfind("VmHWM:", 0) == 0) return std::atoll(line.c_str() + 6);
   return 0;
+}
+
+// Averages the shared parameters over the ranks (local SGD; each rank keeps
+// its own Adam moments) and sets the run's exact steps and episodes from
+// every rank's; returns how many ranks are done. Workers are parked.
+int SyncRanks(Shared* sh, const std::vector<std::unique_ptr<Worker>>& workers, bool done) {
+  for (auto* p : sh->params) {
+    pipeline::SumAll(p->value.data(), size_t(p->value.size()));
+    p->value *= 1.0f / float(sh->ranks);
+  }
+  int64_t local = 0;
+  for (const auto& w : workers) local += w->steps;
+  int64_t c[3] = {local, sh->local_episodes, done ? 1 : 0};
+  pipeline::SumAll(c, 3);
+  sh->steps = sh->start_step + c[0], sh->episodes = sh->start_episodes + c[1];
+  return int(c[2]);
 }
 
 pipeline::StatusOr<TrainSettings> ResolveTrainSettings(const data::WorldConfig& cfg, const TrainOptions& opt) {
@@ -59,9 +76,13 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
                                      ": scene, target or kind not allowed in training");
   }
   const models::NavNetEntry* entry = models::FindNavNet(s.model);
-  // A run of other perception is refused or moved aside (then not resumed).
-  if (!opt.out.empty() && pipeline::FileExists(opt.out))
+  const int rank = pipeline::Rank(), ranks = pipeline::RankCount();
+  // A run of other perception is refused or moved aside (then not resumed);
+  // rank 0 moves it, the others wait for that before they look.
+  if (rank == 0 && !opt.out.empty() && pipeline::FileExists(opt.out))
     ZSNAV_RETURN_IF_ERROR(CheckRunPerception(opt.out, world, opt.restart_stale, opt.quiet));
+  int64_t barrier = 0;
+  pipeline::SumAll(&barrier, 1);
   const bool resume = !opt.out.empty() && pipeline::FileExists(opt.out);
   Shared sh;
   sh.world = &world;
@@ -105,10 +126,12 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
     w->returns.assign(size_t(s.envs), 0.0f);
     w->state = w->net->NewState(s.envs);
     w->rollout = w->net->NewRollout(), w->boot = w->net->NewRollout();
-    w->rng = pipeline::Rng(pipeline::SplitSeed(opt.seed, "train-actions", uint64_t(k)));
+    // Rank 0's workers draw as a run alone does; rank r's from its own ids.
+    const uint64_t wid = uint64_t(k) | (uint64_t(rank) << 32);
+    w->rng = pipeline::Rng(pipeline::SplitSeed(opt.seed, "train-actions", wid));
     if (opt.episodes.empty()) {
       w->sampler = std::make_unique<data::TrainingEpisodeSampler>(
-          &world.scenes, kinds, limit, pipeline::SplitSeed(opt.seed, "train-episodes", uint64_t(k)), rule);
+          &world.scenes, kinds, limit, pipeline::SplitSeed(opt.seed, "train-episodes", wid), rule);
       if (!w->sampler->ok())
         return Status::DataError(world.dir + ": no training scene has a reachable target of kinds '" + s.targets + "'");
     }
@@ -117,8 +140,18 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   const Json run = RunJson(sh, opt.workers);
   std::vector<CurveRow> curve;
   report->start_step = 0;
+  sh.ranks = ranks, sh.rank = rank;
   if (resume) {
-    ZSNAV_RETURN_IF_ERROR(ResumeRun(opt.out, &sh, &workers, run));
+    // Every rank resumes the parameters and Adam; rank 0 also its workers
+    // (a run saved by R ranks resumes with any number).
+    ZSNAV_RETURN_IF_ERROR(ResumeRun(opt.out, &sh, &workers, run, /*workers_too=*/rank == 0));
+    if (rank > 0)  // fresh draws, not the ones this rank made from the start
+      for (auto& w : workers) {
+        const uint64_t wid = uint64_t(w->id) | (uint64_t(rank) << 32) | (uint64_t(sh.steps.load()) << 40);
+        w->rng = pipeline::Rng(pipeline::SplitSeed(opt.seed, "train-actions", wid));
+        if (w->sampler) w->sampler->Restore(data::TrainingEpisodeSampler(&world.scenes, kinds, limit,
+                                            pipeline::SplitSeed(opt.seed, "train-episodes", wid), rule).State());
+      }
     report->start_step = sh.steps.load();
     auto rows = ReadCurves(CurvesCsv(opt.out));
     if (rows.ok())
@@ -129,7 +162,10 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   }
   sh.log_every = std::max<int64_t>(1, opt.log_every.value_or(s.log_every()));
   sh.ckpt_every = std::max<int64_t>(1, opt.checkpoint_every.value_or(s.checkpoint_every()));
-  sh.checkpoints = !opt.out.empty();
+  sh.checkpoints = !opt.out.empty() && rank == 0;  // rank 0 writes every file
+  sh.start_episodes = sh.episodes.load();
+  sh.sync_every = s.sync_every > 0 ? s.sync_every : 8 * int64_t(s.rollout) * s.envs * opt.workers * ranks;
+  sh.next_sync = (sh.steps.load() / sh.sync_every + 1) * sh.sync_every;
   sh.t0 = NowSeconds();
   sh.prior_seconds = curve.empty() ? 0.0 : curve.back().seconds;
   sh.start_step = report->start_step;
@@ -151,20 +187,33 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
     sh.pause_cv.wait(l, [&] { return sh.finished == opt.workers || all_parked(); });
     if (!all_parked()) break;  // every worker finished
     l.unlock();
-    st = SaveRun(&sh, workers, run);
-    if (st.ok()) st = WriteCurves(CurvesCsv(opt.out), CurvesPng(opt.out), curve_now());
-    if (!st.ok()) sh.stop = true;
+    if (ranks > 1) {
+      if (!sh.error.ok()) pipeline::AbortAll(sh.error.ToString());  // the other ranks would wait forever
+      SyncRanks(&sh, workers, false);
+    }
+    if (sh.checkpoints && sh.steps.load() >= sh.next_ckpt) {
+      st = SaveRun(&sh, workers, run);
+      if (st.ok()) st = WriteCurves(CurvesCsv(opt.out), CurvesPng(opt.out), curve_now());
+      if (!st.ok()) sh.stop = true;
+    }
     l.lock();
     sh.next_ckpt = (sh.steps.load() / sh.ckpt_every + 1) * sh.ckpt_every;
+    sh.next_sync = (sh.steps.load() / sh.sync_every + 1) * sh.sync_every;
     sh.pause_requested = false;
     l.unlock();
     sh.pause_cv.notify_all();
   }
   for (auto& t : threads) t.join();
+  if (ranks > 1) {
+    if (!sh.error.ok() || !st.ok()) pipeline::AbortAll((sh.error.ok() ? st : sh.error).ToString());
+    // A rank done keeps matching the others' syncs until every rank is.
+    while (SyncRanks(&sh, workers, true) < ranks) {
+    }
+  }
   if (!sh.error.ok()) return sh.error;
   if (!st.ok()) return st;
   if (sh.steps.load() > report->start_step) CutCurveRow(&sh, sh.steps.load());
-  if (!opt.out.empty()) {
+  if (sh.checkpoints) {
     ZSNAV_RETURN_IF_ERROR(SaveRun(&sh, workers, run));
     ZSNAV_RETURN_IF_ERROR(WriteCurves(CurvesCsv(opt.out), CurvesPng(opt.out), sh.curve));
   }

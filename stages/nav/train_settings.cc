@@ -46,6 +46,7 @@ Status TrainSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("log_points", &log_points);
   f.Get("targets", &targets);
   f.Get("gemm", &gemm);
+  f.Get("sync_every", &sync_every);
   f.Get("scenes_per_room_type", &scenes_per_room_type);
   f.Get("max_steps", &max_steps);
   f.Get("starts", &starts);
@@ -61,7 +62,7 @@ Json TrainSettings::ToJson() const {
           {"rollout", rollout},   {"lr", lr},
           {"clip", clip},         {"checkpoints", checkpoints},
           {"log_points", log_points}, {"targets", targets},
-          {"gemm", gemm},         {"scenes_per_room_type", scenes_per_room_type},
+          {"gemm", gemm},         {"sync_every", sync_every}, {"scenes_per_room_type", scenes_per_room_type},
           {"max_steps", max_steps}, {"starts", starts}};
 }
 
@@ -90,6 +91,7 @@ bool TrainSettings::Validate(std::string* e) const {
   if (targets != "known" && targets != "known+unknown")
     return fail("targets: expected known | known+unknown, got '" + targets + "'");
   if (gemm != "fp32" && gemm != "bf16") return fail("gemm: expected fp32 | bf16, got '" + gemm + "'");
+  if (sync_every < 0) return fail("sync_every: expected >= 0 (0: every 8 updates), got " + std::to_string(sync_every));
   if (scenes_per_room_type < 0)
     return fail("scenes_per_room_type: expected >= 0 (0: all), got " + std::to_string(scenes_per_room_type));
   if (max_steps < 0 || max_steps > 100000)

@@ -40,6 +40,9 @@ struct TrainSettings {
   // "reachable" (any from which the target can be reached) or
   // "within_limit" (L* at most the step limit, so every episode can
   // succeed). Recorded in a run only when not the default.
+  // Under mpirun: run steps between the ranks' parameter averages (0: every
+  // 8 updates of each worker). Not part of a run: a resume may change it.
+  int64_t sync_every = 0;
   int scenes_per_room_type = 0;
   int max_steps = 0;
   std::string starts = "reachable";
