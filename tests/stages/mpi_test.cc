@@ -20,16 +20,25 @@ class MpiTest : public ::testing::Test {
  protected:
   void SetUp() override {
     ZSNAV_SKIP_WITHOUT_OSMESA();
+    // A machine whose launcher cannot start two processes at all is not a
+    // failure of zsnav: skipped, with the launcher's own words.
+    const std::string probe = testing::FreshDir("mpi_probe") + "/probe.log";
+    if (std::system((Mpirun(2) + " /bin/true >" + probe + " 2>&1").c_str()) != 0)
+      GTEST_SKIP() << "mpirun cannot start 2 processes here: " << testing::ReadBytes(probe);
     world_ = testing::PerceivedTinyWorld();
+  }
+  // Root in CI containers; more ranks than cores is fine; no cross-memory
+  // attach (containers forbid the ptrace it needs).
+  static std::string Mpirun(int ranks) {
+    return "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_btl_vader_single_copy_mechanism=none " +
+           std::string(ZSNAV_MPIRUN) + " --oversubscribe -np " + std::to_string(ranks);
   }
   // `zsnav train` on `ranks` ranks (mpirun when > 1); the exit code.
   int Train(int ranks, int workers, const std::string& out, int64_t steps, std::string* log) {
     const std::string file = out + ".log";
     std::string cmd = std::string(ZSNAV_BINARY) + " train --world " + world_ + " --out " + out +
                       " --workers " + std::to_string(workers) + " --steps " + std::to_string(steps);
-    if (ranks > 1)  // root in CI containers; more ranks than cores is fine here
-      cmd = "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 " + std::string(ZSNAV_MPIRUN) +
-            " --oversubscribe -np " + std::to_string(ranks) + " " + cmd;
+    if (ranks > 1) cmd = Mpirun(ranks) + " " + cmd;
     const int rc = std::system((cmd + " >" + file + " 2>&1").c_str());
     *log = testing::ReadBytes(file);
     return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
