@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <type_traits>
 
 #include "pipeline/check.h"
 
@@ -46,29 +47,23 @@ Ranks::~Ranks() {
 
 int Rank() { return rank_; }
 int RankCount() { return count_; }
-bool MpiBuilt() {
+
+namespace {
+template <class T>
+void SumInPlace(T* data, size_t n) {
+  if (count_ == 1) return;
 #ifdef ZSNAV_WITH_MPI
-  return true;
+  const MPI_Datatype type = std::is_same_v<T, float> ? MPI_FLOAT : MPI_INT64_T;
+  ZSNAV_CHECK_EQ(MPI_Allreduce(MPI_IN_PLACE, data, int(n), type, MPI_SUM, MPI_COMM_WORLD), MPI_SUCCESS)
+      << "MPI_Allreduce of " << n << " values";
 #else
-  return false;
+  (void)data, (void)n;
 #endif
 }
+}  // namespace
 
-void SumAll(float* data, size_t n) {
-  if (count_ == 1) return;
-#ifdef ZSNAV_WITH_MPI
-  ZSNAV_CHECK_EQ(MPI_Allreduce(MPI_IN_PLACE, data, int(n), MPI_FLOAT, MPI_SUM, MPI_COMM_WORLD), MPI_SUCCESS)
-      << "MPI_Allreduce of " << n << " floats";
-#endif
-}
-
-void SumAll(int64_t* data, size_t n) {
-  if (count_ == 1) return;
-#ifdef ZSNAV_WITH_MPI
-  ZSNAV_CHECK_EQ(MPI_Allreduce(MPI_IN_PLACE, data, int(n), MPI_INT64_T, MPI_SUM, MPI_COMM_WORLD), MPI_SUCCESS)
-      << "MPI_Allreduce of " << n << " integers";
-#endif
-}
+void SumAll(float* data, size_t n) { SumInPlace(data, n); }
+void SumAll(int64_t* data, size_t n) { SumInPlace(data, n); }
 
 void AbortAll(const std::string& why) {
   std::fprintf(stderr, "zsnav (rank %d of %d): %s\n", rank_, count_, why.c_str());

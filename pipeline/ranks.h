@@ -21,7 +21,6 @@ class Ranks {
 
 int Rank();       // 0 when alone
 int RankCount();  // 1 when alone
-bool MpiBuilt();  // this build has MPI
 
 // In-place sums over every rank (no-ops alone); every rank must call them
 // in the same order.

@@ -111,6 +111,18 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   data::SamplerRule rule;
   rule.max_lstar = s.starts == "within_limit" ? limit : 0;
   rule.scenes_per_type = s.scenes_per_room_type;
+  // A worker's action and episode draws. Rank 0's draw as a run alone
+  // does; rank r's from its own ids, and after a resume (`resumed_at`) from
+  // fresh ones, since only rank 0's draws are in the checkpoint.
+  const auto seed_draws = [&](Worker* w, int64_t resumed_at) {
+    uint64_t root = opt.seed;
+    if (resumed_at > 0) root = pipeline::SplitSeed(root, "train-resumed-rank", uint64_t(resumed_at));
+    const uint64_t wid = uint64_t(w->id) | (uint64_t(rank) << 32);
+    w->rng = pipeline::Rng(pipeline::SplitSeed(root, "train-actions", wid));
+    if (opt.episodes.empty())
+      w->sampler = std::make_unique<data::TrainingEpisodeSampler>(
+          &world.scenes, kinds, limit, pipeline::SplitSeed(root, "train-episodes", wid), rule);
+  };
   std::vector<std::unique_ptr<Worker>> workers;
   for (int k = 0; k < opt.workers; ++k) {
     auto w = std::make_unique<Worker>();
@@ -126,12 +138,8 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
     w->returns.assign(size_t(s.envs), 0.0f);
     w->state = w->net->NewState(s.envs);
     w->rollout = w->net->NewRollout(), w->boot = w->net->NewRollout();
-    // Rank 0's workers draw as a run alone does; rank r's from its own ids.
-    const uint64_t wid = uint64_t(k) | (uint64_t(rank) << 32);
-    w->rng = pipeline::Rng(pipeline::SplitSeed(opt.seed, "train-actions", wid));
-    if (opt.episodes.empty()) {
-      w->sampler = std::make_unique<data::TrainingEpisodeSampler>(
-          &world.scenes, kinds, limit, pipeline::SplitSeed(opt.seed, "train-episodes", wid), rule);
+    seed_draws(w.get(), 0);
+    if (w->sampler) {
       if (!w->sampler->ok())
         return Status::DataError(world.dir + ": no training scene has a reachable target of kinds '" + s.targets + "'");
     }
@@ -145,13 +153,8 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
     // Every rank resumes the parameters and Adam; rank 0 also its workers
     // (a run saved by R ranks resumes with any number).
     ZSNAV_RETURN_IF_ERROR(ResumeRun(opt.out, &sh, &workers, run, /*workers_too=*/rank == 0));
-    if (rank > 0)  // fresh draws, not the ones this rank made from the start
-      for (auto& w : workers) {
-        const uint64_t wid = uint64_t(w->id) | (uint64_t(rank) << 32) | (uint64_t(sh.steps.load()) << 40);
-        w->rng = pipeline::Rng(pipeline::SplitSeed(opt.seed, "train-actions", wid));
-        if (w->sampler) w->sampler->Restore(data::TrainingEpisodeSampler(&world.scenes, kinds, limit,
-                                            pipeline::SplitSeed(opt.seed, "train-episodes", wid), rule).State());
-      }
+    if (rank > 0)
+      for (auto& w : workers) seed_draws(w.get(), sh.steps.load());
     report->start_step = sh.steps.load();
     auto rows = ReadCurves(CurvesCsv(opt.out));
     if (rows.ok())

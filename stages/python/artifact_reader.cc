@@ -96,7 +96,6 @@ py::object ReadValue(hid_t obj, bool attr, const std::string& where) {
 }
 
 struct Visit {
-  hid_t file;
   std::string path;
   py::dict attrs, datasets;
   std::string error;
@@ -147,7 +146,7 @@ py::dict ReadArtifact(const std::string& path) {
     H5Eset_auto2(H5E_DEFAULT, func, client);
     throw std::runtime_error(path + ": cannot open as HDF5 (missing, or not an HDF5 file)");
   }
-  Visit v{f.id, path, {}, {}, ""};
+  Visit v{path, {}, {}, ""};
   herr_t r = H5Ovisit2(f.id, H5_INDEX_NAME, H5_ITER_INC, OnObject, &v, H5O_INFO_BASIC);
   H5Eset_auto2(H5E_DEFAULT, func, client);
   if (!v.error.empty()) throw std::runtime_error(v.error);

@@ -212,7 +212,8 @@ class PyAgent : public models::Agent {
  public:
   PyAgent(py::object policy, ObsBuilder* obs, const Loaded* l) : policy_(std::move(policy)), obs_(obs), l_(l) {}
   void Reset(uint64_t seed) override {
-    ++episode_;  // RunEpisodes resets once per episode, in order
+    // RunEpisodes resets once per episode, in order, for each seed in turn.
+    episode_ = (episode_ + 1) % long(l_->list.size());
     if (py::hasattr(policy_, "reset")) policy_.attr("reset")(seed);
   }
   int Act(const models::AgentInput& in) override {
@@ -221,8 +222,6 @@ class PyAgent : public models::Agent {
     if (a < 0 || a > 5) throw std::invalid_argument("policy: expected an action 0..5, got " + std::to_string(a));
     return a;
   }
-  void Rewind() { episode_ = -1; }
-
  private:
   py::object policy_;
   ObsBuilder* obs_;
@@ -280,21 +279,21 @@ class NavEnv {
   // Every episode of the split, `seeds` times, as `zsnav evaluate` runs them.
   py::object Evaluate(py::object policy, int seeds, const std::string& name, const std::string& out) {
     if (seeds < 1) throw std::invalid_argument("seeds: expected >= 1, got " + std::to_string(seeds));
-    std::vector<std::vector<stages::EpisodeResult>> results;
     stages::EvalOptions o;
     o.world = world_.path(), o.split = split_, o.seeds = seeds, o.agent = name;
+    // A checkpoint runs in C++ (its NetAgent); anything else is called from here.
+    std::unique_ptr<PyAgent> py_agent;
+    models::Agent* agent = nullptr;
     if (py::isinstance<CheckpointPolicy>(policy)) {
       auto* cp = policy.cast<CheckpointPolicy*>();
-      results = stages::EvaluateAgent(*l_, cp->agent(), seeds);
+      agent = cp->agent();
       if (name.empty()) o.agent = cp->model();
     } else {
-      PyAgent agent(policy, obs_.get(), l_.get());
-      for (int s = 0; s < seeds; ++s) {
-        agent.Rewind();
-        results.push_back(stages::RunEpisodes(l_->world.scenes, l_->list, &agent, uint64_t(s)));
-      }
+      py_agent = std::make_unique<PyAgent>(policy, obs_.get(), l_.get());
+      agent = py_agent.get();
       if (name.empty()) o.agent = "python";
     }
+    const auto results = stages::EvaluateAgent(*l_, agent, seeds);
     const Json j = stages::ResultJson(o, world_.config(), stages::Aggregate(results), results, *l_);
     if (!out.empty()) Check(pipeline::WriteFileAtomic(out, j.dump(2) + "\n"));
     return ToPy(j);
