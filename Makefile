@@ -11,15 +11,18 @@ WORLD   ?= worlds/$(FAMILY)-$(PROFILE)-s$(SEED)
 SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 
-.PHONY: table2 table3 table4 table5 supp2 supp3 paper-table pretrain-gt uoi-buffers-gt report fuzz deps build test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
+.PHONY: table2 table3 table4 table5 supp2 supp3 paper-table pretrain-gt uoi-buffers-gt report fuzz deps build bin test test-unit check smoke demo world world-plan perception pretrain bench clean golden-update asan lint format
 
 deps:
 	@bash scripts/deps.sh
 
 # The compiler's output goes to $(BUILD)/build.log; its tail is shown on failure.
-build: deps
+# `build` makes every target (tests, benchmarks, the Python module); the
+# pipeline's targets need only the zsnav binary (`bin`).
+build bin: deps
 	@cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release $(CMAKE_ARGS) >/dev/null
-	@cmake --build $(BUILD) -j$(JOBS) >$(BUILD)/build.log 2>&1 || { tail -n 60 $(BUILD)/build.log; exit 1; }
+	@cmake --build $(BUILD) -j$(JOBS) $(if $(filter bin,$@),--target zsnav) >$(BUILD)/build.log 2>&1 \
+	  || { tail -n 60 $(BUILD)/build.log; exit 1; }
 	@echo "[build] $(BUILD)/bin/zsnav (log: $(BUILD)/build.log)"
 
 test: build
@@ -37,7 +40,7 @@ smoke: build
 # The staged world: `zsnav plan` writes one make target per scene and stage,
 # so `make -j2 world` builds independent scenes in parallel and resumes.
 # SKIP_BUILD=1: use the binary as it is (tests that run make while others run).
-world-plan: $(if $(SKIP_BUILD),,build)
+world-plan: $(if $(SKIP_BUILD),,bin)
 	@$(ZSNAV) plan --family $(FAMILY) --profile $(PROFILE) --seed $(SEED) --out $(WORLD)
 
 # Each stage in turn over all its scenes (make -j over the scenes), with
@@ -190,7 +193,7 @@ report: $(REPORT_TABLES)
 	$(ZSNAV) report --world $(WORLD) $$traj
 	@echo "report: $(WORLD)/report/README.md"
 
-bench: build
+bench: bin
 	$(ZSNAV) bench render --family thor --size 300
 	$(ZSNAV) bench env
 	$(ZSNAV) bench nn
