@@ -204,9 +204,12 @@ golden-update: build
 	git status --short tests/golden
 
 # Every test under ASan + UBSan (a UB report fails its test); -O2, since the
-# e2e tests' trainings at -O0 would take hours on 2 cores.
+# e2e tests' trainings at -O0 would take hours on 2 cores; -g1: line tables
+# are all the reports need, and without variable tracking a unit compiles
+# in 0.53-0.76 of the time (-g).
 asan: deps
-	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DZSNAV_PYTHON=OFF -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
+	cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O2 -g1 -DNDEBUG" \
+	  -DZSNAV_PYTHON=OFF -DZSNAV_SANITIZE_ADDRESS=ON -DZSNAV_SANITIZE_UNDEFINED=ON >/dev/null
 	cmake --build build-asan -j$(JOBS) && cd build-asan && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp \
 	  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 ctest --output-on-failure -j$(JOBS)
 
