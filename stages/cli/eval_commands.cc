@@ -82,15 +82,17 @@ int CmdStats(int argc, char** argv) {
 int CmdSelect(int argc, char** argv) {
   po::options_description d("zsnav select");
   std::string world, ckpt, out, obs;
+  int threads = 2;
   d.add_options()("help,h", "show this help")("world", po::value<std::string>(&world)->required(), "world folder")(
       "checkpoints", po::value<std::string>(&ckpt)->required(), "the run's checkpoint path (zsnav train --out)")(
       "obs", po::value<std::string>(&obs)->default_value("auto"), "observations: auto | memory | stream")(
-      "out", po::value<std::string>(&out), "write the result JSON here");
+      "out", po::value<std::string>(&out), "write the result JSON here")(
+      "threads", po::value<int>(&threads)->default_value(2), "snapshots evaluated at a time");
   po::variables_map vm;
   int code = 0;
   if (!Parse(argc, argv, d, &vm, &code)) return code;
   std::string md;
-  auto j = stages::SelectCheckpoint(world, ckpt, &md, obs);
+  auto j = stages::SelectCheckpoint(world, ckpt, &md, obs, threads);
   return WriteAndPrint(j, out, md);
 }
 

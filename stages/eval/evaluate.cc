@@ -4,7 +4,9 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 #include <set>
+#include <thread>
 
 #include "data/env/episode_sampler.h"
 #include "data/env/offline_env.h"
@@ -275,7 +277,7 @@ pipeline::StatusOr<Json> Evaluate(const EvalOptions& opt, std::string* markdown)
 }
 
 pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::string& ckpt, std::string* markdown,
-                                          const std::string& obs) {
+                                          const std::string& obs, int threads) {
   auto cfg = LoadWorld(world);
   if (!cfg.ok()) return cfg.status();
   const std::vector<std::string> snaps = ListSnapshots(ckpt);
@@ -305,10 +307,25 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
   double best_sr = -1, best_spl = -1;
   std::string best;
   char line[512];
-  for (const auto& path : snaps) {
-    EvalOptions o;
-    o.world = world, o.agent = first.value().model, o.split = "val", o.seeds = 1, o.checkpoint = path;
-    auto results = EvaluateLoaded(l.value(), o);
+  // Snapshots are independent: `threads` of them at a time, each with its own
+  // agent over the shared read-only world; ranked below in the snapshots' order.
+  using Results = pipeline::StatusOr<std::vector<std::vector<EpisodeResult>>>;
+  std::vector<std::optional<Results>> evaluated(snaps.size());
+  auto work = [&](size_t t, size_t T) {
+    for (size_t i = t; i < snaps.size(); i += T) {
+      EvalOptions o;
+      o.world = world, o.agent = first.value().model, o.split = "val", o.seeds = 1, o.checkpoint = snaps[i];
+      evaluated[i].emplace(EvaluateLoaded(l.value(), o));
+    }
+  };
+  const size_t T = std::max<size_t>(1, std::min<size_t>(size_t(std::max(1, threads)), snaps.size()));
+  std::vector<std::thread> pool;
+  for (size_t t = 1; t < T; ++t) pool.emplace_back(work, t, T);
+  work(0, T);
+  for (auto& th : pool) th.join();
+  for (size_t i = 0; i < snaps.size(); ++i) {
+    const std::string& path = snaps[i];
+    const Results& results = *evaluated[i];
     if (!results.ok()) return results.status();
     const std::vector<MetricRow> rows = Aggregate(results.value());
     const MetricRow* all = nullptr;

@@ -88,9 +88,11 @@ pipeline::StatusOr<pipeline::Json> Evaluate(const EvalOptions& opt, std::string*
 // seed; the best by SR then SPL (the SAVN protocol: choose on val, then
 // evaluate that one on test once), copied to CKPT.best.h5. Returns the JSON
 // (checkpoints, ranked_by_kinds, best, best_copy); `markdown` gets the
-// table and the choice.
+// table and the choice. `threads` snapshots are evaluated at a time (the
+// result does not depend on it).
 pipeline::StatusOr<pipeline::Json> SelectCheckpoint(const std::string& world, const std::string& ckpt,
-                                                    std::string* markdown, const std::string& obs = "auto");
+                                                    std::string* markdown, const std::string& obs = "auto",
+                                                    int threads = 2);
 
 std::string MarkdownTable(const std::string& agent, const std::vector<MetricRow>& rows);
 // The result JSON `zsnav evaluate --out` writes (rows, every episode's outcome).

@@ -23,14 +23,15 @@ TfgSettings TfgSettings::ForProfile(const std::string& profile) {
   // images nearest their own real val centroid: composable w 0.3 / 1 / 2
   // 0.097 / 0.104 / 0.083, joint w 1 / 2 / 4 0.160 / 0.208 / 0.299;
   // docs/notebook/2026-12-22-tfg.md). tiny keeps composable, so the stage
-  // tests run both modes.
+  // tests run both modes. default's 2,000 steps: LWMCM's val SR over 3 seeds
+  // 50.10 against 50.55 at 4,000, 9 min less (docs/notebook/2026-12-23-budgets.md).
   if (profile == "paper") {
     s.base = 64, s.mults = {1, 2, 2, 4}, s.emb = 256, s.groups = 16;
     s.steps = 50000, s.batch = 64, s.lr = 2e-4, s.sample_steps = 100, s.images_per_class = 16;
     s.mode = "joint", s.ema = 0.9995, s.guidance = 4.0;
   } else if (profile == "default") {
     s.base = 32, s.mults = {1, 2, 2}, s.emb = 128, s.groups = 8;
-    s.steps = 4000, s.batch = 32, s.lr = 1e-3, s.sample_steps = 50, s.images_per_class = 16;
+    s.steps = 2000, s.batch = 32, s.lr = 1e-3, s.sample_steps = 50, s.images_per_class = 16;
     s.mode = "joint", s.ema = 0.999, s.guidance = 4.0;
   }
   return s;

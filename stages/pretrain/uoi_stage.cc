@@ -10,6 +10,7 @@
 #include "models/checkpoint.h"
 #include "models/nn/losses.h"
 #include "models/nn/optim.h"
+#include "models/nn/parallel.h"
 #include "pipeline/settings_check.h"
 #include "stages/perception/detector_stage.h"
 #include "stages/nav/plot.h"
@@ -40,7 +41,7 @@ Status UoiSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("d_model", &d_model), f.Get("heads", &heads), f.Get("ffn", &ffn), f.Get("layers", &layers);
   f.Get("epochs", &epochs), f.Get("samples_per_epoch", &samples_per_epoch), f.Get("batch", &batch), f.Get("lr", &lr);
   f.Get("classes_per_sample", &classes_per_sample), f.Get("threshold", &threshold), f.Get("val_states", &val_states);
-  f.Get("random_map", &random_map), f.Get("ground_truth_cls", &ground_truth_cls);
+  f.Get("random_map", &random_map), f.Get("ground_truth_cls", &ground_truth_cls), f.Get("threads", &threads);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -59,7 +60,8 @@ Json UoiSettings::TrainJson() const {
           {"epochs", epochs},   {"samples_per_epoch", samples_per_epoch},
           {"batch", batch},     {"lr", lr},
           {"classes_per_sample", classes_per_sample}, {"threshold", threshold},
-          {"val_states", val_states}, {"random_map", random_map}};
+          {"val_states", val_states}, {"random_map", random_map},
+          {"threads", threads}};
 }
 
 bool UoiSettings::Validate(std::string* e) const {
@@ -75,6 +77,7 @@ bool UoiSettings::Validate(std::string* e) const {
   c.Range("classes_per_sample", classes_per_sample, 1, 16);
   c.Open("threshold", threshold, 0.0, 1.0);
   c.Range("val_states", val_states, 1, 1000000);
+  c.Range("threads", threads, 1, 256);
   if (c.ok && (d_model % heads != 0 || d_model % 4 != 0))
     c.Fail("d_model: expected a multiple of 4 and of heads (" + std::to_string(heads) + "), got " +
            std::to_string(d_model));
@@ -194,22 +197,25 @@ std::vector<Pair> MeasuredPairs(const std::vector<SceneMaps>& scenes, const Gene
 }
 
 // CLS probabilities of pairs (one class each, the mean generated map).
-std::vector<float> Score(models::Uoi<float>* u, const std::vector<SceneMaps>& scenes, const GeneratedMaps& g,
-                         const std::vector<Pair>& pairs) {
+// Chunks of 256 pairs, `threads` chunks at a time (the scores do not depend on it).
+std::vector<float> Score(const models::Uoi<float>& u, const std::vector<SceneMaps>& scenes, const GeneratedMaps& g,
+                         const std::vector<Pair>& pairs, int threads) {
   std::vector<float> out(pairs.size());
-  const size_t chunk = 256;
-  models::Mat<float> obs, gen, ft, logit;
-  for (size_t i0 = 0; i0 < pairs.size(); i0 += chunk) {
-    const size_t n = std::min(chunk, pairs.size() - i0);
-    obs.resize(Eigen::Index(n), g.D), gen.resize(Eigen::Index(n), g.D);
-    for (size_t i = 0; i < n; ++i) {
-      const Pair& p = pairs[i0 + i];
-      obs.row(Eigen::Index(i)) = scenes[size_t(p.scene)].maps.row(p.state);
-      gen.row(Eigen::Index(i)) = Eigen::Map<const models::Mat<float>>(g.mean(size_t(p.m)), 1, g.D);
+  const long chunk = 256, chunks = (long(pairs.size()) + chunk - 1) / chunk;
+  models::ParallelChunks(chunks, threads, [&](int, long c0, long c1) {
+    models::Mat<float> obs, gen, ft, logit;
+    for (size_t i0 = size_t(c0 * chunk); i0 < std::min(pairs.size(), size_t(c1 * chunk)); i0 += size_t(chunk)) {
+      const size_t n = std::min(size_t(chunk), pairs.size() - i0);
+      obs.resize(Eigen::Index(n), g.D), gen.resize(Eigen::Index(n), g.D);
+      for (size_t i = 0; i < n; ++i) {
+        const Pair& p = pairs[i0 + i];
+        obs.row(Eigen::Index(i)) = scenes[size_t(p.scene)].maps.row(p.state);
+        gen.row(Eigen::Index(i)) = Eigen::Map<const models::Mat<float>>(g.mean(size_t(p.m)), 1, g.D);
+      }
+      u.Forward(obs, gen, 1, &ft, &logit, nullptr);
+      for (size_t i = 0; i < n; ++i) out[i0 + i] = 1.f / (1.f + std::exp(-logit(Eigen::Index(i), 0)));
     }
-    u->Forward(obs, gen, 1, &ft, &logit, nullptr);
-    for (size_t i = 0; i < n; ++i) out[i0 + i] = 1.f / (1.f + std::exp(-logit(Eigen::Index(i), 0)));
-  }
+  });
   return out;
 }
 
@@ -324,6 +330,14 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "uoi/init", 0));
   models::Uoi<float> u(ModelConfig(us, g, F), &init);
   auto params = models::CollectParams<float>(&u);
+  // Worker copies read the main weights (fast pointers) and keep their own gradients.
+  const int T = std::max(1, std::min(us.threads, us.batch));
+  std::vector<models::Uoi<float>> workers(size_t(T), u);
+  std::vector<std::vector<models::Param<float>*>> wparams;
+  for (auto& wk : workers) {
+    wparams.push_back(models::CollectParams<float>(&wk));
+    for (size_t i = 0; i < params.size(); ++i) wparams.back()[i]->fast = &params[i]->value;
+  }
   models::AdamOptions ao;
   ao.lr = us.lr, ao.eps = 1e-8, ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
@@ -334,7 +348,7 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   int kept_epoch = -1;
   double best = -1;
   const int steps_per_epoch = std::max(1, us.samples_per_epoch / us.batch);
-  models::Mat<float> obs(us.batch, g.D), gm(int64_t(us.batch) * N, g.D), y(us.batch, 1), ft, logit, dlogit;
+  models::Mat<float> obs(us.batch, g.D), gm(int64_t(us.batch) * N, g.D), y(us.batch, 1);
   for (int epoch = 0; epoch < us.epochs; ++epoch) {
     for (int step = 0; step < steps_per_epoch; ++step) {
       pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "uoi/batch", uint64_t(epoch * steps_per_epoch + step)));
@@ -359,18 +373,34 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
         }
         y(b, 0) = positive ? 1.f : 0.f;
       }
-      models::Uoi<float>::Cache c;
-      u.Forward(obs, gm, N, &ft, &logit, &c);
-      const float loss = models::BceWithLogits(logit, y, &dlogit);
+      // Worker t: rows [t·B/T, (t+1)·B/T) of the batch; its loss and gradients
+      // weighted by its share, summed in worker order.
+      std::vector<float> part(static_cast<size_t>(T));
+      models::ParallelChunks(us.batch, T, [&](int t, long b0, long b1) {
+        const Eigen::Index n = b1 - b0;
+        models::Uoi<float>& w = workers[size_t(t)];
+        models::Uoi<float>::Cache c;
+        models::Mat<float> wft, wlogit, wdlogit;
+        w.Forward(obs.middleRows(b0, n), gm.middleRows(b0 * N, n * N), N, &wft, &wlogit, &c);
+        const float share = float(n) / float(us.batch);
+        part[size_t(t)] = models::BceWithLogits(wlogit, models::Mat<float>(y.middleRows(b0, n)), &wdlogit) * share;
+        if (T > 1) wdlogit *= share;
+        models::ZeroGrad<float>(&w);
+        w.Backward(models::Mat<float>(), wdlogit, c, nullptr, nullptr);
+      });
+      float loss = 0;
+      for (float l : part) loss += l;
       if (!std::isfinite(loss)) return Status::DataError("uoi: non-finite loss at epoch " + std::to_string(epoch));
-      models::ZeroGrad<float>(&u);
-      u.Backward(models::Mat<float>(), dlogit, c, nullptr, nullptr);
+      for (size_t i = 0; i < params.size(); ++i) {
+        params[i]->grad = wparams[0][i]->grad;
+        for (int t = 1; t < T; ++t) params[i]->grad += wparams[size_t(t)][i]->grad;
+      }
       ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, epoch * steps_per_epoch + step));
       adam.Step();
       losses.push_back(loss);
       if (opt.progress) opt.progress->Update(int64_t(epoch) * steps_per_epoch + step + 1, int64_t(us.epochs) * steps_per_epoch);
     }
-    const std::vector<float> scores = Score(&u, val, g, measured);
+    const std::vector<float> scores = Score(u, val, g, measured, us.threads);
     const IsrFigures a = KindIsr(measured, scores, g, 1, us.threshold), b = KindIsr(measured, scores, g, 2, us.threshold);
     isr.push_back({double(epoch + 1), a.precision, a.recall, a.ap, b.precision, b.recall, b.ap});
     if (a.ap > best) {  // unknown classes choose the epoch; unseen ones never do
@@ -444,7 +474,7 @@ StatusOr<Json> EvaluateUoi(const std::string& dir, const std::string& split, con
   std::vector<SceneMaps> scenes;
   ZSNAV_RETURN_IF_ERROR(LoadSplit(dir, cfg.value(), si, gen.value().D, &scenes));
   const std::vector<Pair> pairs = MeasuredPairs(scenes, gen.value(), cfg.value(), us.val_states);
-  const std::vector<float> scores = Score(&u, scenes, gen.value(), pairs);
+  const std::vector<float> scores = Score(u, scenes, gen.value(), pairs, us.threads);
   const IsrFigures a = KindIsr(pairs, scores, gen.value(), 1, us.threshold);
   const IsrFigures b = KindIsr(pairs, scores, gen.value(), 2, us.threshold);
   auto row = [](const IsrFigures& x) {

@@ -40,6 +40,7 @@ struct UoiSettings {
   double threshold = 0.5;       // the operating point of precision and recall
   int val_states = 64;          // states per val scene measured after each epoch (a seeded subset)
   bool random_map = true;       // train on one of the K generated maps per sample (else the mean)
+  int threads = 2;              // each takes a share of every batch (1: one thread, the bytes before threads)
   // uoi-buffers: write the ground-truth CLS (an instance of the class is
   // visible) instead of the UOI's (the paper's supplementary "UOI ground
   // truth"); f_t stays the UOI's. Recorded in the buffers' attributes.

@@ -275,6 +275,15 @@ TEST_F(TrainTest, EvaluationIsReproducible) {
   ASSERT_TRUE(sel.ok()) << sel.status().ToString();
   EXPECT_FALSE(sel.value()["best"].get<std::string>().empty());
   EXPECT_EQ(sel.value()["checkpoints"].size(), ListSnapshots(dir + "/b.h5").size());
+  // Snapshots evaluated in parallel, streamed or in memory: the one-thread choice, figure for figure.
+  ASSERT_GE(ListSnapshots(dir + "/b.h5").size(), 2u) << "threads need snapshots to share";
+  for (const char* obs : {"memory", "stream"}) {
+    auto one = SelectCheckpoint(world_, dir + "/b.h5", nullptr, obs, 1),
+         three = SelectCheckpoint(world_, dir + "/b.h5", nullptr, obs, 3);
+    ASSERT_TRUE(one.ok() && three.ok()) << obs;
+    EXPECT_EQ(one.value().dump(), three.value().dump()) << obs;
+    EXPECT_EQ(one.value().dump(), sel.value().dump()) << obs;
+  }
 }
 
 // Streamed observations (read per step from the HDF5 files) are the

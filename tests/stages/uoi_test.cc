@@ -58,6 +58,24 @@ TEST(Uoi, TrainsOnUnknownClassesKeepsTheBestUnknownEpochAndIsDeterministic) {
   force.force = true;
   ASSERT_TRUE(RunUoiStage(dir, cfg, us, force, &skipped).ok());
   EXPECT_EQ(testing::ReadBytes(UoiPath(dir)), bytes);
+  // Two threads (each a share of every batch) train as one does, up to the
+  // float order of the summed shares: the same losses, step for step.
+  {
+    ASSERT_EQ(us.threads, 2);
+    UoiSettings one = us;
+    one.threads = 1;
+    std::vector<float> two_loss, one_loss;
+    ASSERT_TRUE(pipeline::H5File::Open(UoiPath(dir)).take().Read("/loss", &two_loss).ok());
+    ASSERT_TRUE(RunUoiStage(dir, cfg, one, {}, &skipped).ok());
+    EXPECT_FALSE(skipped) << "threads is in uoi.h5's provenance";
+    ASSERT_TRUE(pipeline::H5File::Open(UoiPath(dir)).take().Read("/loss", &one_loss).ok());
+    ASSERT_EQ(one_loss.size(), two_loss.size());
+    ASSERT_GT(one_loss.size(), 4u);
+    for (size_t i = 0; i < one_loss.size(); ++i)
+      EXPECT_NEAR(one_loss[i], two_loss[i], 1e-4 * (1 + std::abs(one_loss[i]))) << "step " << i;
+    ASSERT_TRUE(RunUoiStage(dir, cfg, us, {}, &skipped).ok());
+    EXPECT_EQ(testing::ReadBytes(UoiPath(dir)), bytes);
+  }
 
   // The training pairs: every (state, class) of a training scene whose class
   // is unknown and present; no other class counts.
