@@ -28,9 +28,12 @@ class MpiTest : public ::testing::Test {
     world_ = testing::PerceivedTinyWorld();
   }
   // Root in CI containers; more ranks than cores is fine; no cross-memory
-  // attach (containers forbid the ptrace it needs).
+  // attach (containers forbid the ptrace it needs). Under `make asan` the
+  // ranks unwind slowly, so that Open MPI's own leaks at exit meet their
+  // suppressions (tests/lsan.supp); elsewhere LSAN_OPTIONS is not read.
   static std::string Mpirun(int ranks) {
-    return "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_btl_vader_single_copy_mechanism=none " +
+    return "LSAN_OPTIONS=\"$LSAN_OPTIONS:fast_unwind_on_malloc=0\" OMPI_ALLOW_RUN_AS_ROOT=1 "
+           "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_btl_vader_single_copy_mechanism=none " +
            std::string(ZSNAV_MPIRUN) + " --oversubscribe -np " + std::to_string(ranks);
   }
   // `zsnav train` on `ranks` ranks (mpirun when > 1); the exit code.
