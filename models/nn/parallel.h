@@ -10,6 +10,8 @@
 #include <thread>
 #include <vector>
 
+#include "models/nn/tensor.h"
+
 namespace zsnav::models {
 
 inline int& IntraOpThreadCount() {
@@ -46,5 +48,37 @@ void ParallelChunks(long n, int threads, F&& f) {
   f(0, 0L, n / threads);
   for (auto& th : pool) th.join();
 }
+
+// Data-parallel copies of a network for a batch split between threads: each
+// reads the main parameters' values (fast pointers) and keeps gradients of
+// its own; SumGradients sets the main gradients to their sum, in worker
+// order (so the bytes depend on the count only).
+template <typename Net, typename S = float>
+class GradientWorkers {
+ public:
+  GradientWorkers(const Net& main, const std::vector<Param<S>*>& params, int count)
+      : params_(params), nets_(size_t(std::max(1, count)), main) {
+    for (auto& net : nets_) {
+      worker_params_.push_back(CollectParams<S>(&net));
+      for (size_t i = 0; i < params_.size(); ++i) worker_params_.back()[i]->fast = &params_[i]->value;
+    }
+  }
+  GradientWorkers(const GradientWorkers&) = delete;  // the workers' pointers are into nets_
+  GradientWorkers& operator=(const GradientWorkers&) = delete;
+
+  int size() const { return int(nets_.size()); }
+  Net& operator[](int t) { return nets_[size_t(t)]; }
+  void SumGradients() const {
+    for (size_t i = 0; i < params_.size(); ++i) {
+      params_[i]->grad = worker_params_[0][i]->grad;
+      for (size_t t = 1; t < worker_params_.size(); ++t) params_[i]->grad += worker_params_[t][i]->grad;
+    }
+  }
+
+ private:
+  std::vector<Param<S>*> params_;
+  std::vector<Net> nets_;
+  std::vector<std::vector<Param<S>*>> worker_params_;
+};
 
 }  // namespace zsnav::models

@@ -6,13 +6,13 @@
 #include <filesystem>
 #include <optional>
 #include <set>
-#include <thread>
 
 #include "data/env/episode_sampler.h"
 #include "data/env/offline_env.h"
 #include "pipeline/artifact.h"
 #include "pipeline/rng.h"
 #include "models/nav/registry.h"
+#include "models/nn/parallel.h"
 #include "stages/nav/agent.h"
 #include "stages/nav/nav_world.h"
 #include "stages/nav/train_settings.h"
@@ -309,20 +309,18 @@ pipeline::StatusOr<Json> SelectCheckpoint(const std::string& world, const std::s
   char line[512];
   // Snapshots are independent: `threads` of them at a time, each with its own
   // agent over the shared read-only world; ranked below in the snapshots' order.
+  // Lane t takes snapshots t, t + T, ...: early snapshots fail more episodes,
+  // which run to the step limit, so contiguous chunks would not balance.
   using Results = pipeline::StatusOr<std::vector<std::vector<EpisodeResult>>>;
   std::vector<std::optional<Results>> evaluated(snaps.size());
-  auto work = [&](size_t t, size_t T) {
-    for (size_t i = t; i < snaps.size(); i += T) {
+  const long T = std::max(1L, std::min<long>(threads, long(snaps.size())));
+  models::ParallelChunks(T, int(T), [&](int t, long, long) {
+    for (size_t i = size_t(t); i < snaps.size(); i += size_t(T)) {
       EvalOptions o;
       o.world = world, o.agent = first.value().model, o.split = "val", o.seeds = 1, o.checkpoint = snaps[i];
       evaluated[i].emplace(EvaluateLoaded(l.value(), o));
     }
-  };
-  const size_t T = std::max<size_t>(1, std::min<size_t>(size_t(std::max(1, threads)), snaps.size()));
-  std::vector<std::thread> pool;
-  for (size_t t = 1; t < T; ++t) pool.emplace_back(work, t, T);
-  work(0, T);
-  for (auto& th : pool) th.join();
+  });
   for (size_t i = 0; i < snaps.size(); ++i) {
     const std::string& path = snaps[i];
     const Results& results = *evaluated[i];

@@ -8,6 +8,7 @@
 #include "data/catalog/catalog.h"
 #include "models/checkpoint.h"
 #include "models/nn/optim.h"
+#include "models/nn/parallel.h"
 #include "models/perception/augment.h"
 #include "pipeline/json_config.h"
 #include "pipeline/log.h"
@@ -170,15 +171,9 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "detector/init", 0));
   models::Detector<float> net(ds.net, &init);
   auto params = models::CollectParams<float>(&net);
-  // Worker copies read the main weights (fast pointers) and keep their own
-  // gradients; the batch is split between them in a fixed order.
-  const int T = std::max(1, ds.threads);
-  std::vector<models::Detector<float>> workers(size_t(T), net);
-  std::vector<std::vector<models::Param<float>*>> wparams;
-  for (auto& wk : workers) {
-    wparams.push_back(models::CollectParams<float>(&wk));
-    for (size_t i = 0; i < params.size(); ++i) wparams.back()[i]->fast = &params[i]->value;
-  }
+  // The batch is split between worker copies in a fixed order.
+  models::GradientWorkers<models::Detector<float>> workers(net, params, ds.threads);
+  const int T = workers.size();
   models::AdamOptions ao;
   ao.lr = ds.lr;
   ao.eps = 1e-8;
@@ -256,7 +251,7 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
     std::vector<models::SetLossTerms> terms(size_t(ds.batch));
     // Each worker takes images t, t + T, ... of the batch in one pass.
     auto work = [&](int t) {
-      models::ZeroGrad<float>(&workers[size_t(t)]);
+      models::ZeroGrad<float>(&workers[t]);
       std::vector<const float*> maps;
       std::vector<const std::vector<models::DetTarget>*> targets;
       std::vector<pipeline::Rng> noise;
@@ -267,17 +262,14 @@ Status RunDetectorStage(const std::string& dir, const data::WorldConfig& cfg, De
             pipeline::SplitSeed(cfg.seed, "detector/dn", uint64_t(step) * uint64_t(ds.batch) + uint64_t(b)));
       }
       for (auto& n : noise) noise_ptr.push_back(&n);
-      const auto got = workers[size_t(t)].TrainBatch(maps, targets, lw, ce_norm, nb, noise_ptr);
+      const auto got = workers[t].TrainBatch(maps, targets, lw, ce_norm, nb, noise_ptr);
       for (size_t i = 0; i < got.size(); ++i) terms[size_t(t) + i * size_t(T)] = got[i];
     };
     std::vector<std::thread> pool;
     for (int t = 1; t < T; ++t) pool.emplace_back(work, t);
     work(0);
     for (auto& th : pool) th.join();
-    for (size_t i = 0; i < params.size(); ++i) {
-      params[i]->grad = wparams[0][i]->grad;
-      for (int t = 1; t < T; ++t) params[i]->grad += wparams[size_t(t)][i]->grad;
-    }
+    workers.SumGradients();
     double sce = 0, sl1 = 0, sg = 0;
     double sdn = 0;
     for (const auto& tm : terms) sce += tm.ce, sl1 += tm.l1, sg += tm.giou, sdn += tm.dn;

@@ -330,14 +330,8 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   pipeline::Rng init(pipeline::SplitSeed(cfg.seed, "uoi/init", 0));
   models::Uoi<float> u(ModelConfig(us, g, F), &init);
   auto params = models::CollectParams<float>(&u);
-  // Worker copies read the main weights (fast pointers) and keep their own gradients.
-  const int T = std::max(1, std::min(us.threads, us.batch));
-  std::vector<models::Uoi<float>> workers(size_t(T), u);
-  std::vector<std::vector<models::Param<float>*>> wparams;
-  for (auto& wk : workers) {
-    wparams.push_back(models::CollectParams<float>(&wk));
-    for (size_t i = 0; i < params.size(); ++i) wparams.back()[i]->fast = &params[i]->value;
-  }
+  models::GradientWorkers<models::Uoi<float>> workers(u, params, std::min(us.threads, us.batch));
+  const int T = workers.size();
   models::AdamOptions ao;
   ao.lr = us.lr, ao.eps = 1e-8, ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
@@ -378,23 +372,20 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
       std::vector<float> part(static_cast<size_t>(T));
       models::ParallelChunks(us.batch, T, [&](int t, long b0, long b1) {
         const Eigen::Index n = b1 - b0;
-        models::Uoi<float>& w = workers[size_t(t)];
+        models::Uoi<float>& w = workers[t];
         models::Uoi<float>::Cache c;
         models::Mat<float> wft, wlogit, wdlogit;
         w.Forward(obs.middleRows(b0, n), gm.middleRows(b0 * N, n * N), N, &wft, &wlogit, &c);
-        const float share = float(n) / float(us.batch);
+        const float share = float(n) / float(us.batch);  // exactly 1 on one thread: the bytes before threads
         part[size_t(t)] = models::BceWithLogits(wlogit, models::Mat<float>(y.middleRows(b0, n)), &wdlogit) * share;
-        if (T > 1) wdlogit *= share;
+        wdlogit *= share;
         models::ZeroGrad<float>(&w);
         w.Backward(models::Mat<float>(), wdlogit, c, nullptr, nullptr);
       });
       float loss = 0;
       for (float l : part) loss += l;
       if (!std::isfinite(loss)) return Status::DataError("uoi: non-finite loss at epoch " + std::to_string(epoch));
-      for (size_t i = 0; i < params.size(); ++i) {
-        params[i]->grad = wparams[0][i]->grad;
-        for (int t = 1; t < T; ++t) params[i]->grad += wparams[size_t(t)][i]->grad;
-      }
+      workers.SumGradients();
       ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, epoch * steps_per_epoch + step));
       adam.Step();
       losses.push_back(loss);
