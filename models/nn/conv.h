@@ -106,6 +106,11 @@ void Im2ColRows(const S* img, const ConvShape& s, int y0, int y1, S* cols) {
       }
 }
 
+template <typename S>
+using RowArray = Eigen::Map<Eigen::Array<S, 1, Eigen::Dynamic>>;
+template <typename S>
+using ConstRowArray = Eigen::Map<const Eigen::Array<S, 1, Eigen::Dynamic>>;
+
 // The adjoint of Im2ColRows: accumulates a (K, (y1 - y0) * OW) block of
 // column gradients into the image gradient, segment by segment.
 template <typename S>
@@ -124,7 +129,8 @@ void Col2ImRows(const S* cols, const ConvShape& s, int y0, int y1, S* img) {
           const S* o = row + (y - y0) * ow;
           S* out = img + (c * s.h + iy) * s.w + off;
           if (s.stride == 1) {
-            for (int x = xa; x < xb; ++x) out[x] += o[x];
+            // Eigen's packets: GCC -O2 leaves this loop scalar (its pointers may alias). The same sums, the same bytes.
+            if (xb > xa) RowArray<S>(out + xa, xb - xa) += ConstRowArray<S>(o + xa, xb - xa);
           } else {
             for (int x = xa; x < xb; ++x) out[x * s.stride] += o[x];
           }

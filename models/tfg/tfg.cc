@@ -75,28 +75,48 @@ void Tfg<S>::TrainingCondition(const uint8_t* attrs, pipeline::Rng* rng, S* row)
 }
 
 template <typename S>
-S Tfg<S>::TrainBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double drop, pipeline::Rng* rng) {
+typename Tfg<S>::Batch Tfg<S>::DrawBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double drop,
+                                         pipeline::Rng* rng) const {
   const Eigen::Index N = x0.rows();
   const int A = cfg_.attributes;
-  ZSNAV_CHECK(attrs.size() == size_t(N) * size_t(A)) << "Tfg::TrainBatch(): attributes";
-  std::vector<int> t(static_cast<size_t>(N));
-  std::vector<uint8_t> null(static_cast<size_t>(N));
-  Mat<S> cond(N, A), noise(N, x0.cols()), xt(N, x0.cols()), target(N, x0.cols());
+  ZSNAV_CHECK(attrs.size() == size_t(N) * size_t(A)) << "Tfg::DrawBatch(): attributes";
+  Batch b;
+  b.t.resize(size_t(N)), b.null.resize(size_t(N));
+  b.cond.resize(N, A), b.xt.resize(N, x0.cols()), b.target.resize(N, x0.cols());
+  Mat<S> noise(N, x0.cols());
   for (Eigen::Index n = 0; n < N; ++n) {
-    t[size_t(n)] = int(rng->Below(uint64_t(schedule_.steps())));
-    null[size_t(n)] = rng->Uniform() < drop;
-    TrainingCondition(&attrs[size_t(n) * size_t(A)], rng, cond.row(n).data());
+    b.t[size_t(n)] = int(rng->Below(uint64_t(schedule_.steps())));
+    b.null[size_t(n)] = rng->Uniform() < drop;
+    TrainingCondition(&attrs[size_t(n) * size_t(A)], rng, b.cond.row(n).data());
     for (Eigen::Index k = 0; k < x0.cols(); ++k) noise(n, k) = static_cast<S>(rng->Normal());
-    const S a = S(std::sqrt(schedule_.alpha_bar(t[size_t(n)]))), b = S(std::sqrt(1 - schedule_.alpha_bar(t[size_t(n)])));
-    xt.row(n) = a * x0.row(n) + b * noise.row(n);
-    target.row(n) = cfg_.v_prediction ? Mat<S>(a * noise.row(n) - b * x0.row(n)) : Mat<S>(noise.row(n));
+    const double ab = schedule_.alpha_bar(b.t[size_t(n)]);
+    const S a = S(std::sqrt(ab)), c = S(std::sqrt(1 - ab));
+    b.xt.row(n) = a * x0.row(n) + c * noise.row(n);
+    b.target.row(n) = cfg_.v_prediction ? Mat<S>(a * noise.row(n) - c * x0.row(n)) : Mat<S>(noise.row(n));
   }
+  return b;
+}
+
+template <typename S>
+S Tfg<S>::BatchLoss(const Batch& b, Eigen::Index r0, Eigen::Index n, S weight) {
+  ZSNAV_CHECK(r0 >= 0 && n > 0 && r0 + n <= b.xt.rows()) << "Tfg::BatchLoss(): rows " << r0 << " + " << n;
+  const bool all = r0 == 0 && n == b.xt.rows();  // a whole batch is not copied
+  Mat<S> part[3];
+  const auto rows = [&](const Mat<S>& m, int k) -> const Mat<S>& { return all ? m : (part[k] = m.middleRows(r0, n)); };
+  const std::vector<int> t(b.t.begin() + r0, b.t.begin() + r0 + n);
+  const std::vector<uint8_t> null(b.null.begin() + r0, b.null.begin() + r0 + n);
   Cache c;
   Mat<S> eps, deps;
-  Predict(xt, t, cond, null, &eps, &c);
-  const S loss = DdpmLoss(eps, target, &deps);
+  Predict(rows(b.xt, 0), t, rows(b.cond, 1), null, &eps, &c);
+  const S loss = DdpmLoss(eps, rows(b.target, 2), &deps) * weight;
+  if (weight != S(1)) deps *= weight;
   Backward(deps, c);
   return loss;
+}
+
+template <typename S>
+S Tfg<S>::TrainBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double drop, pipeline::Rng* rng) {
+  return BatchLoss(DrawBatch(x0, attrs, drop, rng), 0, x0.rows(), S(1));
 }
 
 template <typename S>

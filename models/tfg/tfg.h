@@ -67,6 +67,17 @@ class Tfg {
   // condition and the null rows (each with probability `drop`) from rng,
   // accumulates gradients and returns the mean loss (MSE to ε, or to v).
   S TrainBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double drop, pipeline::Rng* rng);
+  // TrainBatch in two halves, so that threads can share a batch: the draws
+  // (in TrainBatch's order), then the loss of rows [r0, r0 + n) times
+  // `weight` with its gradients (weighted the same) accumulated. Weight n/N
+  // on each of a split's parts sums to TrainBatch's loss and gradients.
+  struct Batch {
+    std::vector<int> t;
+    std::vector<uint8_t> null;
+    Mat<S> cond, xt, target;
+  };
+  Batch DrawBatch(const Mat<S>& x0, const std::vector<uint8_t>& attrs, double drop, pipeline::Rng* rng) const;
+  S BatchLoss(const Batch& b, Eigen::Index r0, Eigen::Index n, S weight);
 
   // k images (k, image_size) in [−1, 1] of the class with attribute vector
   // `attrs`: DDIM (η = 0) over `steps` evenly spaced steps, guidance weight

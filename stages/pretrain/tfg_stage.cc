@@ -1,11 +1,13 @@
 #include "stages/pretrain/tfg_stage.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
 #include "data/catalog/catalog.h"
 #include "models/checkpoint.h"
+#include "models/nn/parallel.h"
 #include "pipeline/artifact.h"
 #include "pipeline/settings_check.h"
 #include "stages/perception/backbone_stage.h"
@@ -228,7 +230,9 @@ Status RunTfgStage(const std::string& dir, const data::WorldConfig& cfg, const T
   ao.lr = ts.lr, ao.eps = 1e-8, ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
   models::WeightAverage<float> average(params, ts.ema);
-  models::IntraOpThreads threads(ts.threads);
+  // Each thread a share of every batch (GroupNorm is per image): one thread gives TrainBatch's bytes.
+  models::GradientWorkers<models::Tfg<float>> workers(g, params, std::min(ts.threads, ts.batch));
+  std::vector<float> part(size_t(workers.size()));
   models::Mat<float> x0(ts.batch, 3 * hw);
   std::vector<uint8_t> attrs(size_t(ts.batch) * size_t(A));
   std::vector<float> losses;
@@ -245,8 +249,14 @@ Status RunTfgStage(const std::string& dir, const data::WorldConfig& cfg, const T
       std::copy(&cr.attrs[i * size_t(A)], &cr.attrs[(i + 1) * size_t(A)], &attrs[size_t(b) * size_t(A)]);
     }
     adam.SetLearningRate(step >= int(ts.lr_drop * ts.steps) ? ts.lr / 10 : ts.lr);
-    models::ZeroGrad<float>(&g);
-    const float loss = g.TrainBatch(x0, attrs, ts.drop, &rng);
+    const models::Tfg<float>::Batch batch = g.DrawBatch(x0, attrs, ts.drop, &rng);
+    models::ParallelChunks(ts.batch, workers.size(), [&](int t, long b0, long b1) {
+      models::ZeroGrad<float>(&workers[t]);
+      part[size_t(t)] = workers[t].BatchLoss(batch, b0, b1 - b0, float(b1 - b0) / float(ts.batch));
+    });
+    workers.SumGradients();
+    float loss = 0;
+    for (float l : part) loss += l;
     if (!std::isfinite(loss)) return Status::DataError("tfg: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     adam.Step();
@@ -329,19 +339,27 @@ Status RunTfgGenerateStage(const std::string& dir, const data::WorldConfig& cfg,
   const int D = net.value()->channels() * net.value()->map_side() * net.value()->map_side();
   std::vector<uint8_t> images(M * img_bytes);
   std::vector<float> maps(M * size_t(K) * size_t(D)), mean(M * size_t(D));
-  models::IntraOpThreads threads(ts.threads);
-  for (size_t m = 0; m < M; ++m) {
-    const auto& a = cat.cls(classes[m]).attributes;  // the class's attribute vector, and nothing else of it
-    pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "tfg-generate/" + cat.cls(classes[m]).name, 0));
-    models::Mat<float> x = g.value()->Sample(std::vector<uint8_t>(a.begin(), a.end()), K, ts.sample_steps,
-                                             ts.guidance, &rng);
-    ToRgb(x, S, &images[m * img_bytes]);
-    models::Mat<float> f;
-    CanvasFeatures(net.value().get(), &images[m * img_bytes], size_t(K), S, background, ts.object_fraction, &f);
-    std::copy(f.data(), f.data() + f.size(), &maps[m * size_t(K) * size_t(D)]);
-    Eigen::Map<models::Mat<float>>(&mean[m * size_t(D)], 1, D) = f.colwise().mean();
-    if (opt.progress) opt.progress->Update(int64_t(m + 1), int64_t(M));
-  }
+  // Classes split between threads, each with its own copies (the layers' workspaces are per object); every
+  // class draws from its own seed, so the bytes do not depend on the count.
+  const int T = int(std::min<size_t>(size_t(ts.threads), M));
+  std::vector<models::Tfg<float>> gens(size_t(T), *g.value());
+  std::vector<models::Backbone> nets(size_t(T), *net.value());
+  std::atomic<int64_t> done{0};
+  models::ParallelChunks(long(M), T, [&](int t, long m0, long m1) {
+    for (size_t m = size_t(m0); m < size_t(m1); ++m) {
+      const auto& a = cat.cls(classes[m]).attributes;  // the class's attribute vector, and nothing else of it
+      pipeline::Rng rng(pipeline::SplitSeed(cfg.seed, "tfg-generate/" + cat.cls(classes[m]).name, 0));
+      models::Mat<float> x =
+          gens[size_t(t)].Sample(std::vector<uint8_t>(a.begin(), a.end()), K, ts.sample_steps, ts.guidance, &rng);
+      ToRgb(x, S, &images[m * img_bytes]);
+      models::Mat<float> f;
+      CanvasFeatures(&nets[size_t(t)], &images[m * img_bytes], size_t(K), S, background, ts.object_fraction, &f);
+      std::copy(f.data(), f.data() + f.size(), &maps[m * size_t(K) * size_t(D)]);
+      Eigen::Map<models::Mat<float>>(&mean[m * size_t(D)], 1, D) = f.colwise().mean();
+      ++done;
+      if (t == 0 && opt.progress) opt.progress->Update(done.load(), int64_t(M));  // one thread reports
+    }
+  });
   // The sheets (generated above real val crops, for people), then the artifact.
   CropsSettings cs = CropsFor(cfg);
   cs.side = S, cs.max_per_class = K;

@@ -28,7 +28,8 @@
 
 namespace zsnav::stages {
 
-constexpr int64_t kTfgSchema = 1, kTfgImagesSchema = 1;
+// tfg 2: `threads` split each batch between copies of the network (tfg 1: only its convolutions).
+constexpr int64_t kTfgSchema = 2, kTfgImagesSchema = 1;
 
 struct TfgSettings {
   // The model.

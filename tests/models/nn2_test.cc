@@ -256,6 +256,8 @@ TEST(Conv2d, BandedColumnsEqualWholeImageColumns) {
         Col2ImRows(dpart.data(), s, y0, y1, dbanded.data());
       }
       EXPECT_LT((dbanded - dimg).cwiseAbs().maxCoeff(), 1e-14) << "band " << band;
+      // One band sums in the reference's order: the same bytes.
+      if (band == s.oh()) EXPECT_EQ(dbanded, dimg);
     }
   }
 }

@@ -220,6 +220,35 @@ TEST(GradCheck, TfgNoisePredictionWithNullCondition) {
   EXPECT_GT((e1.row(2) - e2.row(2)).cwiseAbs().maxCoeff(), 1e-6);
 }
 
+// A batch split between threads: parts weighted by their share sum to the
+// whole batch's loss and gradients, from the same draws.
+TEST(Tfg, SplitBatchSumsToTheWholeBatch) {
+  for (TfgConditioning mode : {TfgConditioning::kComposable, TfgConditioning::kJoint}) {
+    pipeline::Rng init(21);
+    Tfg<double> whole(SmallTfg(mode), &init);
+    Tfg<double> split = whole;
+    const M x0 = RandomMat(5, 3 * 64, 22);
+    std::vector<uint8_t> attrs(5 * 5);
+    for (size_t i = 0; i < attrs.size(); ++i) attrs[i] = (i * 7) % 3 == 0;
+    pipeline::Rng r1(23), r2(23);
+    ZeroGrad<double>(&whole);
+    const double loss = whole.TrainBatch(x0, attrs, 0.4, &r1);
+    const Tfg<double>::Batch b = split.DrawBatch(x0, attrs, 0.4, &r2);
+    ZeroGrad<double>(&split);
+    const double parts = split.BatchLoss(b, 0, 2, 2.0 / 5) + split.BatchLoss(b, 2, 3, 3.0 / 5);
+    EXPECT_NEAR(parts, loss, 1e-12 * loss);
+    EXPECT_EQ(r1.Below(1u << 30), r2.Below(1u << 30)) << "the same draws";
+    auto pw = CollectParams<double>(&whole), ps = CollectParams<double>(&split);
+    ASSERT_EQ(pw.size(), ps.size());
+    double largest = 0;
+    for (size_t i = 0; i < pw.size(); ++i) {
+      largest = std::max(largest, pw[i]->grad.cwiseAbs().maxCoeff());
+      EXPECT_LT((pw[i]->grad - ps[i]->grad).cwiseAbs().maxCoeff(), 1e-12) << pw[i]->name;
+    }
+    EXPECT_GT(largest, 1e-6);
+  }
+}
+
 TEST(WeightAverage, FollowsItsWarmedUpDecay) {
   Param<double> a, b;
   a.Init("a", 1, 2), b.Init("b", 2, 1);

@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdlib>
 
 #include "data/catalog/catalog.h"
@@ -56,6 +57,30 @@ TEST(Tfg, TrainsOnKnownCropsGeneratesFromAttributesAloneAndIsDeterministic) {
   ASSERT_TRUE(RunTfgGenerateStage(dir, cfg, ts, force, &skipped).ok());
   EXPECT_EQ(testing::ReadBytes(TfgPath(dir)), tfg1);
   EXPECT_EQ(testing::ReadBytes(TfgImagesPath(dir)), images1);
+  // Two threads (the profile's; each a share of every batch) train as one
+  // does up to the float order of the summed shares: the same losses, step
+  // for step. Generation splits the classes: the same bytes on one thread.
+  {
+    ASSERT_EQ(ts.threads, 2);
+    TfgSettings one = ts;
+    one.threads = 1;
+    std::vector<float> two_loss, one_loss;
+    ASSERT_TRUE(pipeline::H5File::Open(TfgPath(dir)).take().Read("/loss", &two_loss).ok());
+    ASSERT_TRUE(RunTfgStage(dir, cfg, one, {}, &skipped).ok());
+    EXPECT_FALSE(skipped) << "threads is in tfg.h5's provenance";
+    ASSERT_TRUE(pipeline::H5File::Open(TfgPath(dir)).take().Read("/loss", &one_loss).ok());
+    ASSERT_EQ(one_loss.size(), two_loss.size());
+    for (size_t i = 0; i < one_loss.size(); ++i)
+      EXPECT_NEAR(one_loss[i], two_loss[i], 1e-4 * (1 + std::abs(one_loss[i]))) << "step " << i;
+    ASSERT_TRUE(RunTfgGenerateStage(dir, cfg, one, force, &skipped).ok());
+    const std::string one_images = testing::ReadBytes(TfgImagesPath(dir));
+    ASSERT_TRUE(RunTfgGenerateStage(dir, cfg, ts, force, &skipped).ok());
+    EXPECT_EQ(testing::ReadBytes(TfgImagesPath(dir)), one_images);
+    ASSERT_TRUE(RunTfgStage(dir, cfg, ts, {}, &skipped).ok());
+    ASSERT_TRUE(RunTfgGenerateStage(dir, cfg, ts, force, &skipped).ok());
+    EXPECT_EQ(testing::ReadBytes(TfgPath(dir)), tfg1);
+    EXPECT_EQ(testing::ReadBytes(TfgImagesPath(dir)), images1);
+  }
   // A generation setting regenerates without retraining.
   TfgSettings more = ts;
   more.images_per_class = 3;
