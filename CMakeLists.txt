@@ -10,6 +10,7 @@ option(ZSNAV_NATIVE "Build with -march=native" OFF)
 option(ZSNAV_FUZZ "Build the libFuzzer targets (clang; make fuzz)" OFF)
 option(ZSNAV_PYTHON "Build the Python module (pybind11) into build/python" ON)
 option(ZSNAV_MPI "Distributed training under mpirun when MPI is found (Open MPI)" ON)
+option(ZSNAV_UNITY "Compile the libraries' sources 8 to a unit (CPU of the zsnav target 350 against 598 s; OFF for faster one-file rebuilds)" ON)
 set(ZSNAV_ISA "auto" CACHE STRING "x86-64 instruction set: auto (AVX-512 when this machine has it, else AVX2), avx512, avx2, sse2")
 
 set(CMAKE_CXX_STANDARD 17)
@@ -134,12 +135,15 @@ target_include_directories(zsnav_hdf5 SYSTEM INTERFACE ${HDF5_C_INCLUDE_DIRS} ${
 target_link_libraries(zsnav_hdf5 INTERFACE ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES})
 target_compile_definitions(zsnav_hdf5 INTERFACE ${HDF5_DEFINITIONS})
 
+# Most of a unit's compile time is the same Eigen instantiations: batches share them.
+set(CMAKE_UNITY_BUILD ${ZSNAV_UNITY})
 add_subdirectory(pipeline)
 add_subdirectory(graph)
 add_subdirectory(data)
 add_subdirectory(models)
 add_subdirectory(stages)
 
+set(CMAKE_UNITY_BUILD OFF)  # one source per test binary
 if(ZSNAV_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

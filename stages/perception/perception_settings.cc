@@ -28,7 +28,9 @@ BackboneSettings BackboneSettings::ForProfile(const std::string& profile) {
   } else if (profile == "default") {
     // The 96² frames as they are, no max-pool (6×6 maps), cell heads on the
     // map and on layer3; why each setting: docs/notebook/2026-12-17-perception.md.
-    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 9600, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true,
+    // 8,000 steps: the Baseline's val SR over 3 seeds 51.69 against 51.98 at
+    // 9,600, 2 min less (docs/notebook/2026-12-23-demo-speed.md).
+    s.input = 96, s.width = 16, s.stem_pool = false, s.steps = 8000, s.batch = 16, s.lr_drop = 0.75, s.cell_head = true,
     s.flip = true, s.fine_cell_head = true, s.weight_decay = 0.05;
   } else {  // tiny: 60 steps, too few to anneal; with the cell head the tiny detector found nothing
     s.input = 64, s.width = 8, s.steps = 60, s.batch = 8;

@@ -257,7 +257,9 @@ TEST(Conv2d, BandedColumnsEqualWholeImageColumns) {
       }
       EXPECT_LT((dbanded - dimg).cwiseAbs().maxCoeff(), 1e-14) << "band " << band;
       // One band sums in the reference's order: the same bytes.
-      if (band == s.oh()) EXPECT_EQ(dbanded, dimg);
+      if (band == s.oh()) {
+        EXPECT_EQ(dbanded, dimg);
+      }
     }
   }
 }

@@ -23,7 +23,7 @@ TEST(PerceptionSettings, DefaultsAreValidForEveryProfile) {
     EXPECT_TRUE(BackboneSettings::ForProfile(profile).Validate(&err)) << profile << ": " << err;
     EXPECT_TRUE(DetectorSettings::ForProfile(profile).Validate(&err)) << profile << ": " << err;
   }
-  EXPECT_EQ(BackboneFor(World("default")).steps, 9600);
+  EXPECT_EQ(BackboneFor(World("default")).steps, 8000);
   EXPECT_EQ(BackboneFor(World("tiny")).input, 64);
   EXPECT_EQ(DetectorFor(World("default")).steps, 32000);
   EXPECT_EQ(DetectorFor(World("default")).net.fine_layers, 2);
