@@ -10,7 +10,7 @@ option(ZSNAV_NATIVE "Build with -march=native" OFF)
 option(ZSNAV_FUZZ "Build the libFuzzer targets (clang; make fuzz)" OFF)
 option(ZSNAV_PYTHON "Build the Python module (pybind11) into build/python" ON)
 option(ZSNAV_MPI "Distributed training under mpirun when MPI is found (Open MPI)" ON)
-option(ZSNAV_UNITY "Compile the libraries' sources 8 to a unit (CPU of the zsnav target 350 against 598 s; OFF for faster one-file rebuilds)" ON)
+option(ZSNAV_UNITY "Compile the libraries' sources 8 to a unit (CPU of the zsnav target 372 against 598 s; OFF for faster one-file rebuilds)" ON)
 set(ZSNAV_ISA "auto" CACHE STRING "x86-64 instruction set: auto (AVX-512 when this machine has it, else AVX2), avx512, avx2, sse2")
 
 set(CMAKE_CXX_STANDARD 17)

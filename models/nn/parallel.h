@@ -68,6 +68,23 @@ class GradientWorkers {
 
   int size() const { return int(nets_.size()); }
   Net& operator[](int t) { return nets_[size_t(t)]; }
+  // One step over a batch of n rows in contiguous shares: worker t zeroes its
+  // gradients and returns f(net, first row, rows, share = rows / n), which
+  // weights its loss and gradients by the share; the main gradients become
+  // the sum (SumGradients) and the result is the sum of f's, in worker order.
+  template <typename F>
+  S Step(long n, F&& f) {
+    ZSNAV_CHECK(size() <= n) << "GradientWorkers::Step(): " << size() << " workers for " << n << " rows";
+    std::vector<S> part(nets_.size(), S(0));
+    ParallelChunks(n, size(), [&](int t, long b0, long b1) {
+      ZeroGrad<S>(&nets_[size_t(t)]);
+      part[size_t(t)] = f(nets_[size_t(t)], b0, b1 - b0, S(b1 - b0) / S(n));
+    });
+    SumGradients();
+    S sum = 0;
+    for (S p : part) sum += p;
+    return sum;
+  }
   void SumGradients() const {
     for (size_t i = 0; i < params_.size(); ++i) {
       params_[i]->grad = worker_params_[0][i]->grad;

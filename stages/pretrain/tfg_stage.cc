@@ -232,7 +232,6 @@ Status RunTfgStage(const std::string& dir, const data::WorldConfig& cfg, const T
   models::WeightAverage<float> average(params, ts.ema);
   // Each thread a share of every batch (GroupNorm is per image): one thread gives TrainBatch's bytes.
   models::GradientWorkers<models::Tfg<float>> workers(g, params, std::min(ts.threads, ts.batch));
-  std::vector<float> part(size_t(workers.size()));
   models::Mat<float> x0(ts.batch, 3 * hw);
   std::vector<uint8_t> attrs(size_t(ts.batch) * size_t(A));
   std::vector<float> losses;
@@ -250,13 +249,9 @@ Status RunTfgStage(const std::string& dir, const data::WorldConfig& cfg, const T
     }
     adam.SetLearningRate(step >= int(ts.lr_drop * ts.steps) ? ts.lr / 10 : ts.lr);
     const models::Tfg<float>::Batch batch = g.DrawBatch(x0, attrs, ts.drop, &rng);
-    models::ParallelChunks(ts.batch, workers.size(), [&](int t, long b0, long b1) {
-      models::ZeroGrad<float>(&workers[t]);
-      part[size_t(t)] = workers[t].BatchLoss(batch, b0, b1 - b0, float(b1 - b0) / float(ts.batch));
+    const float loss = workers.Step(ts.batch, [&](models::Tfg<float>& w, long b0, long n, float share) {
+      return w.BatchLoss(batch, b0, n, share);
     });
-    workers.SumGradients();
-    float loss = 0;
-    for (float l : part) loss += l;
     if (!std::isfinite(loss)) return Status::DataError("tfg: non-finite loss at step " + std::to_string(step));
     ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, step));
     adam.Step();

@@ -331,7 +331,6 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
   models::Uoi<float> u(ModelConfig(us, g, F), &init);
   auto params = models::CollectParams<float>(&u);
   models::GradientWorkers<models::Uoi<float>> workers(u, params, std::min(us.threads, us.batch));
-  const int T = workers.size();
   models::AdamOptions ao;
   ao.lr = us.lr, ao.eps = 1e-8, ao.amsgrad = false;
   models::Adam<float> adam(params, ao);
@@ -367,25 +366,18 @@ Status RunUoiStage(const std::string& dir, const data::WorldConfig& cfg, const U
         }
         y(b, 0) = positive ? 1.f : 0.f;
       }
-      // Worker t: rows [t·B/T, (t+1)·B/T) of the batch; its loss and gradients
-      // weighted by its share, summed in worker order.
-      std::vector<float> part(static_cast<size_t>(T));
-      models::ParallelChunks(us.batch, T, [&](int t, long b0, long b1) {
-        const Eigen::Index n = b1 - b0;
-        models::Uoi<float>& w = workers[t];
+      // Worker t: rows [t·B/T, (t+1)·B/T) of the batch, its loss and gradients weighted by its share.
+      const float loss = workers.Step(us.batch, [&](models::Uoi<float>& w, long b0, long n, float share) {
         models::Uoi<float>::Cache c;
         models::Mat<float> wft, wlogit, wdlogit;
         w.Forward(obs.middleRows(b0, n), gm.middleRows(b0 * N, n * N), N, &wft, &wlogit, &c);
-        const float share = float(n) / float(us.batch);  // exactly 1 on one thread: the bytes before threads
-        part[size_t(t)] = models::BceWithLogits(wlogit, models::Mat<float>(y.middleRows(b0, n)), &wdlogit) * share;
+        // share is exactly 1 on one thread: the bytes before threads
+        const float l = models::BceWithLogits(wlogit, models::Mat<float>(y.middleRows(b0, n)), &wdlogit) * share;
         wdlogit *= share;
-        models::ZeroGrad<float>(&w);
         w.Backward(models::Mat<float>(), wdlogit, c, nullptr, nullptr);
+        return l;
       });
-      float loss = 0;
-      for (float l : part) loss += l;
       if (!std::isfinite(loss)) return Status::DataError("uoi: non-finite loss at epoch " + std::to_string(epoch));
-      workers.SumGradients();
       ZSNAV_RETURN_IF_ERROR(models::CheckFiniteGradients(params, epoch * steps_per_epoch + step));
       adam.Step();
       losses.push_back(loss);
