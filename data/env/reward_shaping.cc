@@ -58,14 +58,28 @@ class GmanShaping final : public RewardShaping {
   std::vector<int> kinds_;
 };
 
+class ProgressShaping final : public RewardShaping {
+ public:
+  float Reward(const NavData& d, const Episode& ep, int prev, int action, const StepResult& r) const override {
+    if (action == 5 || prev == r.state) return r.reward;
+    const int row = d.TargetRow(ep.target_class);
+    const int32_t* dist = d.dist.data() + size_t(row) * size_t(d.num_states());
+    const int32_t a = dist[prev], b = dist[r.state];
+    if (a < 0 || b < 0) return r.reward;  // no path to the target: no gradient to follow
+    return r.reward + kProgressReward * float(a - b);
+  }
+};
+
 }  // namespace
 
 pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::string& name,
                                                                      std::vector<std::vector<float>> attributes,
                                                                      std::vector<int> kinds) {
-  if (name.empty()) return std::unique_ptr<RewardShaping>();
+  if (name == "sparse") return std::unique_ptr<RewardShaping>();
   if (name == "gman") return std::unique_ptr<RewardShaping>(new GmanShaping(std::move(attributes), std::move(kinds)));
-  return pipeline::Status::InvalidArgument("reward shaping: expected \"\" or \"gman\", got '" + name + "'");
+  if (name == "progress") return std::unique_ptr<RewardShaping>(new ProgressShaping());
+  return pipeline::Status::InvalidArgument(std::string("reward shaping: expected ") + kRewardNames + ", got '" + name +
+                                           "'");
 }
 
 }  // namespace zsnav::data

@@ -9,6 +9,13 @@
 // on a failed Done. Similarity is GMAN's Jaccard: the fraction of attribute
 // positions on which the two classes agree (both 0 counts as agreement).
 // Objects considered: the scene's targets of the kinds being trained.
+//
+// "progress" (the distance-reduction reward of Habitat's ObjectNav): every
+// action earns the default reward plus kProgressReward × the decrease of
+// the geodesic distance, in actions, to the nearest success state (the
+// table OfflineEnv steps on; negative when the agent moves away, 0 on a
+// collision or a Done). It tells an agent in a room without the target
+// which door leads on, which the sparse +5 does only after a success.
 #pragma once
 
 #include <memory>
@@ -20,6 +27,10 @@
 
 namespace zsnav::data {
 
+// "progress": reward per action of geodesic progress (a 10-action path
+// earns 1 beside the success's 5).
+constexpr float kProgressReward = 0.1f;
+
 class RewardShaping {
  public:
   virtual ~RewardShaping() = default;
@@ -28,7 +39,10 @@ class RewardShaping {
   virtual float Reward(const NavData& scene, const Episode& ep, int prev, int action, const StepResult& r) const = 0;
 };
 
-// By name ("" gives null: the default reward). `attributes[c]`: class c's
+// The names MakeRewardShaping accepts; "sparse" is the default reward.
+constexpr const char* kRewardNames = "sparse | gman | progress";
+
+// By name ("sparse" gives null: the default reward). `attributes[c]`: class c's
 // attribute vector (empty for non-targets); `kinds`: the trained kinds.
 pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::string& name,
                                                                      std::vector<std::vector<float>> attributes,

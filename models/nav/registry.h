@@ -37,9 +37,9 @@ struct NavNetEntry {
   // before a net exists), and its default training targets (TrainSettings).
   NavNeeds needs = {};
   std::string targets = "known";
-  // The environment's reward shaping during its training (a name of
-  // data/env/reward_shaping.h; "" the default reward).
-  std::string reward = "";
+  // The environment's reward during its training by default (a name of
+  // data/env/reward_shaping.h; TrainSettings::reward overrides it).
+  std::string reward = "sparse";
   // Trains what the model pretrains before its first update (null: none);
   // `log` gets a line of what it reached.
   std::function<pipeline::Status(NavNet* net, const NavPretrainData& data, uint64_t seed, std::string* log)>

@@ -114,7 +114,7 @@ Status BenchTrain(const BenchTrainOptions& opt) {
     w.target[size_t(unknown)] = tu;
     w.uoi_dim = det_dim;
   }
-  if (entry && (entry->needs.class_prior || entry->pretrain || !entry->reward.empty())) {
+  if (entry && (entry->needs.class_prior || entry->pretrain || entry->reward != "sparse")) {
     // SP's prior, GMAN's known-class frames and reward: every known and
     // unknown class a target of the room (the same goal cell), one
     // instance each, each state seeing three of them.

@@ -45,7 +45,7 @@ int SyncRanks(Shared* sh, const std::vector<std::unique_ptr<Worker>>& workers, b
 }
 
 pipeline::StatusOr<TrainSettings> ResolveTrainSettings(const data::WorldConfig& cfg, const TrainOptions& opt) {
-  auto s = TrainSettings::ForProfile(cfg.profile, opt.model);
+  auto s = TrainSettings::ForProfile(cfg.profile, opt.model, cfg.family);
   if (!s.ok()) return s.status();
   TrainSettings t = s.value();
   ZSNAV_RETURN_IF_ERROR(pipeline::MergeJsonFile(&t, opt.config));
@@ -100,7 +100,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
                                           pipeline::SplitSeed(opt.seed, s.model + "-pretrain", 0), &log));
     if (!opt.quiet) std::fprintf(stderr, "[train] %s (%.1f s)\n", log.c_str(), NowSeconds() - t0);
   }
-  auto shaping = data::MakeRewardShaping(entry->reward, world.AllAttributes(), kinds);
+  auto shaping = data::MakeRewardShaping(s.reward, world.AllAttributes(), kinds);
   if (!shaping.ok()) return shaping.status();
   sh.shaping = std::move(shaping.value());
   sh.params = models::NavParams(sh.net.get());

@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "data/catalog/catalog.h"
+#include "data/env/reward_shaping.h"
 #include "models/nav/registry.h"
 
 namespace zsnav::stages {
@@ -10,13 +11,16 @@ namespace zsnav::stages {
 using pipeline::Json;
 using pipeline::Status;
 
-pipeline::StatusOr<TrainSettings> TrainSettings::ForProfile(const std::string& profile, const std::string& model) {
+pipeline::StatusOr<TrainSettings> TrainSettings::ForProfile(const std::string& profile, const std::string& model,
+                                                            const std::string& family) {
   const models::NavNetEntry* e = models::FindNavNet(model);
   if (!e) return Status::InvalidArgument("--model: expected " + models::NavNetNames() + ", got '" + model + "'");
   TrainSettings s;
   s.model = model;
   s.net = e->defaults(profile);
   s.targets = e->targets;
+  s.reward = e->reward;
+  (void)family;
   if (profile == "tiny") {
     s.steps = 300000, s.envs = 8, s.rollout = 10, s.lr = 3e-3;
   } else if (profile == "default") {
@@ -50,6 +54,7 @@ Status TrainSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("scenes_per_room_type", &scenes_per_room_type);
   f.Get("max_steps", &max_steps);
   f.Get("starts", &starts);
+  f.Get("reward", &reward);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -63,7 +68,7 @@ Json TrainSettings::ToJson() const {
           {"clip", clip},         {"checkpoints", checkpoints},
           {"log_points", log_points}, {"targets", targets},
           {"gemm", gemm},         {"sync_every", sync_every}, {"scenes_per_room_type", scenes_per_room_type},
-          {"max_steps", max_steps}, {"starts", starts}};
+          {"max_steps", max_steps}, {"starts", starts}, {"reward", reward}};
 }
 
 Json TrainSettings::EpisodeJson() const {
@@ -71,6 +76,8 @@ Json TrainSettings::EpisodeJson() const {
   if (scenes_per_room_type) j["scenes_per_room_type"] = scenes_per_room_type;
   if (max_steps) j["max_steps"] = max_steps;
   if (starts != "reachable") j["starts"] = starts;
+  const models::NavNetEntry* e = models::FindNavNet(model);
+  if (e && reward != e->reward) j["reward"] = reward;
   return j;
 }
 
@@ -98,6 +105,8 @@ bool TrainSettings::Validate(std::string* e) const {
     return fail("max_steps: expected 0..100000 (0: the world's), got " + std::to_string(max_steps));
   if (starts != "reachable" && starts != "within_limit")
     return fail("starts: expected reachable | within_limit, got '" + starts + "'");
+  if (reward != "sparse" && reward != "gman" && reward != "progress")
+    return fail(std::string("reward: expected ") + data::kRewardNames + ", got '" + reward + "'");
   return true;
 }
 

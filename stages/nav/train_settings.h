@@ -46,12 +46,20 @@ struct TrainSettings {
   int scenes_per_room_type = 0;
   int max_steps = 0;
   std::string starts = "reachable";
+  // The training reward (data/env/reward_shaping.h): "sparse" (−0.01 a
+  // step, +5 on success), "gman" or "progress" (sparse plus geodesic
+  // progress). The model's registry entry gives the default; robothor
+  // worlds default to "progress" for models whose entry says "sparse".
+  // Recorded in a run only when not the default.
+  std::string reward = "sparse";
 
   // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps, lr 3e-4;
   // paper (and imported worlds): 6M episodes ≈ 120M steps, 64
   // environments per worker, SAVN's lr 1e-4. The model's sizes from its
   // registry entry. Refuses an unknown model.
-  static pipeline::StatusOr<TrainSettings> ForProfile(const std::string& profile, const std::string& model);
+  // `family`: the world's ("thor" or "robothor").
+  static pipeline::StatusOr<TrainSettings> ForProfile(const std::string& profile, const std::string& model,
+                                                      const std::string& family = "thor");
   // Overrides on top of *this; unknown keys are errors naming them.
   // "model" cannot change here (the defaults depend on it).
   pipeline::Status MergeJson(const pipeline::Json& j, const std::string& where);
@@ -64,7 +72,8 @@ struct TrainSettings {
   int64_t log_every() const;
   // The kinds `targets` names (data::TargetKind values).
   std::vector<int> kinds() const;
-  // The non-default episode settings above, as recorded in a run.
+  // The non-default episode settings above, as recorded in a run (the
+  // reward against the model's registry entry's).
   pipeline::Json EpisodeJson() const;
 };
 

@@ -111,7 +111,7 @@ TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
   const std::vector<std::vector<float>> attrs = w.AllAttributes();
   auto gman = data::MakeRewardShaping("gman", attrs, {0});
   ASSERT_TRUE(gman.ok());
-  auto none = data::MakeRewardShaping("", attrs, {0});
+  auto none = data::MakeRewardShaping("sparse", attrs, {0});
   ASSERT_TRUE(none.ok());
   EXPECT_EQ(none.value(), nullptr);
   EXPECT_FALSE(data::MakeRewardShaping("dist", attrs, {0}).ok());
@@ -137,6 +137,56 @@ TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
   EXPECT_EQ(p.reward, data::kStepPenalty + data::kSuccessReward);
   EXPECT_NEAR(q.reward, data::kSuccessReward, 1e-5) << "the target itself is in view: similarity 1";
   EXPECT_DOUBLE_EQ(data::AttributeJaccard({1, 0, 0, 1}, {1, 1, 0, 0}), 0.5);
+}
+
+TEST(RewardShaping, ProgressPaysGeodesicProgressOnly) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
+  ASSERT_TRUE(train.ok());
+  const NavWorld& w = train.value();
+  const data::NavData& d = w.scenes[0];
+  const int target = d.targets[0], row = d.TargetRow(target);
+  const size_t S = size_t(d.num_states());
+  auto dist = [&](int s) { return d.dist[size_t(row) * S + size_t(s)]; };
+  data::Episode ep;
+  ep.scene = 0, ep.target_class = target, ep.kind = d.targets[1], ep.max_steps = 100;
+  ep.start = -1;
+  for (int s = 0; s < d.num_states() && ep.start < 0; ++s)
+    if (dist(s) >= 4) ep.start = s;
+  ASSERT_GE(ep.start, 0);
+  auto progress = data::MakeRewardShaping("progress", w.AllAttributes(), {0});
+  ASSERT_TRUE(progress.ok());
+  data::OfflineEnv plain(&w.scenes), shaped(&w.scenes);
+  shaped.SetShaping(progress.value().get());
+  plain.Reset(ep), shaped.Reset(ep);
+  // Every action from the start: toward the target +0.1 a step of
+  // distance, away from it -0.1, a collision and a Done the plain reward.
+  int toward = 0;
+  for (int a = 0; a < 5; ++a) {
+    data::OfflineEnv p(&w.scenes), q(&w.scenes);
+    q.SetShaping(progress.value().get());
+    p.Reset(ep), q.Reset(ep);
+    const data::StepResult rp = p.Step(a), rq = q.Step(a);
+    ASSERT_EQ(rp.state, rq.state);
+    const int gain = dist(ep.start) - dist(rp.state);
+    EXPECT_FLOAT_EQ(rq.reward, rp.reward + data::kProgressReward * float(gain)) << "action " << a;
+    toward += gain > 0;
+    if (!rp.moved) {
+      EXPECT_EQ(rq.reward, rp.reward);
+    }
+  }
+  EXPECT_GE(toward, 1) << "the shortest path's first action makes progress";
+  // Along the shortest path to success: the plain reward plus 0.1 a step.
+  double shaped_sum = 0, plain_sum = 0;
+  for (int k = 0; k < 100 && !plain.done(); ++k) {
+    const int a = plain.OptimalAction();
+    const data::StepResult p = plain.Step(a), q = shaped.Step(a);
+    ASSERT_EQ(p.state, q.state);
+    plain_sum += p.reward, shaped_sum += q.reward;
+  }
+  EXPECT_NEAR(shaped_sum - plain_sum, data::kProgressReward * dist(ep.start), 1e-4);
+  EXPECT_EQ(plain.steps(), dist(ep.start) + 1) << "the path and its Done";
+  EXPECT_EQ(shaped.DistanceToGoal(), 0);
 }
 
 TEST(SpPrior, HoldsTrainingClassesOnlyAndRefusesOtherSplits) {

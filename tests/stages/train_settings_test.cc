@@ -64,6 +64,12 @@ TEST(TrainSettings, EpisodeSettingsAreRecordedOnlyWhenSet) {
   EXPECT_TRUE(s.EpisodeJson().empty());  // runs from before these settings resume
   ASSERT_TRUE(s.MergeJson(Json{{"scenes_per_room_type", 8}, {"starts", "within_limit"}}, "over.json").ok());
   EXPECT_EQ(s.EpisodeJson(), (Json{{"scenes_per_room_type", 8}, {"starts", "within_limit"}}));
+  ASSERT_TRUE(s.MergeJson(Json{{"reward", "progress"}}, "over.json").ok());
+  EXPECT_EQ(s.EpisodeJson()["reward"], "progress");
+  // Against the model's own default: GMAN's shaped reward is not recorded.
+  TrainSettings g = TrainSettings::ForProfile("default", "gman").value();
+  EXPECT_EQ(g.reward, "gman");
+  EXPECT_TRUE(g.EpisodeJson().empty());
 }
 
 TEST(TrainSettings, EachBadFieldIsNamedWithItsValueAndRange) {
@@ -85,6 +91,7 @@ TEST(TrainSettings, EachBadFieldIsNamedWithItsValueAndRange) {
       {{{"scenes_per_room_type", -1}}, "scenes_per_room_type: expected >= 0 (0: all), got -1"},
       {{{"max_steps", -2}}, "max_steps: expected 0..100000 (0: the world's), got -2"},
       {{{"starts", "near"}}, "starts: expected reachable | within_limit, got 'near'"},
+      {{{"reward", "dense"}}, "reward: expected sparse | gman | progress, got 'dense'"},
       {{{"stepz", 3}}, "stepz"},
       {{{"steps", "many"}}, "steps"},
       {{{"model", "sp"}}, "--model"},
