@@ -70,7 +70,27 @@ class ProgressShaping final : public RewardShaping {
   }
 };
 
+class Penalties final : public RewardShaping {
+ public:
+  Penalties(std::unique_ptr<RewardShaping> inner, float collision, float wrong_done)
+      : inner_(std::move(inner)), collision_(collision), wrong_done_(wrong_done) {}
+  float Reward(const NavData& d, const Episode& ep, int prev, int action, const StepResult& r) const override {
+    const float base = inner_ ? inner_->Reward(d, ep, prev, action, r) : r.reward;
+    if (action == 5) return r.success ? base : base - wrong_done_;
+    return r.moved ? base : base - collision_;
+  }
+
+ private:
+  std::unique_ptr<RewardShaping> inner_;
+  float collision_, wrong_done_;
+};
+
 }  // namespace
+
+std::unique_ptr<RewardShaping> WithPenalties(std::unique_ptr<RewardShaping> inner, float collision, float wrong_done) {
+  if (collision == 0 && wrong_done == 0) return inner;
+  return std::unique_ptr<RewardShaping>(new Penalties(std::move(inner), collision, wrong_done));
+}
 
 pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::string& name,
                                                                      std::vector<std::vector<float>> attributes,

@@ -102,7 +102,8 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   }
   auto shaping = data::MakeRewardShaping(s.reward, world.AllAttributes(), kinds);
   if (!shaping.ok()) return shaping.status();
-  sh.shaping = std::move(shaping.value());
+  sh.shaping = data::WithPenalties(std::move(shaping.value()), float(s.collision_penalty),
+                                   float(s.wrong_done_penalty));
   sh.params = models::NavParams(sh.net.get());
   models::AdamOptions ao;
   ao.lr = s.lr;

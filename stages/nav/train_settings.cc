@@ -55,6 +55,8 @@ Status TrainSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("max_steps", &max_steps);
   f.Get("starts", &starts);
   f.Get("reward", &reward);
+  f.Get("collision_penalty", &collision_penalty);
+  f.Get("wrong_done_penalty", &wrong_done_penalty);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -68,7 +70,8 @@ Json TrainSettings::ToJson() const {
           {"clip", clip},         {"checkpoints", checkpoints},
           {"log_points", log_points}, {"targets", targets},
           {"gemm", gemm},         {"sync_every", sync_every}, {"scenes_per_room_type", scenes_per_room_type},
-          {"max_steps", max_steps}, {"starts", starts}, {"reward", reward}};
+          {"max_steps", max_steps}, {"starts", starts}, {"reward", reward},
+          {"collision_penalty", collision_penalty}, {"wrong_done_penalty", wrong_done_penalty}};
 }
 
 Json TrainSettings::EpisodeJson() const {
@@ -78,6 +81,8 @@ Json TrainSettings::EpisodeJson() const {
   if (starts != "reachable") j["starts"] = starts;
   const models::NavNetEntry* e = models::FindNavNet(model);
   if (e && reward != e->reward) j["reward"] = reward;
+  if (collision_penalty != 0) j["collision_penalty"] = collision_penalty;
+  if (wrong_done_penalty != 0) j["wrong_done_penalty"] = wrong_done_penalty;
   return j;
 }
 
@@ -107,6 +112,10 @@ bool TrainSettings::Validate(std::string* e) const {
     return fail("starts: expected reachable | within_limit, got '" + starts + "'");
   if (reward != "sparse" && reward != "gman" && reward != "progress")
     return fail(std::string("reward: expected ") + data::kRewardNames + ", got '" + reward + "'");
+  if (!(collision_penalty >= 0 && collision_penalty <= 5))
+    return fail("collision_penalty: expected 0..5, got " + std::to_string(collision_penalty));
+  if (!(wrong_done_penalty >= 0 && wrong_done_penalty <= 5))
+    return fail("wrong_done_penalty: expected 0..5, got " + std::to_string(wrong_done_penalty));
   return true;
 }
 

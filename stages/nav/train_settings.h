@@ -52,6 +52,10 @@ struct TrainSettings {
   // worlds default to "progress" for models whose entry says "sparse".
   // Recorded in a run only when not the default.
   std::string reward = "sparse";
+  // Subtracted from the reward of every failed move, and of a Done away
+  // from the target (0: none); recorded in a run only when set.
+  double collision_penalty = 0;
+  double wrong_done_penalty = 0;
 
   // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps, lr 3e-4;
   // paper (and imported worlds): 6M episodes ≈ 120M steps, 64

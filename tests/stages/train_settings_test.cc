@@ -92,6 +92,8 @@ TEST(TrainSettings, EachBadFieldIsNamedWithItsValueAndRange) {
       {{{"max_steps", -2}}, "max_steps: expected 0..100000 (0: the world's), got -2"},
       {{{"starts", "near"}}, "starts: expected reachable | within_limit, got 'near'"},
       {{{"reward", "dense"}}, "reward: expected sparse | gman | progress, got 'dense'"},
+      {{{"collision_penalty", -0.1}}, "collision_penalty: expected 0..5, got -0.1"},
+      {{{"wrong_done_penalty", 6}}, "wrong_done_penalty: expected 0..5, got 6"},
       {{{"stepz", 3}}, "stepz"},
       {{{"steps", "many"}}, "steps"},
       {{{"model", "sp"}}, "--model"},
