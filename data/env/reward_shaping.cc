@@ -70,26 +70,24 @@ class ProgressShaping final : public RewardShaping {
   }
 };
 
-class Penalties final : public RewardShaping {
+class CollisionPenalty final : public RewardShaping {
  public:
-  Penalties(std::unique_ptr<RewardShaping> inner, float collision, float wrong_done)
-      : inner_(std::move(inner)), collision_(collision), wrong_done_(wrong_done) {}
+  CollisionPenalty(std::unique_ptr<RewardShaping> inner, float penalty) : inner_(std::move(inner)), penalty_(penalty) {}
   float Reward(const NavData& d, const Episode& ep, int prev, int action, const StepResult& r) const override {
     const float base = inner_ ? inner_->Reward(d, ep, prev, action, r) : r.reward;
-    if (action == 5) return r.success ? base : base - wrong_done_;
-    return r.moved ? base : base - collision_;
+    return action != 5 && !r.moved ? base - penalty_ : base;
   }
 
  private:
   std::unique_ptr<RewardShaping> inner_;
-  float collision_, wrong_done_;
+  float penalty_;
 };
 
 }  // namespace
 
-std::unique_ptr<RewardShaping> WithPenalties(std::unique_ptr<RewardShaping> inner, float collision, float wrong_done) {
-  if (collision == 0 && wrong_done == 0) return inner;
-  return std::unique_ptr<RewardShaping>(new Penalties(std::move(inner), collision, wrong_done));
+std::unique_ptr<RewardShaping> WithCollisionPenalty(std::unique_ptr<RewardShaping> inner, float penalty) {
+  if (penalty == 0) return inner;
+  return std::unique_ptr<RewardShaping>(new CollisionPenalty(std::move(inner), penalty));
 }
 
 pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::string& name,

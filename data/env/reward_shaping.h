@@ -48,12 +48,12 @@ pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::
                                                                      std::vector<std::vector<float>> attributes,
                                                                      std::vector<int> kinds);
 
-// `inner`'s reward (null: the default reward) less `collision` for every
-// move that fails (a collision, a look past the limit) and less
-// `wrong_done` for a Done away from the target. A greedy policy that walks
-// into a wall sees the same frame again and repeats the move to the step
-// limit; a cost on the failed move teaches it to turn. Null when both are 0.
-std::unique_ptr<RewardShaping> WithPenalties(std::unique_ptr<RewardShaping> inner, float collision, float wrong_done);
+// `inner`'s reward (null: the default reward) less `penalty` for every
+// move that fails (a collision, a look past the limit). A greedy policy
+// that walks into a wall sees the same frame again and repeats the move to
+// the step limit; a cost on the failed move teaches it to turn. Null when
+// `penalty` is 0 and `inner` null.
+std::unique_ptr<RewardShaping> WithCollisionPenalty(std::unique_ptr<RewardShaping> inner, float penalty);
 
 // GMAN's similarity of two attribute vectors (the header's rule).
 double AttributeJaccard(const std::vector<float>& a, const std::vector<float>& b);

@@ -102,8 +102,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   }
   auto shaping = data::MakeRewardShaping(s.reward, world.AllAttributes(), kinds);
   if (!shaping.ok()) return shaping.status();
-  sh.shaping = data::WithPenalties(std::move(shaping.value()), float(s.collision_penalty),
-                                   float(s.wrong_done_penalty));
+  sh.shaping = data::WithCollisionPenalty(std::move(shaping.value()), float(s.collision_penalty));
   sh.params = models::NavParams(sh.net.get());
   models::AdamOptions ao;
   ao.lr = s.lr;

@@ -20,7 +20,9 @@ pipeline::StatusOr<TrainSettings> TrainSettings::ForProfile(const std::string& p
   s.net = e->defaults(profile);
   s.targets = e->targets;
   s.reward = e->reward;
-  (void)family;
+  // A greedy agent in the apartments walks into a wall to the step limit
+  // in half the test episodes (docs/notebook/2026-12-24-robothor-reward.md).
+  if (family == "robothor") s.collision_penalty = 0.1;
   if (profile == "tiny") {
     s.steps = 300000, s.envs = 8, s.rollout = 10, s.lr = 3e-3;
   } else if (profile == "default") {
@@ -56,7 +58,6 @@ Status TrainSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("starts", &starts);
   f.Get("reward", &reward);
   f.Get("collision_penalty", &collision_penalty);
-  f.Get("wrong_done_penalty", &wrong_done_penalty);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -71,7 +72,7 @@ Json TrainSettings::ToJson() const {
           {"log_points", log_points}, {"targets", targets},
           {"gemm", gemm},         {"sync_every", sync_every}, {"scenes_per_room_type", scenes_per_room_type},
           {"max_steps", max_steps}, {"starts", starts}, {"reward", reward},
-          {"collision_penalty", collision_penalty}, {"wrong_done_penalty", wrong_done_penalty}};
+          {"collision_penalty", collision_penalty}};
 }
 
 Json TrainSettings::EpisodeJson() const {
@@ -82,7 +83,6 @@ Json TrainSettings::EpisodeJson() const {
   const models::NavNetEntry* e = models::FindNavNet(model);
   if (e && reward != e->reward) j["reward"] = reward;
   if (collision_penalty != 0) j["collision_penalty"] = collision_penalty;
-  if (wrong_done_penalty != 0) j["wrong_done_penalty"] = wrong_done_penalty;
   return j;
 }
 
@@ -114,8 +114,6 @@ bool TrainSettings::Validate(std::string* e) const {
     return fail(std::string("reward: expected ") + data::kRewardNames + ", got '" + reward + "'");
   if (!(collision_penalty >= 0 && collision_penalty <= 5))
     return fail("collision_penalty: expected 0..5, got " + std::to_string(collision_penalty));
-  if (!(wrong_done_penalty >= 0 && wrong_done_penalty <= 5))
-    return fail("wrong_done_penalty: expected 0..5, got " + std::to_string(wrong_done_penalty));
   return true;
 }
 

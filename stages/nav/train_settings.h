@@ -48,14 +48,12 @@ struct TrainSettings {
   std::string starts = "reachable";
   // The training reward (data/env/reward_shaping.h): "sparse" (−0.01 a
   // step, +5 on success), "gman" or "progress" (sparse plus geodesic
-  // progress). The model's registry entry gives the default; robothor
-  // worlds default to "progress" for models whose entry says "sparse".
-  // Recorded in a run only when not the default.
+  // progress); the model's registry entry gives the default. Recorded in
+  // a run only when not the entry's.
   std::string reward = "sparse";
-  // Subtracted from the reward of every failed move, and of a Done away
-  // from the target (0: none); recorded in a run only when set.
+  // Subtracted from the reward of every failed move: 0 on thor, 0.1 on
+  // robothor (`family`). Recorded in a run only when not 0.
   double collision_penalty = 0;
-  double wrong_done_penalty = 0;
 
   // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps, lr 3e-4;
   // paper (and imported worlds): 6M episodes ≈ 120M steps, 64

@@ -189,7 +189,7 @@ TEST(RewardShaping, ProgressPaysGeodesicProgressOnly) {
   EXPECT_EQ(shaped.DistanceToGoal(), 0);
 }
 
-TEST(RewardShaping, PenaltiesCostFailedMovesAndWrongDonesOnly) {
+TEST(RewardShaping, CollisionPenaltyCostsFailedMovesOnly) {
   ZSNAV_SKIP_WITHOUT_OSMESA();
   auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
   ASSERT_TRUE(train.ok());
@@ -197,30 +197,33 @@ TEST(RewardShaping, PenaltiesCostFailedMovesAndWrongDonesOnly) {
   const data::NavData& d = w.scenes[0];
   data::Episode ep;
   ep.scene = 0, ep.target_class = d.targets[0], ep.kind = d.targets[1], ep.max_steps = 100;
-  ep.start = -1;  // a state facing a wall, away from the target: MoveAhead and Done fail there
+  ep.start = -1;  // a state facing a wall, away from the target: MoveAhead fails there, Done is not a collision
   const size_t row = size_t(d.TargetRow(ep.target_class)), S = size_t(d.num_states());
   for (int s = 0; s < d.num_states() && ep.start < 0; ++s)
     if (d.next[size_t(s) * 5] < 0 && d.dist[row * S + size_t(s)] > 0) ep.start = s;
   ASSERT_GE(ep.start, 0);
-  const auto plain_only = data::WithPenalties(nullptr, 0.25f, 0.5f);
+  const auto plain_only = data::WithCollisionPenalty(nullptr, 0.25f);
   auto progress = data::MakeRewardShaping("progress", w.AllAttributes(), {0});
   ASSERT_TRUE(progress.ok());
-  const auto both = data::WithPenalties(std::move(progress.value()), 0.25f, 0.5f);
+  const auto both = data::WithCollisionPenalty(std::move(progress.value()), 0.25f);
   auto alone = data::MakeRewardShaping("progress", w.AllAttributes(), {0});
   ASSERT_TRUE(alone.ok());
-  EXPECT_EQ(data::WithPenalties(nullptr, 0, 0), nullptr) << "no penalty: the default reward";
+  EXPECT_EQ(data::WithCollisionPenalty(nullptr, 0), nullptr) << "no penalty: the default reward";
   int failed = 0;
   for (int a = 0; a < 6; ++a) {
     data::OfflineEnv p(&w.scenes), q(&w.scenes), r(&w.scenes), t(&w.scenes);
     q.SetShaping(plain_only.get()), r.SetShaping(both.get()), t.SetShaping(alone.value().get());
     p.Reset(ep), q.Reset(ep), r.Reset(ep), t.Reset(ep);
     const data::StepResult rp = p.Step(a), rq = q.Step(a), rr = r.Step(a), rt = t.Step(a);
-    const float cost = a != 5 ? (rp.moved ? 0.0f : 0.25f) : (rp.success ? 0.0f : 0.5f);
+    const float cost = a != 5 && !rp.moved ? 0.25f : 0.0f;
     failed += cost > 0;
     EXPECT_FLOAT_EQ(rq.reward, rp.reward - cost) << "action " << a;
     EXPECT_FLOAT_EQ(rr.reward, rt.reward - cost) << "action " << a;
   }
-  EXPECT_GE(failed, 2) << "MoveAhead into the wall, and a Done";
+  int blocked = 0;
+  for (int a = 0; a < 5; ++a) blocked += d.next[size_t(ep.start) * 5 + size_t(a)] < 0;
+  EXPECT_EQ(failed, blocked) << "each move the table refuses, MoveAhead into the wall among them; never a Done";
+  EXPECT_GE(failed, 1);
 }
 
 TEST(SpPrior, HoldsTrainingClassesOnlyAndRefusesOtherSplits) {

@@ -57,6 +57,19 @@ TEST(TrainSettings, DefaultsAreValidForEveryProfile) {
   EXPECT_EQ(TrainSettings::ForProfile("default", "baseline").value().net["hidden"], 256);
   EXPECT_EQ(TrainSettings::ForProfile("paper", "baseline").value().net["hidden"], 512);
   EXPECT_FALSE(TrainSettings::ForProfile("tiny", "lwmcm-typo").ok());
+  // The training reward: the model's own (sparse, GMAN's shaping) on both
+  // families, a collision penalty on robothor only (thor's runs unchanged).
+  for (const char* profile : {"tiny", "default", "paper"}) {
+    const TrainSettings thor = TrainSettings::ForProfile(profile, "baseline").value();
+    EXPECT_EQ(thor.reward, "sparse");
+    EXPECT_EQ(thor.collision_penalty, 0);
+    EXPECT_TRUE(thor.EpisodeJson().empty());
+    const TrainSettings robo = TrainSettings::ForProfile(profile, "lwmcm", "robothor").value();
+    EXPECT_EQ(robo.reward, "sparse");
+    EXPECT_EQ(robo.collision_penalty, 0.1);
+    EXPECT_EQ(robo.EpisodeJson(), (Json{{"collision_penalty", 0.1}}));
+  }
+  EXPECT_EQ(TrainSettings::ForProfile("default", "gman", "robothor").value().reward, "gman");
 }
 
 TEST(TrainSettings, EpisodeSettingsAreRecordedOnlyWhenSet) {
@@ -93,7 +106,6 @@ TEST(TrainSettings, EachBadFieldIsNamedWithItsValueAndRange) {
       {{{"starts", "near"}}, "starts: expected reachable | within_limit, got 'near'"},
       {{{"reward", "dense"}}, "reward: expected sparse | gman | progress, got 'dense'"},
       {{{"collision_penalty", -0.1}}, "collision_penalty: expected 0..5, got -0.1"},
-      {{{"wrong_done_penalty", 6}}, "wrong_done_penalty: expected 0..5, got 6"},
       {{{"stepz", 3}}, "stepz"},
       {{{"steps", "many"}}, "steps"},
       {{{"model", "sp"}}, "--model"},
