@@ -85,6 +85,8 @@ class CollisionPenalty final : public RewardShaping {
 
 }  // namespace
 
+bool IsRewardName(const std::string& name) { return name == "sparse" || name == "gman" || name == "progress"; }
+
 std::unique_ptr<RewardShaping> WithCollisionPenalty(std::unique_ptr<RewardShaping> inner, float penalty) {
   if (penalty == 0) return inner;
   return std::unique_ptr<RewardShaping>(new CollisionPenalty(std::move(inner), penalty));
@@ -93,11 +95,12 @@ std::unique_ptr<RewardShaping> WithCollisionPenalty(std::unique_ptr<RewardShapin
 pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::string& name,
                                                                      std::vector<std::vector<float>> attributes,
                                                                      std::vector<int> kinds) {
-  if (name == "sparse") return std::unique_ptr<RewardShaping>();
+  if (!IsRewardName(name))
+    return pipeline::Status::InvalidArgument(std::string("reward shaping: expected ") + kRewardNames + ", got '" +
+                                             name + "'");
   if (name == "gman") return std::unique_ptr<RewardShaping>(new GmanShaping(std::move(attributes), std::move(kinds)));
   if (name == "progress") return std::unique_ptr<RewardShaping>(new ProgressShaping());
-  return pipeline::Status::InvalidArgument(std::string("reward shaping: expected ") + kRewardNames + ", got '" + name +
-                                           "'");
+  return std::unique_ptr<RewardShaping>();  // sparse
 }
 
 }  // namespace zsnav::data

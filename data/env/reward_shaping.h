@@ -41,6 +41,7 @@ class RewardShaping {
 
 // The names MakeRewardShaping accepts; "sparse" is the default reward.
 constexpr const char* kRewardNames = "sparse | gman | progress";
+bool IsRewardName(const std::string& name);
 
 // By name ("sparse" gives null: the default reward). `attributes[c]`: class c's
 // attribute vector (empty for non-targets); `kinds`: the trained kinds.

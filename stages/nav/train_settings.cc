@@ -20,8 +20,8 @@ pipeline::StatusOr<TrainSettings> TrainSettings::ForProfile(const std::string& p
   s.net = e->defaults(profile);
   s.targets = e->targets;
   s.reward = e->reward;
-  // A greedy agent in the apartments walks into a wall to the step limit
-  // in half the test episodes (docs/notebook/2026-12-24-robothor-reward.md).
+  // A greedy agent in the apartments walks into a wall to the step limit in
+  // 413 of 1,000 test episodes (docs/notebook/2026-12-24-robothor-reward.md).
   if (family == "robothor") s.collision_penalty = 0.1;
   if (profile == "tiny") {
     s.steps = 300000, s.envs = 8, s.rollout = 10, s.lr = 3e-3;
@@ -110,7 +110,7 @@ bool TrainSettings::Validate(std::string* e) const {
     return fail("max_steps: expected 0..100000 (0: the world's), got " + std::to_string(max_steps));
   if (starts != "reachable" && starts != "within_limit")
     return fail("starts: expected reachable | within_limit, got '" + starts + "'");
-  if (reward != "sparse" && reward != "gman" && reward != "progress")
+  if (!data::IsRewardName(reward))
     return fail(std::string("reward: expected ") + data::kRewardNames + ", got '" + reward + "'");
   if (!(collision_penalty >= 0 && collision_penalty <= 5))
     return fail("collision_penalty: expected 0..5, got " + std::to_string(collision_penalty));

@@ -91,6 +91,19 @@ TEST_P(PeersStageTest, TrainsOnKnownTargetsResumesIsSelectedAndEvaluated) {
 
 INSTANTIATE_TEST_SUITE_P(Peers, PeersStageTest, ::testing::Values("sp", "savn", "gman"));
 
+// An episode in scene 0 of `w` for its first target, from the first state
+// `start_ok` accepts (start -1 when none does).
+template <typename Pred>
+data::Episode ShapingEpisode(const NavWorld& w, Pred start_ok) {
+  const data::NavData& d = w.scenes[0];
+  data::Episode ep;
+  ep.scene = 0, ep.target_class = d.targets[0], ep.kind = d.targets[1], ep.max_steps = 100;
+  ep.start = -1;
+  for (int s = 0; s < d.num_states() && ep.start < 0; ++s)
+    if (start_ok(s)) ep.start = s;
+  return ep;
+}
+
 TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
   ZSNAV_SKIP_WITHOUT_OSMESA();
   auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
@@ -98,16 +111,10 @@ TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
   const NavWorld& w = train.value();
   const data::NavData& d = w.scenes[0];
   const int target = d.targets[0];
-  data::Episode ep;
-  ep.scene = 0, ep.target_class = target, ep.kind = d.targets[1], ep.max_steps = 100;
   // A start two moves from success, following the shortest path.
-  const int row = d.TargetRow(target);
-  const size_t S = size_t(d.num_states());
-  for (int s = 0; s < d.num_states(); ++s)
-    if (d.dist[size_t(row) * S + size_t(s)] == 2) {
-      ep.start = s;
-      break;
-    }
+  const size_t row = size_t(d.TargetRow(target)), S = size_t(d.num_states());
+  const data::Episode ep = ShapingEpisode(w, [&](int s) { return d.dist[row * S + size_t(s)] == 2; });
+  ASSERT_GE(ep.start, 0);
   const std::vector<std::vector<float>> attrs = w.AllAttributes();
   auto gman = data::MakeRewardShaping("gman", attrs, {0});
   ASSERT_TRUE(gman.ok());
@@ -145,14 +152,9 @@ TEST(RewardShaping, ProgressPaysGeodesicProgressOnly) {
   ASSERT_TRUE(train.ok());
   const NavWorld& w = train.value();
   const data::NavData& d = w.scenes[0];
-  const int target = d.targets[0], row = d.TargetRow(target);
-  const size_t S = size_t(d.num_states());
-  auto dist = [&](int s) { return d.dist[size_t(row) * S + size_t(s)]; };
-  data::Episode ep;
-  ep.scene = 0, ep.target_class = target, ep.kind = d.targets[1], ep.max_steps = 100;
-  ep.start = -1;
-  for (int s = 0; s < d.num_states() && ep.start < 0; ++s)
-    if (dist(s) >= 4) ep.start = s;
+  const size_t row = size_t(d.TargetRow(d.targets[0])), S = size_t(d.num_states());
+  auto dist = [&](int s) { return d.dist[row * S + size_t(s)]; };
+  const data::Episode ep = ShapingEpisode(w, [&](int s) { return dist(s) >= 4; });
   ASSERT_GE(ep.start, 0);
   auto progress = data::MakeRewardShaping("progress", w.AllAttributes(), {0});
   ASSERT_TRUE(progress.ok());
@@ -195,12 +197,10 @@ TEST(RewardShaping, CollisionPenaltyCostsFailedMovesOnly) {
   ASSERT_TRUE(train.ok());
   const NavWorld& w = train.value();
   const data::NavData& d = w.scenes[0];
-  data::Episode ep;
-  ep.scene = 0, ep.target_class = d.targets[0], ep.kind = d.targets[1], ep.max_steps = 100;
-  ep.start = -1;  // a state facing a wall, away from the target: MoveAhead fails there, Done is not a collision
-  const size_t row = size_t(d.TargetRow(ep.target_class)), S = size_t(d.num_states());
-  for (int s = 0; s < d.num_states() && ep.start < 0; ++s)
-    if (d.next[size_t(s) * 5] < 0 && d.dist[row * S + size_t(s)] > 0) ep.start = s;
+  // A state facing a wall, away from the target: MoveAhead fails there, Done is not a collision.
+  const size_t row = size_t(d.TargetRow(d.targets[0])), S = size_t(d.num_states());
+  const data::Episode ep =
+      ShapingEpisode(w, [&](int s) { return d.next[size_t(s) * 5] < 0 && d.dist[row * S + size_t(s)] > 0; });
   ASSERT_GE(ep.start, 0);
   const auto plain_only = data::WithCollisionPenalty(nullptr, 0.25f);
   auto progress = data::MakeRewardShaping("progress", w.AllAttributes(), {0});
