@@ -29,9 +29,10 @@ pipeline::StatusOr<WorldConfig> WorldConfig::ForProfile(const std::string& famil
     c.episodes_per_room_type = 8;
     c.perception_scenes = 1, c.perception_views = 48;
   } else if (profile == "default") {
-    // robothor: 40 training apartments, not 8 (test known SR 17.1 -> 21.9,
-    // seed 1; 3 seeds 22.9 ± 2.9 against Random's 4.0; 2026-12-22-robothor.md).
-    c.train_scenes = robo ? 40 : 4, c.val_scenes = robo ? 2 : 2, c.test_scenes = robo ? 3 : 2;
+    // robothor: RoboTHOR's 60 training apartments (8 -> 16 -> 40 gave test
+    // known SR 17.1 -> 18.3 -> 21.9, 2026-12-22-robothor.md) and 5 val ones,
+    // so two apartments no longer choose the snapshot (2026-12-24-robothor-60.md).
+    c.train_scenes = robo ? 60 : 4, c.val_scenes = robo ? 5 : 2, c.test_scenes = robo ? 3 : 2;
     c.room_min = 3.0, c.room_max = 4.5;
     c.image_width = c.image_height = 96;
     c.min_visible_pixels = 6;
