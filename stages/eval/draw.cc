@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <vector>
 
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
@@ -23,7 +24,7 @@ using pipeline::Status;
 namespace {
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
-constexpr int kPanel = 560, kHeader = 56;
+constexpr int kPanel = 560, kHeader = 64;
 
 void Label(cv::Mat* img, const std::string& s, cv::Point at, double scale, cv::Scalar c = {30, 30, 30}) {
   cv::putText(*img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, c, 1, cv::LINE_AA);
@@ -119,9 +120,18 @@ void DrawEpisodePanel(const EpisodeView& v, cv::Mat* img, int x_off, int upto = 
   else
     std::snprintf(head, sizeof(head), "%s: step %d of %d (L* %d)", v.agent.c_str(), upto, steps, v.lstar);
   Label(img, head, {x_off + 20, 22}, 0.55, path);
-  std::snprintf(head, sizeof(head), "episode %d, %s, target %s (%s); start blue, end ringed", v.index,
-                v.scene.c_str(), cat.cls(v.target).name.c_str(), v.kind.c_str());
-  Label(img, head, {x_off + 20, 44}, 0.42);
+  // Two short lines: one long line ran into the next panel.
+  std::snprintf(head, sizeof(head), "episode %d, %s", v.index, v.scene.c_str());
+  Label(img, head, {x_off + 20, 42}, 0.42);
+  std::snprintf(head, sizeof(head), "target %s (%s); start blue, end ringed", cat.cls(v.target).name.c_str(),
+                v.kind.c_str());
+  Label(img, head, {x_off + 20, 58}, 0.42);
+}
+
+// A picture's height: the map at the panel's width, no taller than square.
+int PanelHeight(const data::Scene& s) {
+  const double bw = std::max(double(s.bounds.x1 - s.bounds.x0), 0.1), bh = std::max(double(s.bounds.z1 - s.bounds.z0), 0.1);
+  return std::min(kPanel + kHeader, kHeader + 40 + int(std::ceil(bh * (kPanel - 40) / bw)));
 }
 
 }  // namespace
@@ -170,12 +180,16 @@ Status DrawEpisode(const DrawOptions& opt) {
     if (!opt.video.empty()) return Status::Ok();
     return Status::InvalidArgument("zsnav draw: --out PNG or --video AVI expected");
   }
-  cv::Mat img(kPanel + kHeader, kPanel * int(opt.trajectories.size()), CV_8UC3, cv::Scalar(255, 255, 255));
-  for (size_t k = 0; k < opt.trajectories.size(); ++k) {
-    auto ep = LoadEpisode(opt.world, opt.trajectories[k], opt.episode, opt.seed);
+  std::vector<EpisodeView> views;
+  for (const auto& t : opt.trajectories) {
+    auto ep = LoadEpisode(opt.world, t, opt.episode, opt.seed);
     if (!ep.ok()) return ep.status();
-    DrawEpisodePanel(ep.value(), &img, int(k) * kPanel);
+    views.push_back(ep.take());
   }
+  int height = 0;
+  for (const auto& v : views) height = std::max(height, PanelHeight(v.map));
+  cv::Mat img(height, kPanel * int(views.size()), CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t k = 0; k < views.size(); ++k) DrawEpisodePanel(views[k], &img, int(k) * kPanel);
   return WriteImage(opt.out, img);
 }
 
