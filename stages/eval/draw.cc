@@ -75,6 +75,13 @@ pipeline::StatusOr<EpisodeView> LoadEpisode(const std::string& world, const std:
   return v;
 }
 
+// Pixels per metre of the scene's map in a panel kPanel wide and height tall.
+double MapScale(const data::Scene& s, int height) {
+  const double bw = std::max(double(s.bounds.x1 - s.bounds.x0), 0.1),
+               bh = std::max(double(s.bounds.z1 - s.bounds.z0), 0.1);
+  return std::min((kPanel - 40) / bw, (height - kHeader - 30) / bh);
+}
+
 // The episode's panel at x_off of img; with upto ≥ 0 the path only to its
 // upto-th state (a video's frame).
 void DrawEpisodePanel(const EpisodeView& v, cv::Mat* img, int x_off, int upto = -1) {
@@ -84,9 +91,7 @@ void DrawEpisodePanel(const EpisodeView& v, cv::Mat* img, int x_off, int upto = 
   const std::vector<int> states(v.states.begin(), v.states.begin() + (upto >= 0 ? std::min(upto, steps) : steps) + 1);
   const bool ended = upto < 0 || upto >= steps;
   const data::Catalog& cat = data::Catalog::Embedded();
-  const double bw = s.bounds.x1 - s.bounds.x0, bh = s.bounds.z1 - s.bounds.z0;
-  const int H = img->rows;
-  const double px = std::min((kPanel - 40) / std::max(bw, 0.1), (H - kHeader - 30) / std::max(bh, 0.1));
+  const double px = MapScale(s, img->rows);
   auto P = [&](double x, double z) {
     return cv::Point(x_off + 20 + int((x - s.bounds.x0) * px), kHeader + 10 + int((s.bounds.z1 - z) * px));
   };
@@ -128,10 +133,10 @@ void DrawEpisodePanel(const EpisodeView& v, cv::Mat* img, int x_off, int upto = 
   Label(img, head, {x_off + 20, 58}, 0.42);
 }
 
-// A picture's height: the map at the panel's width, no taller than square.
+// A picture's height: the map at its scale in a square panel, no taller.
 int PanelHeight(const data::Scene& s) {
-  const double bw = std::max(double(s.bounds.x1 - s.bounds.x0), 0.1), bh = std::max(double(s.bounds.z1 - s.bounds.z0), 0.1);
-  return std::min(kPanel + kHeader, kHeader + 40 + int(std::ceil(bh * (kPanel - 40) / bw)));
+  const double bh = std::max(double(s.bounds.z1 - s.bounds.z0), 0.1);
+  return std::min(kPanel + kHeader, kHeader + 40 + int(std::ceil(bh * MapScale(s, kPanel + kHeader))));
 }
 
 }  // namespace

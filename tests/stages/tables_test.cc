@@ -11,6 +11,8 @@
 #include <sys/stat.h>
 
 #include <fstream>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
 #include "pipeline/artifact.h"
@@ -158,6 +160,17 @@ TEST(Draw, TrajectoriesAreRecordedAndDrawn) {
   d.world = e.world, d.trajectories = {e.trajectories, e.trajectories}, d.episode = 1, d.seed = 1, d.out = dir + "/e.png";
   ASSERT_TRUE(DrawEpisode(d).ok());
   EXPECT_GT(testing::ReadBytes(d.out).size(), 1000u);
+  {  // two panels, no taller than square, no blank band under the map (the tiny map is near
+     // square, so the wide-apartment case of 560a9ab was checked by hand on robothor)
+    const cv::Mat png = cv::imread(d.out, cv::IMREAD_GRAYSCALE);
+    ASSERT_FALSE(png.empty());
+    EXPECT_EQ(png.cols, 2 * 560);
+    EXPECT_LE(png.rows, 560 + 64);
+    int last = 0;
+    for (int r = 0; r < png.rows; ++r)
+      if (cv::countNonZero(png.row(r) < 250) > 0) last = r;
+    EXPECT_GE(last, png.rows - 40) << "blank below the map";
+  }
   d.episode = int(t["episodes"].size());
   auto bad = DrawEpisode(d);
   ASSERT_FALSE(bad.ok());
