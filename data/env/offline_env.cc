@@ -1,5 +1,7 @@
 #include "data/env/offline_env.h"
 
+#include <algorithm>
+
 #include "data/env/reward_shaping.h"
 #include "pipeline/check.h"
 
@@ -19,14 +21,19 @@ void OfflineEnv::Reset(const Episode& ep) {
   state_ = ep.start;
   steps_ = 0;
   done_ = false;
+  places_.assign(1, state_);
 }
 
-void OfflineEnv::Restore(const Episode& ep, int state, int steps) {
+void OfflineEnv::Restore(const Episode& ep, int state, int steps, const std::vector<int>& places) {
   Reset(ep);
   ZSNAV_CHECK(state >= 0 && state < scene().num_states() && steps >= 0 && steps < ep.max_steps)
       << "OfflineEnv::Restore(): state " << state << ", steps " << steps;
+  ZSNAV_CHECK(!places.empty() && int(places.size()) <= steps + 1) << "OfflineEnv::Restore(): " << places.size()
+                                                                 << " places after " << steps << " steps";
+  for (int p : places) ZSNAV_CHECK(p >= 0 && p < scene().num_states()) << "OfflineEnv::Restore(): place " << p;
   state_ = state;
   steps_ = steps;
+  places_ = places;
 }
 
 StepResult OfflineEnv::Step(int action) {
@@ -43,7 +50,13 @@ StepResult OfflineEnv::Step(int action) {
   } else {
     int n = next_[state_ * 5 + action];
     r.moved = n >= 0;
-    if (r.moved) state_ = n;
+    if (r.moved) {
+      state_ = n;
+      const int32_t* s = scene().states.data();
+      r.new_place = std::none_of(places_.begin(), places_.end(),
+                                 [&](int p) { return s[4 * p] == s[4 * n] && s[4 * p + 1] == s[4 * n + 1]; });
+      if (r.new_place) places_.push_back(n);
+    }
   }
   if (steps_ >= ep_.max_steps) r.done = true;
   r.state = state_;

@@ -21,6 +21,7 @@ struct StepResult {
   bool done = false;
   bool success = false;
   bool moved = false;  // false: the action failed (collision, impossible look)
+  bool new_place = false;  // moved onto a grid cell not visited before in this episode
 };
 
 class RewardShaping;  // reward_shaping.h
@@ -32,8 +33,9 @@ class OfflineEnv {
 
   // Starts an episode; the scene and target must exist (checked).
   void Reset(const Episode& ep);
-  // Resumes an episode at `state` after `steps` actions (checkpoints).
-  void Restore(const Episode& ep, int state, int steps);
+  // Resumes an episode at `state` after `steps` actions, having visited
+  // `places` (checkpoints; as places() gave them).
+  void Restore(const Episode& ep, int state, int steps, const std::vector<int>& places);
   StepResult Step(int action);
   // Training's reward shaping (borrowed; null: the default reward).
   void SetShaping(const RewardShaping* shaping) { shaping_ = shaping; }
@@ -47,6 +49,9 @@ class OfflineEnv {
   int DistanceToGoal() const { return dist_[size_t(state_)]; }
   // The shortest-path action from the current state.
   int OptimalAction() const { return opt_[size_t(state_)]; }
+  // The grid cells visited in this episode, each by the state that first
+  // reached it, the start first.
+  const std::vector<int>& places() const { return places_; }
 
  private:
   const std::vector<NavData>* scenes_;
@@ -57,6 +62,7 @@ class OfflineEnv {
   const int8_t* opt_ = nullptr;
   int state_ = 0, steps_ = 0;
   bool done_ = true;
+  std::vector<int> places_;  // at most max_steps + 1: a linear search is cheapest
 };
 
 }  // namespace zsnav::data

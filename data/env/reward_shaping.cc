@@ -70,26 +70,28 @@ class ProgressShaping final : public RewardShaping {
   }
 };
 
-class CollisionPenalty final : public RewardShaping {
+class StepTerms final : public RewardShaping {
  public:
-  CollisionPenalty(std::unique_ptr<RewardShaping> inner, float penalty) : inner_(std::move(inner)), penalty_(penalty) {}
+  StepTerms(std::unique_ptr<RewardShaping> inner, float collision, float new_place)
+      : inner_(std::move(inner)), collision_(collision), new_place_(new_place) {}
   float Reward(const NavData& d, const Episode& ep, int prev, int action, const StepResult& r) const override {
     const float base = inner_ ? inner_->Reward(d, ep, prev, action, r) : r.reward;
-    return action != 5 && !r.moved ? base - penalty_ : base;
+    if (action == 5) return base;
+    return r.moved ? (r.new_place ? base + new_place_ : base) : base - collision_;
   }
 
  private:
   std::unique_ptr<RewardShaping> inner_;
-  float penalty_;
+  float collision_, new_place_;
 };
 
 }  // namespace
 
 bool IsRewardName(const std::string& name) { return name == "sparse" || name == "gman" || name == "progress"; }
 
-std::unique_ptr<RewardShaping> WithCollisionPenalty(std::unique_ptr<RewardShaping> inner, float penalty) {
-  if (penalty == 0) return inner;
-  return std::unique_ptr<RewardShaping>(new CollisionPenalty(std::move(inner), penalty));
+std::unique_ptr<RewardShaping> WithStepTerms(std::unique_ptr<RewardShaping> inner, float collision, float new_place) {
+  if (collision == 0 && new_place == 0) return inner;
+  return std::unique_ptr<RewardShaping>(new StepTerms(std::move(inner), collision, new_place));
 }
 
 pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::string& name,

@@ -49,12 +49,15 @@ pipeline::StatusOr<std::unique_ptr<RewardShaping>> MakeRewardShaping(const std::
                                                                      std::vector<std::vector<float>> attributes,
                                                                      std::vector<int> kinds);
 
-// `inner`'s reward (null: the default reward) less `penalty` for every
-// move that fails (a collision, a look past the limit). A greedy policy
-// that walks into a wall sees the same frame again and repeats the move to
-// the step limit; a cost on the failed move teaches it to turn. Null when
-// `penalty` is 0 and `inner` null.
-std::unique_ptr<RewardShaping> WithCollisionPenalty(std::unique_ptr<RewardShaping> inner, float penalty);
+// `inner`'s reward (null: the default reward) less `collision` for every
+// move that fails (a collision, a look past the limit) and plus
+// `new_place` for every move onto a grid cell not visited before in the
+// episode. A greedy policy that walks into a wall sees the same frame
+// again and repeats the move to the step limit; a cost on the failed move
+// teaches it to turn. An agent that has not seen its target gives up with
+// a Done after a few steps (the Done costs nothing); paying for new ground
+// teaches it to search. Null when both are 0 and `inner` null.
+std::unique_ptr<RewardShaping> WithStepTerms(std::unique_ptr<RewardShaping> inner, float collision, float new_place);
 
 // GMAN's similarity of two attribute vectors (the header's rule).
 double AttributeJaccard(const std::vector<float>& a, const std::vector<float>& b);

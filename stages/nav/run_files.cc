@@ -97,6 +97,14 @@ models::CheckpointExtras FullState(Shared* sh, const std::vector<std::unique_ptr
       for (size_t k = 0; k < ss.size(); ++k) x.counters[Key(w.id, "sampler" + std::to_string(k))] = int64_t(ss[k]);
     }
     x.counters[Key(w.id, "fixed_next")] = w.fixed_next;
+    if (sh->places_width > 0) {  // state indices, exact in float32 below 2^24; -1 pads
+      F places = F::Constant(Eigen::Index(w.envs.size()), sh->places_width, -1.0f);
+      for (size_t n = 0; n < w.envs.size(); ++n)
+        if (!w.envs[n].done())
+          for (size_t k = 0; k < w.envs[n].places().size(); ++k)
+            places(Eigen::Index(n), Eigen::Index(k)) = float(w.envs[n].places()[k]);
+      x.buffers[Key(w.id, "places")] = places;
+    }
     for (size_t n = 0; n < w.envs.size(); ++n) {
       const data::OfflineEnv& e = w.envs[n];
       const std::string p = "env" + std::to_string(n) + "/";
@@ -191,6 +199,7 @@ Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_pt
     for (const auto& w : *workers) {
       w->state->Export(&x.buffers, Key(w->id, ""));
       x.buffers[Key(w->id, "returns")] = F::Zero(1, Eigen::Index(w->returns.size()));
+      if (sh->places_width > 0) x.buffers[Key(w->id, "places")] = F::Zero(Eigen::Index(w->envs.size()), sh->places_width);
     }
   ZSNAV_RETURN_IF_ERROR(models::ReadCheckpoint(h, sh->params, nullptr, &x));
   auto need = [&](const std::string& k) -> pipeline::StatusOr<int64_t> {
@@ -261,7 +270,23 @@ Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_pt
           sh->world->scenes[size_t(ep.scene)].TargetRow(ep.target_class) < 0 || state < 0 ||
           state >= sh->world->scenes[size_t(ep.scene)].num_states() || esteps < 0 || esteps >= ep.max_steps)
         return Status::DataError(path + ": " + Key(w.id, p) + ": episode does not fit this world's training scenes");
-      w.envs[n].Restore(ep, int(state), int(esteps));
+      // Without a reward for new places none are kept: the current cell only.
+      std::vector<int> places;
+      if (sh->places_width == 0) places.push_back(int(state));
+      const int ns = sh->world->scenes[size_t(ep.scene)].num_states();
+      for (Eigen::Index k = 0; sh->places_width > 0 && k < sh->places_width; ++k) {
+        const float v = x.buffers[Key(w.id, "places")](Eigen::Index(n), k);
+        if (v == -1.0f) break;
+        if (!(v >= 0 && v < float(ns) && v == float(int(v))) || k > esteps)
+          return Status::DataError(path + ": " + Key(w.id, "places") + ": row " + std::to_string(n) +
+                                   ": expected at most " + std::to_string(esteps + 1) + " state indices 0.." +
+                                   std::to_string(ns - 1) + ", got " + std::to_string(v) + " at " + std::to_string(k));
+        places.push_back(int(v));
+      }
+      if (places.empty())
+        return Status::DataError(path + ": " + Key(w.id, "places") + ": row " + std::to_string(n) +
+                                 ": expected the episode's start, got none");
+      w.envs[n].Restore(ep, int(state), int(esteps), places);
     }
   }
 #undef ZSNAV_NEED

@@ -102,12 +102,17 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   }
   auto shaping = data::MakeRewardShaping(s.reward, world.AllAttributes(), kinds);
   if (!shaping.ok()) return shaping.status();
-  sh.shaping = data::WithCollisionPenalty(std::move(shaping.value()), float(s.collision_penalty));
+  sh.shaping = data::WithStepTerms(std::move(shaping.value()), float(s.collision_penalty),
+                                   float(s.new_place_bonus));
   sh.params = models::NavParams(sh.net.get());
   models::AdamOptions ao;
   ao.lr = s.lr;
   sh.adam = std::make_unique<models::SharedAdam<float>>(sh.params, ao);
   const int limit = s.max_steps > 0 ? s.max_steps : world.max_steps_train;
+  if (s.new_place_bonus > 0) {
+    sh.places_width = limit + 1;
+    for (const data::Episode& e : opt.episodes) sh.places_width = std::max(sh.places_width, e.max_steps + 1);
+  }
   data::SamplerRule rule;
   rule.max_lstar = s.starts == "within_limit" ? limit : 0;
   rule.scenes_per_type = s.scenes_per_room_type;

@@ -58,6 +58,7 @@ Status TrainSettings::MergeJson(const Json& j, const std::string& where) {
   f.Get("starts", &starts);
   f.Get("reward", &reward);
   f.Get("collision_penalty", &collision_penalty);
+  f.Get("new_place_bonus", &new_place_bonus);
   ZSNAV_RETURN_IF_ERROR(f.Finish());
   std::string err;
   if (!Validate(&err)) return Status::InvalidArgument(where + ": " + err);
@@ -72,7 +73,7 @@ Json TrainSettings::ToJson() const {
           {"log_points", log_points}, {"targets", targets},
           {"gemm", gemm},         {"sync_every", sync_every}, {"scenes_per_room_type", scenes_per_room_type},
           {"max_steps", max_steps}, {"starts", starts}, {"reward", reward},
-          {"collision_penalty", collision_penalty}};
+          {"collision_penalty", collision_penalty}, {"new_place_bonus", new_place_bonus}};
 }
 
 Json TrainSettings::EpisodeJson() const {
@@ -83,6 +84,7 @@ Json TrainSettings::EpisodeJson() const {
   const models::NavNetEntry* e = models::FindNavNet(model);
   if (e && reward != e->reward) j["reward"] = reward;
   if (collision_penalty != 0) j["collision_penalty"] = collision_penalty;
+  if (new_place_bonus != 0) j["new_place_bonus"] = new_place_bonus;
   return j;
 }
 
@@ -114,6 +116,8 @@ bool TrainSettings::Validate(std::string* e) const {
     return fail(std::string("reward: expected ") + data::kRewardNames + ", got '" + reward + "'");
   if (!(collision_penalty >= 0 && collision_penalty <= 5))
     return fail("collision_penalty: expected 0..5, got " + std::to_string(collision_penalty));
+  if (!(new_place_bonus >= 0 && new_place_bonus <= 1))
+    return fail("new_place_bonus: expected 0..1, got " + std::to_string(new_place_bonus));
   return true;
 }
 

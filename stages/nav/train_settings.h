@@ -54,6 +54,9 @@ struct TrainSettings {
   // Subtracted from the reward of every failed move: 0 on thor, 0.1 on
   // robothor (`family`). Recorded in a run only when not 0.
   double collision_penalty = 0;
+  // Added to the reward of every move onto a grid cell the episode has not
+  // visited: 0 by default. Recorded in a run only when not 0.
+  double new_place_bonus = 0;
 
   // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps, lr 3e-4;
   // paper (and imported worlds): 6M episodes ≈ 120M steps, 64

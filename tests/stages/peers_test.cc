@@ -202,13 +202,13 @@ TEST(RewardShaping, CollisionPenaltyCostsFailedMovesOnly) {
   const data::Episode ep =
       ShapingEpisode(w, [&](int s) { return d.next[size_t(s) * 5] < 0 && d.dist[row * S + size_t(s)] > 0; });
   ASSERT_GE(ep.start, 0);
-  const auto plain_only = data::WithCollisionPenalty(nullptr, 0.25f);
+  const auto plain_only = data::WithStepTerms(nullptr, 0.25f, 0);
   auto progress = data::MakeRewardShaping("progress", w.AllAttributes(), {0});
   ASSERT_TRUE(progress.ok());
-  const auto both = data::WithCollisionPenalty(std::move(progress.value()), 0.25f);
+  const auto both = data::WithStepTerms(std::move(progress.value()), 0.25f, 0);
   auto alone = data::MakeRewardShaping("progress", w.AllAttributes(), {0});
   ASSERT_TRUE(alone.ok());
-  EXPECT_EQ(data::WithCollisionPenalty(nullptr, 0), nullptr) << "no penalty: the default reward";
+  EXPECT_EQ(data::WithStepTerms(nullptr, 0, 0), nullptr) << "no penalty: the default reward";
   int failed = 0;
   for (int a = 0; a < 6; ++a) {
     data::OfflineEnv p(&w.scenes), q(&w.scenes), r(&w.scenes), t(&w.scenes);
@@ -224,6 +224,60 @@ TEST(RewardShaping, CollisionPenaltyCostsFailedMovesOnly) {
   for (int a = 0; a < 5; ++a) blocked += d.next[size_t(ep.start) * 5 + size_t(a)] < 0;
   EXPECT_EQ(failed, blocked) << "each move the table refuses, MoveAhead into the wall among them; never a Done";
   EXPECT_GE(failed, 1);
+}
+
+// The bonus is paid for a move onto a cell the episode has not visited:
+// not for a turn, a look, a collision, a Done or a return to a cell.
+TEST(RewardShaping, NewPlaceBonusPaysForNewCellsOnly) {
+  ZSNAV_SKIP_WITHOUT_OSMESA();
+  auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
+  ASSERT_TRUE(train.ok());
+  const NavWorld& w = train.value();
+  const data::NavData& d = w.scenes[0];
+  const size_t row = size_t(d.TargetRow(d.targets[0])), S = size_t(d.num_states());
+  // A start away from the target from which MoveAhead, a half turn (4 x 45°) and MoveAhead return to its cell.
+  auto ahead = [&](int s) { return d.next[size_t(s) * 5]; };
+  auto turn = [&](int s) {
+    for (int k = 0; k < 4 && s >= 0; ++k) s = d.next[size_t(s) * 5 + 2];
+    return s;
+  };
+  const data::Episode ep = ShapingEpisode(w, [&](int s) {
+    if (d.dist[row * S + size_t(s)] < 6 || ahead(s) < 0 || turn(ahead(s)) < 0 || ahead(turn(ahead(s))) < 0) return false;
+    const int back = ahead(turn(ahead(s)));
+    return d.states[size_t(4 * back)] == d.states[size_t(4 * s)] && d.states[size_t(4 * back + 1)] == d.states[size_t(4 * s + 1)];
+  });
+  ASSERT_GE(ep.start, 0);
+  const auto bonus = data::WithStepTerms(nullptr, 0, 0.05f);
+  data::OfflineEnv plain(&w.scenes), paid(&w.scenes);
+  paid.SetShaping(bonus.get());
+  plain.Reset(ep), paid.Reset(ep);
+  EXPECT_EQ(paid.places(), std::vector<int>{ep.start});
+  // Ahead, a half turn, back to the start, a half turn, ahead to the first cell again.
+  const std::vector<int> actions = {0, 2, 2, 2, 2, 0, 2, 2, 2, 2, 0};
+  std::vector<bool> paid_for;
+  for (int a : actions) {
+    const data::StepResult p = plain.Step(a), q = paid.Step(a);
+    ASSERT_EQ(p.state, q.state);
+    EXPECT_EQ(q.new_place, p.new_place);
+    EXPECT_FLOAT_EQ(q.reward, p.reward + (q.new_place ? 0.05f : 0.0f)) << "action " << a;
+    paid_for.push_back(q.new_place);
+  }
+  EXPECT_TRUE(paid_for[0]) << "the first cell ahead is new";
+  for (int k : {1, 2, 3, 4, 6, 7, 8, 9}) EXPECT_FALSE(paid_for[size_t(k)]) << "a turn stays in the cell";
+  EXPECT_FALSE(paid_for[5]) << "back in the start's cell";
+  EXPECT_FALSE(paid_for[10]) << "the first cell ahead again";
+  EXPECT_EQ(paid.places().size(), 2u);
+  // A Restore carries the places: the same steps pay what they pay the original.
+  data::OfflineEnv resumed(&w.scenes);
+  resumed.SetShaping(bonus.get());
+  resumed.Restore(ep, paid.state(), paid.steps(), paid.places());
+  for (int a : {2, 2, 2, 2, 0, 0}) {  // a half turn, the start's cell (not new), on past it
+    const data::StepResult x = resumed.Step(a), z = paid.Step(a);
+    ASSERT_EQ(x.state, z.state);
+    EXPECT_EQ(x.new_place, z.new_place);
+    EXPECT_FLOAT_EQ(x.reward, z.reward);
+  }
+  EXPECT_EQ(resumed.places(), paid.places());
 }
 
 TEST(SpPrior, HoldsTrainingClassesOnlyAndRefusesOtherSplits) {

@@ -79,6 +79,8 @@ TEST(TrainSettings, EpisodeSettingsAreRecordedOnlyWhenSet) {
   EXPECT_EQ(s.EpisodeJson(), (Json{{"scenes_per_room_type", 8}, {"starts", "within_limit"}}));
   ASSERT_TRUE(s.MergeJson(Json{{"reward", "progress"}}, "over.json").ok());
   EXPECT_EQ(s.EpisodeJson()["reward"], "progress");
+  ASSERT_TRUE(s.MergeJson(Json{{"new_place_bonus", 0.02}}, "over.json").ok());
+  EXPECT_EQ(s.EpisodeJson()["new_place_bonus"], 0.02);
   // Against the model's own default: GMAN's shaped reward is not recorded.
   TrainSettings g = TrainSettings::ForProfile("default", "gman").value();
   EXPECT_EQ(g.reward, "gman");
@@ -106,6 +108,7 @@ TEST(TrainSettings, EachBadFieldIsNamedWithItsValueAndRange) {
       {{{"starts", "near"}}, "starts: expected reachable | within_limit, got 'near'"},
       {{{"reward", "dense"}}, "reward: expected sparse | gman | progress, got 'dense'"},
       {{{"collision_penalty", -0.1}}, "collision_penalty: expected 0..5, got -0.1"},
+      {{{"new_place_bonus", 2.0}}, "new_place_bonus: expected 0..1, got 2"},
       {{{"stepz", 3}}, "stepz"},
       {{{"steps", "many"}}, "steps"},
       {{{"model", "sp"}}, "--model"},

@@ -17,6 +17,7 @@
 #include "models/nn/bf16_gemm.h"
 #include "models/nn/losses.h"
 #include "pipeline/artifact.h"
+#include "pipeline/json_config.h"
 #include "stages/eval/evaluate.h"
 #include "stages/nav/agent.h"
 #include "stages/nav/nav_world.h"
@@ -184,6 +185,54 @@ void TrainTest::ResumeEqualsUninterrupted(const std::string& gemm) {
   auto f = pipeline::H5File::Open(dir + "/a.h5");
   ASSERT_TRUE(f.ok());
   EXPECT_EQ(f.value().GetAttrString("/", "gemm").value(), gemm);
+}
+
+// The places an episode has visited are part of a checkpoint when the
+// reward pays for new ones: a resumed run pays what the uninterrupted one did.
+TEST_F(TrainTest, ResumeKeepsTheEpisodesPlacesForTheNewPlaceBonus) {
+  const std::string dir = testing::FreshDir("train_resume_places");
+  const std::string cfg = dir + "/bonus.json";
+  ASSERT_TRUE(pipeline::WriteFileAtomic(cfg, "{\"new_place_bonus\": 0.05}").ok());
+  auto opts = [&](const std::string& out, int64_t steps) {
+    TrainOptions o = Options(out, steps);
+    o.config = cfg;
+    return o;
+  };
+  TrainReport r;
+  ASSERT_TRUE(Train(opts(dir + "/a.h5", 6400), &r).ok());
+  ASSERT_TRUE(Train(opts(dir + "/b.h5", 3200), &r).ok());
+  {  // each environment's places, padded with -1: some episode is under way with more than its start
+    auto f = pipeline::H5File::Open(dir + "/b.h5");
+    ASSERT_TRUE(f.ok());
+    auto shape = f.value().Shape<float>("/buffers/worker0/places");
+    ASSERT_TRUE(shape.ok()) << shape.status().ToString();
+    ASSERT_EQ(shape.value().size(), 2u);
+    EXPECT_EQ(shape.value()[0], 8u) << "the tiny profile's environments";
+    std::vector<float> v;
+    ASSERT_TRUE(f.value().Read("/buffers/worker0/places", &v).ok());
+    const size_t width = shape.value()[1];
+    int longer = 0;
+    for (size_t e = 0; e < 8; ++e) {
+      size_t n = 0;
+      while (n < width && v[e * width + n] >= 0) ++n;
+      for (size_t k = n; k < width; ++k) EXPECT_EQ(v[e * width + k], -1.0f);
+      longer += n > 1;
+    }
+    EXPECT_GE(longer, 1);
+  }
+  ASSERT_TRUE(Train(opts(dir + "/b.h5", 6400), &r).ok());
+  EXPECT_EQ(r.start_step, 3200);
+  auto a = Params(dir + "/a.h5"), b = Params(dir + "/b.h5");
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(a[i] == b[i]) << "parameter " << i << " differs";
+  // The bonus changes the run: the same seed without it learns other weights.
+  ASSERT_TRUE(Train(Options(dir + "/plain.h5", 6400), &r).ok());
+  auto p = Params(dir + "/plain.h5");
+  EXPECT_FALSE(pipeline::H5File::Open(dir + "/plain.h5").value().Exists("/buffers/worker0/places"))
+      << "without the bonus a checkpoint is what it was";
+  bool differs = false;
+  for (size_t i = 0; i < a.size(); ++i) differs |= !(a[i] == p[i]);
+  EXPECT_TRUE(differs);
 }
 
 // fp32 is the default; bf16 changes the arithmetic (the runs differ); a
