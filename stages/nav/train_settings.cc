@@ -26,7 +26,10 @@ pipeline::StatusOr<TrainSettings> TrainSettings::ForProfile(const std::string& p
   if (profile == "tiny") {
     s.steps = 300000, s.envs = 8, s.rollout = 10, s.lr = 3e-3;
   } else if (profile == "default") {
-    s.steps = 2000000, s.envs = 8, s.rollout = 20, s.lr = 3e-4;
+    // The apartments' Baseline still rose on val at 2M steps and searched
+    // only its first few steps; 6M lifts its test known SR from 23.8 to 28.6 (3
+    // seeds, docs/notebook/2026-12-24-robothor-search.md); thor is unchanged.
+    s.steps = family == "robothor" ? 6000000 : 2000000, s.envs = 8, s.rollout = 20, s.lr = 3e-4;
   } else {  // paper, and worlds imported from AI2-THOR dumps
     s.steps = 120000000, s.envs = 64, s.rollout = 20, s.lr = 1e-4;
   }

@@ -58,7 +58,8 @@ struct TrainSettings {
   // visited: 0 by default. Recorded in a run only when not 0.
   double new_place_bonus = 0;
 
-  // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps, lr 3e-4;
+  // tiny: 300k steps, lr 3e-3, rollouts of 10; default: 2M steps (robothor
+  // 6M), lr 3e-4;
   // paper (and imported worlds): 6M episodes ≈ 120M steps, 64
   // environments per worker, SAVN's lr 1e-4. The model's sizes from its
   // registry entry. Refuses an unknown model.

@@ -54,6 +54,8 @@ TEST(TrainSettings, DefaultsAreValidForEveryProfile) {
   }
   EXPECT_EQ(TrainSettings::ForProfile("tiny", "baseline").value().steps, 300000);
   EXPECT_EQ(TrainSettings::ForProfile("default", "baseline").value().steps, 2000000);
+  EXPECT_EQ(TrainSettings::ForProfile("default", "baseline", "robothor").value().steps, 6000000);
+  EXPECT_EQ(TrainSettings::ForProfile("tiny", "baseline", "robothor").value().steps, 300000);
   EXPECT_EQ(TrainSettings::ForProfile("default", "baseline").value().net["hidden"], 256);
   EXPECT_EQ(TrainSettings::ForProfile("paper", "baseline").value().net["hidden"], 512);
   EXPECT_FALSE(TrainSettings::ForProfile("tiny", "lwmcm-typo").ok());
