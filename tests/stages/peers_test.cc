@@ -8,6 +8,8 @@
 // unchanged and GMAN's shaping gives what its rule says.
 #include <gtest/gtest.h>
 
+#include <optional>
+
 #include "data/catalog/catalog.h"
 #include "data/env/reward_shaping.h"
 #include "data/store/class_prior.h"
@@ -91,6 +93,18 @@ TEST_P(PeersStageTest, TrainsOnKnownTargetsResumesIsSelectedAndEvaluated) {
 
 INSTANTIATE_TEST_SUITE_P(Peers, PeersStageTest, ::testing::Values("sp", "savn", "gman"));
 
+// The reward tests' scenes: the tiny world's training split.
+class RewardShaping : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ZSNAV_SKIP_WITHOUT_OSMESA();
+    auto t = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
+    ASSERT_TRUE(t.ok()) << t.status().ToString();
+    train_.emplace(std::move(t.value()));
+  }
+  std::optional<NavWorld> train_;
+};
+
 // An episode in scene 0 of `w` for its first target, from the first state
 // `start_ok` accepts (start -1 when none does).
 template <typename Pred>
@@ -104,11 +118,8 @@ data::Episode ShapingEpisode(const NavWorld& w, Pred start_ok) {
   return ep;
 }
 
-TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
-  ZSNAV_SKIP_WITHOUT_OSMESA();
-  auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
-  ASSERT_TRUE(train.ok());
-  const NavWorld& w = train.value();
+TEST_F(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
+  const NavWorld& w = *train_;
   const data::NavData& d = w.scenes[0];
   const int target = d.targets[0];
   // A start two moves from success, following the shortest path.
@@ -146,11 +157,8 @@ TEST(RewardShaping, DefaultUnchangedAndGmanByItsRule) {
   EXPECT_DOUBLE_EQ(data::AttributeJaccard({1, 0, 0, 1}, {1, 1, 0, 0}), 0.5);
 }
 
-TEST(RewardShaping, ProgressPaysGeodesicProgressOnly) {
-  ZSNAV_SKIP_WITHOUT_OSMESA();
-  auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
-  ASSERT_TRUE(train.ok());
-  const NavWorld& w = train.value();
+TEST_F(RewardShaping, ProgressPaysGeodesicProgressOnly) {
+  const NavWorld& w = *train_;
   const data::NavData& d = w.scenes[0];
   const size_t row = size_t(d.TargetRow(d.targets[0])), S = size_t(d.num_states());
   auto dist = [&](int s) { return d.dist[row * S + size_t(s)]; };
@@ -191,11 +199,8 @@ TEST(RewardShaping, ProgressPaysGeodesicProgressOnly) {
   EXPECT_EQ(shaped.DistanceToGoal(), 0);
 }
 
-TEST(RewardShaping, CollisionPenaltyCostsFailedMovesOnly) {
-  ZSNAV_SKIP_WITHOUT_OSMESA();
-  auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
-  ASSERT_TRUE(train.ok());
-  const NavWorld& w = train.value();
+TEST_F(RewardShaping, CollisionPenaltyCostsFailedMovesOnly) {
+  const NavWorld& w = *train_;
   const data::NavData& d = w.scenes[0];
   // A state facing a wall, away from the target: MoveAhead fails there, Done is not a collision.
   const size_t row = size_t(d.TargetRow(d.targets[0])), S = size_t(d.num_states());
@@ -228,11 +233,8 @@ TEST(RewardShaping, CollisionPenaltyCostsFailedMovesOnly) {
 
 // The bonus is paid for a move onto a cell the episode has not visited:
 // not for a turn, a look, a collision, a Done or a return to a cell.
-TEST(RewardShaping, NewPlaceBonusPaysForNewCellsOnly) {
-  ZSNAV_SKIP_WITHOUT_OSMESA();
-  auto train = LoadNavSplit(testing::PerceivedTinyWorld(), 0, false);
-  ASSERT_TRUE(train.ok());
-  const NavWorld& w = train.value();
+TEST_F(RewardShaping, NewPlaceBonusPaysForNewCellsOnly) {
+  const NavWorld& w = *train_;
   const data::NavData& d = w.scenes[0];
   const size_t row = size_t(d.TargetRow(d.targets[0])), S = size_t(d.num_states());
   // A start away from the target from which MoveAhead, a half turn (4 x 45°) and MoveAhead return to its cell.
