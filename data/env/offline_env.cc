@@ -21,19 +21,26 @@ void OfflineEnv::Reset(const Episode& ep) {
   state_ = ep.start;
   steps_ = 0;
   done_ = false;
-  places_.assign(1, state_);
+  places_.clear();
+  if (keep_places_) places_.push_back(state_);
 }
 
 void OfflineEnv::Restore(const Episode& ep, int state, int steps, const std::vector<int>& places) {
   Reset(ep);
   ZSNAV_CHECK(state >= 0 && state < scene().num_states() && steps >= 0 && steps < ep.max_steps)
       << "OfflineEnv::Restore(): state " << state << ", steps " << steps;
+  state_ = state;
+  steps_ = steps;
+  if (!keep_places_) return;
   ZSNAV_CHECK(!places.empty() && int(places.size()) <= steps + 1) << "OfflineEnv::Restore(): " << places.size()
                                                                  << " places after " << steps << " steps";
   for (int p : places) ZSNAV_CHECK(p >= 0 && p < scene().num_states()) << "OfflineEnv::Restore(): place " << p;
-  state_ = state;
-  steps_ = steps;
   places_ = places;
+}
+
+void OfflineEnv::SetShaping(const RewardShaping* shaping) {
+  shaping_ = shaping;
+  keep_places_ = shaping && shaping->UsesPlaces();
 }
 
 StepResult OfflineEnv::Step(int action) {
@@ -50,8 +57,8 @@ StepResult OfflineEnv::Step(int action) {
   } else {
     int n = next_[state_ * 5 + action];
     r.moved = n >= 0;
-    if (r.moved) {
-      state_ = n;
+    if (r.moved) state_ = n;
+    if (r.moved && keep_places_) {
       const int32_t* s = scene().states.data();
       r.new_place = std::none_of(places_.begin(), places_.end(),
                                  [&](int p) { return s[4 * p] == s[4 * n] && s[4 * p + 1] == s[4 * n + 1]; });

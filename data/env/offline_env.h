@@ -34,11 +34,13 @@ class OfflineEnv {
   // Starts an episode; the scene and target must exist (checked).
   void Reset(const Episode& ep);
   // Resumes an episode at `state` after `steps` actions, having visited
-  // `places` (checkpoints; as places() gave them).
+  // `places` (checkpoints; as places() gave them; ignored when the reward
+  // uses none).
   void Restore(const Episode& ep, int state, int steps, const std::vector<int>& places);
   StepResult Step(int action);
-  // Training's reward shaping (borrowed; null: the default reward).
-  void SetShaping(const RewardShaping* shaping) { shaping_ = shaping; }
+  // Training's reward shaping (borrowed; null: the default reward). Set it
+  // before Reset: it decides whether the episode's places are kept.
+  void SetShaping(const RewardShaping* shaping);
 
   int state() const { return state_; }
   int steps() const { return steps_; }
@@ -50,7 +52,8 @@ class OfflineEnv {
   // The shortest-path action from the current state.
   int OptimalAction() const { return opt_[size_t(state_)]; }
   // The grid cells visited in this episode, each by the state that first
-  // reached it, the start first.
+  // reached it, the start first; empty, and StepResult::new_place always
+  // false, when the reward does not use them (RewardShaping::UsesPlaces).
   const std::vector<int>& places() const { return places_; }
 
  private:
@@ -62,6 +65,7 @@ class OfflineEnv {
   const int8_t* opt_ = nullptr;
   int state_ = 0, steps_ = 0;
   bool done_ = true;
+  bool keep_places_ = false;
   std::vector<int> places_;  // at most max_steps + 1: a linear search is cheapest
 };
 

@@ -79,6 +79,7 @@ class StepTerms final : public RewardShaping {
     if (action == 5) return base;
     return r.moved ? (r.new_place ? base + new_place_ : base) : base - collision_;
   }
+  bool UsesPlaces() const override { return new_place_ != 0 || (inner_ && inner_->UsesPlaces()); }
 
  private:
   std::unique_ptr<RewardShaping> inner_;

@@ -37,6 +37,9 @@ class RewardShaping {
   // The reward of the step from `prev` by `action` that gave `r` (whose
   // reward field holds the default reward).
   virtual float Reward(const NavData& scene, const Episode& ep, int prev, int action, const StepResult& r) const = 0;
+  // Whether Reward reads StepResult::new_place: only then does an
+  // environment keep the episode's places (a cost on every move).
+  virtual bool UsesPlaces() const { return false; }
 };
 
 // The names MakeRewardShaping accepts; "sparse" is the default reward.

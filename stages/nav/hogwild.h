@@ -55,8 +55,8 @@ struct Shared {
   const TrainOptions* opt = nullptr;  // borrowed
   std::unique_ptr<models::NavNet> net;  // the shared weights
   std::unique_ptr<data::RewardShaping> shaping;  // the model's training reward (null: the default)
-  // The longest episode's places + 1 when the reward pays for new places
-  // (a checkpoint keeps each environment's); 0 otherwise.
+  // The longest episode's steps + 1 when the reward uses places (a
+  // checkpoint keeps each environment's); 0 otherwise.
   int places_width = 0;
   std::vector<models::Param<float>*> params;
   std::unique_ptr<models::SharedAdam<float>> adam;

@@ -270,22 +270,23 @@ Status ResumeRun(const std::string& path, Shared* sh, std::vector<std::unique_pt
           sh->world->scenes[size_t(ep.scene)].TargetRow(ep.target_class) < 0 || state < 0 ||
           state >= sh->world->scenes[size_t(ep.scene)].num_states() || esteps < 0 || esteps >= ep.max_steps)
         return Status::DataError(path + ": " + Key(w.id, p) + ": episode does not fit this world's training scenes");
-      // Without a reward for new places none are kept: the current cell only.
-      std::vector<int> places;
-      if (sh->places_width == 0) places.push_back(int(state));
-      const int ns = sh->world->scenes[size_t(ep.scene)].num_states();
-      for (Eigen::Index k = 0; sh->places_width > 0 && k < sh->places_width; ++k) {
-        const float v = x.buffers[Key(w.id, "places")](Eigen::Index(n), k);
-        if (v == -1.0f) break;
-        if (!(v >= 0 && v < float(ns) && v == float(int(v))) || k > esteps)
+      std::vector<int> places;  // kept only when the reward uses them
+      if (sh->places_width > 0) {
+        const F& b = x.buffers[Key(w.id, "places")];
+        const int ns = sh->world->scenes[size_t(ep.scene)].num_states();
+        for (Eigen::Index k = 0; k < b.cols() && b(Eigen::Index(n), k) != -1.0f; ++k) {
+          const float v = b(Eigen::Index(n), k);
+          if (!(v >= 0 && v < float(ns) && v == float(int(v))) || k > esteps)
+            return Status::DataError(path + ": " + Key(w.id, "places") + ": row " + std::to_string(n) +
+                                     ": expected at most " + std::to_string(esteps + 1) + " state indices 0.." +
+                                     std::to_string(ns - 1) + ", got " + std::to_string(v) + " at " +
+                                     std::to_string(k));
+          places.push_back(int(v));
+        }
+        if (places.empty())
           return Status::DataError(path + ": " + Key(w.id, "places") + ": row " + std::to_string(n) +
-                                   ": expected at most " + std::to_string(esteps + 1) + " state indices 0.." +
-                                   std::to_string(ns - 1) + ", got " + std::to_string(v) + " at " + std::to_string(k));
-        places.push_back(int(v));
+                                   ": expected the episode's start, got none");
       }
-      if (places.empty())
-        return Status::DataError(path + ": " + Key(w.id, "places") + ": row " + std::to_string(n) +
-                                 ": expected the episode's start, got none");
       w.envs[n].Restore(ep, int(state), int(esteps), places);
     }
   }

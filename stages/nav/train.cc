@@ -109,7 +109,7 @@ Status TrainOn(const NavWorld& world, const TrainSettings& s, const TrainOptions
   ao.lr = s.lr;
   sh.adam = std::make_unique<models::SharedAdam<float>>(sh.params, ao);
   const int limit = s.max_steps > 0 ? s.max_steps : world.max_steps_train;
-  if (s.new_place_bonus > 0) {
+  if (sh.shaping && sh.shaping->UsesPlaces()) {
     sh.places_width = limit + 1;
     for (const data::Episode& e : opt.episodes) sh.places_width = std::max(sh.places_width, e.max_steps + 1);
   }

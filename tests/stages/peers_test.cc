@@ -260,7 +260,7 @@ TEST_F(RewardShaping, NewPlaceBonusPaysForNewCellsOnly) {
   for (int a : actions) {
     const data::StepResult p = plain.Step(a), q = paid.Step(a);
     ASSERT_EQ(p.state, q.state);
-    EXPECT_EQ(q.new_place, p.new_place);
+    EXPECT_FALSE(p.new_place) << "the default reward uses no places, so none are kept";
     EXPECT_FLOAT_EQ(q.reward, p.reward + (q.new_place ? 0.05f : 0.0f)) << "action " << a;
     paid_for.push_back(q.new_place);
   }
@@ -269,6 +269,7 @@ TEST_F(RewardShaping, NewPlaceBonusPaysForNewCellsOnly) {
   EXPECT_FALSE(paid_for[5]) << "back in the start's cell";
   EXPECT_FALSE(paid_for[10]) << "the first cell ahead again";
   EXPECT_EQ(paid.places().size(), 2u);
+  EXPECT_TRUE(plain.places().empty());
   // A Restore carries the places: the same steps pay what they pay the original.
   data::OfflineEnv resumed(&w.scenes);
   resumed.SetShaping(bonus.get());

@@ -188,7 +188,11 @@ void TrainTest::ResumeEqualsUninterrupted(const std::string& gemm) {
 }
 
 // The places an episode has visited are part of a checkpoint when the
-// reward pays for new ones: a resumed run pays what the uninterrupted one did.
+// reward pays for new ones, and a resumed run learns what the uninterrupted
+// one did. Tiny episodes seldom return to a cell in the few steps after a
+// checkpoint, so the weights alone would not show the places carry: the
+// buffer's content below and the environment's Restore test
+// (RewardShaping.NewPlaceBonusPaysForNewCellsOnly) do.
 TEST_F(TrainTest, ResumeKeepsTheEpisodesPlacesForTheNewPlaceBonus) {
   const std::string dir = testing::FreshDir("train_resume_places");
   const std::string cfg = dir + "/bonus.json";
@@ -201,9 +205,10 @@ TEST_F(TrainTest, ResumeKeepsTheEpisodesPlacesForTheNewPlaceBonus) {
   TrainReport r;
   ASSERT_TRUE(Train(opts(dir + "/a.h5", 6400), &r).ok());
   ASSERT_TRUE(Train(opts(dir + "/b.h5", 3200), &r).ok());
-  {  // each environment's places, padded with -1: some episode is under way with more than its start
+  {  // each environment's places from its start, padded with -1: some episode is under way beyond its start
     auto f = pipeline::H5File::Open(dir + "/b.h5");
     ASSERT_TRUE(f.ok());
+    const pipeline::Json counters = pipeline::Json::parse(f.value().GetAttrString("/", "counters").value());
     auto shape = f.value().Shape<float>("/buffers/worker0/places");
     ASSERT_TRUE(shape.ok()) << shape.status().ToString();
     ASSERT_EQ(shape.value().size(), 2u);
@@ -216,6 +221,14 @@ TEST_F(TrainTest, ResumeKeepsTheEpisodesPlacesForTheNewPlaceBonus) {
       size_t n = 0;
       while (n < width && v[e * width + n] >= 0) ++n;
       for (size_t k = n; k < width; ++k) EXPECT_EQ(v[e * width + k], -1.0f);
+      const std::string env = "worker0/env" + std::to_string(e) + "/";
+      if (counters[env + "done"] == 0) {
+        ASSERT_GE(n, 1u) << env;
+        EXPECT_EQ(v[e * width], float(counters[env + "episode1"].get<int64_t>())) << env << ": the episode's start";
+        EXPECT_LE(n, size_t(counters[env + "steps"].get<int64_t>()) + 1) << env;
+      } else {
+        EXPECT_EQ(n, 0u) << env << ": a finished episode keeps none";
+      }
       longer += n > 1;
     }
     EXPECT_GE(longer, 1);
